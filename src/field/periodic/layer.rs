@@ -1,0 +1,201 @@
+//! Laterally periodic layer sums in their Fourier form: the image layers that a slab
+//! computed as a 3D-periodic system must lose (dipolar layer correction), and the field of
+//! the layer at points above or below all its dipoles.
+//!
+//! The dipoles of one laterally periodic layer (cell area $A = L_xL_y$) give, at a point
+//! that is not in the plane of a source ($\Delta z = z - z_j \ne 0$), by Poisson summation,
+//! $$ \mathbf H(\mathbf r) = \frac{1}{2A}\sum_j\sum_{\mathbf G\ne0}\frac{1}{G}\,
+//!    \mathbf q\,(\mathbf q\cdot\mathbf m_j)\,e^{i\mathbf G\cdot(\boldsymbol\rho-\boldsymbol\rho_j)-G|\Delta z|},
+//!    \qquad \mathbf q = (iG_x, iG_y, -G\operatorname{sgn}\Delta z), $$
+//! with $\mathbf G = 2\pi(n_1/L_x, n_2/L_y)$; the $\mathbf G = 0$ term carries no field off
+//! the layer (a uniformly magnetized sheet has none outside). A 3D-periodic system of
+//! period $L_z$ in $z$ holds, besides the layer itself, its copies at $\pm L_z, \pm2L_z,
+//! \dots$; for $|\Delta z| < L_z$ their sum has the weight
+//! $w(G) = \sum_{l\ge1}e^{-lGL_z} = 1/(e^{GL_z}-1)$ and separates into sums over sources
+//! (Yeh and Berkowitz 1999; Brodka 2004; Arnold, de Joannis and Holm 2002 for the
+//! dipolar layer correction).
+
+use glam::DVec3;
+
+use std::f64::consts::PI;
+
+/// A complex number as (re, im).
+#[derive(Debug, Clone, Copy, Default)]
+struct C(f64, f64);
+
+impl C {
+    #[inline]
+    fn mul(self, o: C) -> C {
+        C(self.0 * o.0 - self.1 * o.1, self.0 * o.1 + self.1 * o.0)
+    }
+    #[inline]
+    fn scale(self, s: f64) -> C {
+        C(self.0 * s, self.1 * s)
+    }
+    #[inline]
+    fn add(self, o: C) -> C {
+        C(self.0 + o.0, self.1 + o.1)
+    }
+}
+
+/// $\mathbf q\cdot\mathbf v$ for $\mathbf q = (iG_x, iG_y, \sigma G)$ and a real vector.
+#[inline]
+fn q_dot(g: DVec3, sigma: f64, v: DVec3) -> C {
+    C(sigma * g.z * v.z, g.x * v.x + g.y * v.y)
+}
+
+/// Real part of $\mathbf q\,c$ for $\mathbf q = (iG_x, iG_y, \sigma G)$ and a complex $c$.
+#[inline]
+fn re_q_times(g: DVec3, sigma: f64, c: C) -> DVec3 {
+    DVec3::new(-g.x * c.1, -g.y * c.1, sigma * g.z * c.0)
+}
+
+/// The dipolar layer correction: the field of the image layers $l\ne0$ of a slab in a box
+/// of period $L_z$.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct LayerCorrection {
+    /// $(G_x, G_y, |G|)$ of one half plane, with the weight $w(G)/(A G)$.
+    gs: Vec<(DVec3, f64)>,
+    /// $S_\pm(\mathbf G)$ per wave vector.
+    s_plus: Vec<C>,
+    s_minus: Vec<C>,
+    z_centre: f64,
+}
+
+impl LayerCorrection {
+    /// Wave vectors for lateral periods `lx`, `ly` \[m\], period `lz` \[m\] in $z$, sources and
+    /// targets spread over at most `extent` \[m\] in $z$ around `z_centre`, kept while the
+    /// largest term $e^{-G(L_z - \mathrm{extent})}G$ in units of the smallest $G$ exceeds
+    /// `tolerance`.
+    pub(crate) fn new(lx: f64, ly: f64, lz: f64, extent: f64, z_centre: f64, tolerance: f64) -> Self {
+        let d = (lz - extent).max(1e-300);
+        let g_min = 2.0 * PI / lx.max(ly);
+        // e^{-G d} G / g_min <= tolerance, solved by a few fixed-point steps.
+        let mut gc = g_min;
+        for _ in 0..50 {
+            gc = ((gc / g_min).max(1.0) / tolerance).ln() / d;
+        }
+        let gc = gc.max(g_min);
+        let a = lx * ly;
+        let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
+        let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
+        let mut gs = Vec::new();
+        for n1 in 0..=n1max {
+            for n2 in -n2max..=n2max {
+                if n1 == 0 && n2 <= 0 {
+                    continue;
+                }
+                let gx = 2.0 * PI * n1 as f64 / lx;
+                let gy = 2.0 * PI * n2 as f64 / ly;
+                let g = (gx * gx + gy * gy).sqrt();
+                if g > gc {
+                    continue;
+                }
+                let w = 1.0 / (g * lz).exp_m1();
+                // Factor 2 for the -G partner, 1/(2A) of the layer sum.
+                gs.push((DVec3::new(gx, gy, g), w / (a * g)));
+            }
+        }
+        Self {
+            gs,
+            z_centre,
+            ..Self::default()
+        }
+    }
+
+    /// Number of wave vectors (one per $\pm\mathbf G$ pair).
+    pub(crate) fn len(&self) -> usize {
+        self.gs.len()
+    }
+
+    /// The source sums $S_\pm(\mathbf G) = \sum_j(\mathbf q_\pm\cdot\mathbf m_j)
+    /// e^{-i\mathbf G\cdot\boldsymbol\rho_j\pm Gz_j}$.
+    pub(crate) fn load(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+        self.s_plus.clear();
+        self.s_minus.clear();
+        for &(g, _) in &self.gs {
+            let mut sp = C::default();
+            let mut sm = C::default();
+            for (&r, &m) in positions.iter().zip(moments) {
+                let (s, c) = (g.x * r.x + g.y * r.y).sin_cos();
+                let phase = C(c, -s);
+                let ez = (g.z * (r.z - self.z_centre)).exp();
+                sp = sp.add(q_dot(g, -1.0, m).mul(phase).scale(ez));
+                sm = sm.add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
+            }
+            self.s_plus.push(sp);
+            self.s_minus.push(sm);
+        }
+    }
+
+    /// Field $\mathbf H$ [A/m] of the image layers at `p` and, with `grad`,
+    /// $\nabla(\mathbf m\cdot\mathbf H)$ for the moment `m` at `p`.
+    pub(crate) fn at(&self, p: DVec3, m: DVec3, grad: bool) -> (DVec3, DVec3) {
+        let mut h = DVec3::ZERO;
+        let mut gr = DVec3::ZERO;
+        for ((&(g, w), &sp), &sm) in self.gs.iter().zip(&self.s_plus).zip(&self.s_minus) {
+            let (s, c) = (g.x * p.x + g.y * p.y).sin_cos();
+            let ez = (g.z * (p.z - self.z_centre)).exp();
+            let phase = C(c, s);
+            // Images below (q+, e^{-G z}) and above (q-, e^{+G z}).
+            let tp = phase.mul(sp).scale(w / ez);
+            let tm = phase.mul(sm).scale(w * ez);
+            h += re_q_times(g, -1.0, tp) + re_q_times(g, 1.0, tm);
+            if grad {
+                gr += re_q_times(g, -1.0, q_dot(g, -1.0, m).mul(tp))
+                    + re_q_times(g, 1.0, q_dot(g, 1.0, m).mul(tm));
+            }
+        }
+        (h, gr)
+    }
+}
+
+/// Field $\mathbf H$ [A/m] of a laterally periodic layer of dipoles at a point `p` above
+/// (`above = true`) or below all of them, by the Fourier form with every term down to a
+/// relative `tolerance`.
+pub(crate) fn layer_field_outside(
+    lx: f64,
+    ly: f64,
+    positions: &[DVec3],
+    moments: &[DVec3],
+    p: DVec3,
+    tolerance: f64,
+) -> DVec3 {
+    let above = positions.iter().all(|r| p.z > r.z);
+    let dmin = positions
+        .iter()
+        .map(|r| (p.z - r.z).abs())
+        .fold(f64::INFINITY, f64::min);
+    let sigma = if above { -1.0 } else { 1.0 };
+    let g_min = 2.0 * PI / lx.max(ly);
+    let mut gc = g_min;
+    for _ in 0..50 {
+        gc = ((gc / g_min).max(1.0) / tolerance).ln() / dmin;
+    }
+    let a = lx * ly;
+    let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
+    let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
+    let mut h = DVec3::ZERO;
+    for n1 in 0..=n1max {
+        for n2 in -n2max..=n2max {
+            if n1 == 0 && n2 <= 0 {
+                continue;
+            }
+            let gx = 2.0 * PI * n1 as f64 / lx;
+            let gy = 2.0 * PI * n2 as f64 / ly;
+            let g = (gx * gx + gy * gy).sqrt();
+            if g > gc {
+                continue;
+            }
+            let gv = DVec3::new(gx, gy, g);
+            let mut acc = C::default();
+            for (&r, &m) in positions.iter().zip(moments) {
+                let (s, c) = (gx * (p.x - r.x) + gy * (p.y - r.y)).sin_cos();
+                let e = (-g * (p.z - r.z).abs()).exp();
+                acc = acc.add(q_dot(gv, sigma, m).mul(C(c, s)).scale(e));
+            }
+            h += re_q_times(gv, sigma, acc) / (a * g);
+        }
+    }
+    h
+}

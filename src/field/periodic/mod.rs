@@ -1,0 +1,744 @@
+//! Magnetic boundaries of a gap: dipole sums that are periodic in $x$ and $y$, with
+//! non-magnetic surroundings or ideal magnetic poles beyond the walls, and fully periodic
+//! sums.
+//!
+//! # The boundaries and what the applied field means
+//! The paper's scene is a gap between two walls at $z_\mathrm{lo}$ and $z_\mathrm{hi}$
+//! (height $h$), periodic in $x$ and $y$ with periods $L_x$, $L_y$ (Sec. 2). Its magnetic
+//! sums can be closed in three ways ([`MagneticBoundary`]):
+//!
+//! - **Open**: the particles in the box are a finite sample in vacuum (Table 1, Figs. 2-3);
+//!   the applied field $\mathbf B_\mathrm{a}$ is the uniform field far away.
+//! - **Slab, non-magnetic surroundings** ([`Periodicity::Slab`]): the dipoles and all their
+//!   images $\mathbf r_j + (n_1L_x, n_2L_y, 0)$ in vacuum (or oil, $\mu_r = 1$) on both sides.
+//!   The two-dimensional lattice sum converges absolutely, so there is no shape term to
+//!   choose. $\mathbf B_\mathrm{a}$ is the uniform field far outside the layer. Inside the
+//!   layer the mean field is $\langle\mathbf H\rangle = \mathbf H_\mathrm{a} - \langle M_z\rangle\hat z$
+//!   (demagnetizing factor 1 along the normal, 0 in the plane), so $M_\mathrm{MRF}$ and
+//!   $\mu_{r,\mathrm{dif}} = 1 + \mu_0\,\mathrm dM/\mathrm dB_\mathrm{a}$ of a field along $z$
+//!   are those of the layer as a whole ("apparent"): with the fluid's own susceptibility
+//!   $\chi$ a field along $z$ gives $M = \chi H_\mathrm{a}/(1+\chi)$.
+//! - **Ideal poles** ([`Periodicity::Poles`]): walls of $\mu\to\infty$ (the iron of a clutch
+//!   or a closed-circuit rheometer). The magnetic scalar potential is constant on each pole,
+//!   so a dipole $\mathbf m$ at height $z$ has the image $(-m_x, -m_y, m_z)$ at the mirror
+//!   point in each pole; the images of both poles make a system periodic in $z$ with period
+//!   $2h$. Summed as a fully periodic system with metallic boundary it gives the gap's
+//!   field; the mean $H$ in the gap equals the applied $H_\mathrm{gap}$, so here
+//!   $\mathbf B_\mathrm{a} = \mu_0\mathbf H_\mathrm{gap}$ is the magnetomotive force of the coil
+//!   over the gap (ampere-turns per gap height, times $\mu_0$) and the flux density through
+//!   the gap is $B = \mu_0(H_\mathrm{gap} + M_z)$: the $B$-$H$ curve that closed-circuit
+//!   measurements and data sheets report, with no demagnetization correction.
+//! - **Fully periodic** ([`Periodicity::Full`]): a bulk sample, metallic ("tinfoil") boundary;
+//!   the mean $H$ equals the applied $H$.
+//!
+//! # The sums
+//! Every periodic boundary is computed as a fully periodic dipolar Ewald sum (metallic
+//! boundary), with field $\mathbf H_i = \mathbf H^\mathrm{real}_i + \mathbf H^\mathrm{rec}_i +
+//! \frac{\alpha^3}{3\pi^{3/2}}\mathbf m_i$ (the last term removes the particle's own
+//! screened field from the wave-vector sum):
+//! $$ \mathbf H^\mathrm{real}_i = \frac{1}{4\pi}\sum_{\mathbf n}\sum_j{}^{\prime}
+//!    \Big[B_2(r)(\mathbf m_j\cdot\mathbf r)\mathbf r - B_1(r)\mathbf m_j\Big]_{\mathbf r = \mathbf r_i-\mathbf r_j-\mathbf n},
+//!    \qquad
+//!    \mathbf H^\mathrm{rec}_i = -\frac{1}{V}\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{k^2}
+//!    \mathbf k\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))e^{i\mathbf k\cdot\mathbf r_i}\big], $$
+//! with $\mathbf S(\mathbf k) = \sum_j\mathbf m_je^{-i\mathbf k\cdot\mathbf r_j}$,
+//! $B_1 = [\operatorname{erfc}(\alpha r) + \frac{2\alpha r}{\sqrt\pi}e^{-\alpha^2r^2}]/r^3$ and $B_2$
+//! as in [`crate::dipole`]'s screened relatives (Wang and Holm 2001). The primed sum skips
+//! $j = i$ at $\mathbf n = 0$. $\mathbf B = \mu_0\mathbf H$, and the force is
+//! $\mathbf F_i = \mu_0\nabla(\mathbf m_i\cdot\mathbf H)(\mathbf r_i)$ at fixed moments (Eq. 4).
+//!
+//! - *Poles*: the sum runs over the particles and their mirror images in the lower pole,
+//!   in a box of height $2h$.
+//! - *Slab*: the box is padded with vacuum to height $L_z = h + g$; the fully periodic sum
+//!   then holds the layer plus copies at $\pm L_z, \pm 2L_z, \dots$ and, summed with
+//!   metallic boundary, a uniform field $\langle M_z\rangle = \sum_jm_{j,z}/(L_xL_yL_z)$ along
+//!   $z$. Both are subtracted: the uniform field exactly, the copies by the dipolar layer
+//!   correction (`layer.rs`: a separable Fourier sum, exponentially convergent in the gap
+//!   $g$).
+//!
+//! The wave-vector sum is either the plain sum ([`Reciprocal::Exact`], the reference) or a
+//! smooth particle-mesh Ewald sum with FFTs ([`Reciprocal::Mesh`], the fast method).
+
+use glam::DVec3;
+
+use std::f64::consts::PI;
+
+use crate::consts::MU0;
+use crate::error::ParameterError;
+use crate::geometry::SimBox;
+
+use super::FieldOperator;
+
+mod kspace;
+mod layer;
+pub(crate) mod pme;
+mod real;
+
+use kspace::KSpace;
+use layer::LayerCorrection;
+use real::RealSpace;
+
+/// Which magnetic boundary the dipole sums of a system obey (see the [module docs](self)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[non_exhaustive]
+pub enum MagneticBoundary {
+    /// Sums over the particles only: a finite sample in vacuum.
+    Open,
+    /// Periodic in $x$ and $y$, non-magnetic ($\mu_r = 1$) beyond the walls. The default for
+    /// a periodic box ([`SimBox::slab`]).
+    #[default]
+    Slab,
+    /// Periodic in $x$ and $y$, ideal magnetic poles ($\mu\to\infty$) at the wall planes.
+    Poles,
+}
+
+impl MagneticBoundary {
+    /// Short lower-case name (`"open"`, `"slab"`, `"poles"`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Open => "open",
+            Self::Slab => "slab",
+            Self::Poles => "poles",
+        }
+    }
+
+    /// The demagnetizing factor of the sample along `direction` for a field that is uniform
+    /// on the scale of the box: 1 along the normal of the slab, 0 in its plane and
+    /// everywhere between ideal poles; `None` for an open sample (it depends on its shape).
+    ///
+    /// ```
+    /// use mrfluid::{glam::DVec3, MagneticBoundary};
+    /// assert_eq!(MagneticBoundary::Slab.demagnetizing_factor(DVec3::Z), Some(1.0));
+    /// assert_eq!(MagneticBoundary::Poles.demagnetizing_factor(DVec3::Z), Some(0.0));
+    /// ```
+    pub fn demagnetizing_factor(self, direction: DVec3) -> Option<f64> {
+        let e = direction.try_normalize()?;
+        match self {
+            Self::Open => None,
+            Self::Slab => Some(e.z * e.z),
+            Self::Poles => Some(0.0),
+        }
+    }
+}
+
+impl std::fmt::Display for MagneticBoundary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The periodic geometry of a [`PeriodicSum`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub enum Periodicity {
+    /// Periodic in $x$ on $[0, L_x)$ and $y$ on $[0, L_y)$, vacuum beyond `z_lo` and `z_hi`.
+    Slab {
+        /// Period in $x$ \[m\].
+        lx: f64,
+        /// Period in $y$ \[m\].
+        ly: f64,
+        /// Lower wall plane \[m\].
+        z_lo: f64,
+        /// Upper wall plane \[m\].
+        z_hi: f64,
+    },
+    /// Periodic in $x$ and $y$, ideal magnetic poles at the planes `z_lo` and `z_hi`.
+    Poles {
+        /// Period in $x$ \[m\].
+        lx: f64,
+        /// Period in $y$ \[m\].
+        ly: f64,
+        /// Lower pole plane \[m\].
+        z_lo: f64,
+        /// Upper pole plane \[m\].
+        z_hi: f64,
+    },
+    /// Periodic in all three directions, metallic boundary.
+    Full {
+        /// Lower corner of the cell \[m\].
+        lo: DVec3,
+        /// Edge lengths \[m\].
+        lengths: DVec3,
+    },
+}
+
+impl Periodicity {
+    /// The geometry that `boundary` gives the box `sim_box`; `None` for
+    /// [`MagneticBoundary::Open`].
+    ///
+    /// # Errors
+    /// [`ParameterError::Malformed`] when a periodic boundary is asked of a box that is not
+    /// periodic in $x$ and $y$ with walls (use [`SimBox::slab`], or the open boundary).
+    pub fn for_box(
+        sim_box: &SimBox,
+        boundary: MagneticBoundary,
+    ) -> Result<Option<Self>, ParameterError> {
+        if boundary == MagneticBoundary::Open {
+            return Ok(None);
+        }
+        let (Some((lx, ly)), true) = (sim_box.periodic_lengths(), sim_box.has_walls()) else {
+            return Err(ParameterError::Malformed {
+                name: "magnetic boundary",
+                reason: "a laterally periodic magnetic boundary needs a box periodic in x and y \
+                         with walls in z (SimBox::slab); use MagneticBoundary::Open for a finite \
+                         sample",
+            });
+        };
+        let (z_lo, z_hi) = (sim_box.lo().z, sim_box.hi().z);
+        Ok(Some(match boundary {
+            MagneticBoundary::Slab => Self::Slab { lx, ly, z_lo, z_hi },
+            _ => Self::Poles { lx, ly, z_lo, z_hi },
+        }))
+    }
+
+    /// Volume of one periodic cell of the sample \[m³\]: $L_xL_yh$ between the walls.
+    pub fn cell_volume(&self) -> f64 {
+        match *self {
+            Self::Slab { lx, ly, z_lo, z_hi } | Self::Poles { lx, ly, z_lo, z_hi } => {
+                lx * ly * (z_hi - z_lo)
+            }
+            Self::Full { lengths, .. } => lengths.x * lengths.y * lengths.z,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ParameterError> {
+        let lens: [(&'static str, f64); 3] = match *self {
+            Self::Slab { lx, ly, z_lo, z_hi } | Self::Poles { lx, ly, z_lo, z_hi } => [
+                ("period lx [m]", lx),
+                ("period ly [m]", ly),
+                ("gap z_hi - z_lo [m]", z_hi - z_lo),
+            ],
+            Self::Full { lengths, .. } => [
+                ("period lx [m]", lengths.x),
+                ("period ly [m]", lengths.y),
+                ("period lz [m]", lengths.z),
+            ],
+        };
+        for (name, v) in lens {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(ParameterError::NotPositive { name, value: v });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// How the wave-vector part of a [`PeriodicSum`] is computed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Reciprocal {
+    /// The plain sum over wave vectors, $O(N N_k)$: the reference.
+    Exact,
+    /// Smooth particle-mesh Ewald with FFTs, $O(N\log N)$: the fast method.
+    Mesh,
+}
+
+/// Parameters of an Ewald sum that [`PeriodicSum`] chose (or was given).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EwaldParameters {
+    /// Splitting parameter $\alpha$ \[1/m\].
+    pub alpha: f64,
+    /// Real-space cut-off $r_c$ \[m\].
+    pub cutoff: f64,
+    /// Mesh points per axis (zero for [`Reciprocal::Exact`]).
+    pub mesh: [usize; 3],
+    /// B-spline order of the mesh (zero for [`Reciprocal::Exact`]).
+    pub order: usize,
+    /// Wave vectors of the plain sum (zero for [`Reciprocal::Mesh`]).
+    pub wave_vectors: usize,
+    /// Vacuum padding $g$ of a slab \[m\] (zero otherwise).
+    pub slab_gap: f64,
+    /// Wave vectors of the layer correction of a slab.
+    pub layer_wave_vectors: usize,
+}
+
+#[derive(Debug, Clone)]
+enum Recip {
+    Exact(KSpace),
+    Mesh(Box<pme::Pme>),
+}
+
+/// Prepared state for one particle count and cell.
+#[derive(Debug, Clone)]
+struct Prepared {
+    n: usize,
+    params: EwaldParameters,
+    /// The fully periodic box the Ewald sum runs in.
+    lo: DVec3,
+    lengths: DVec3,
+    real: RealSpace,
+    recip: Recip,
+    layer: Option<LayerCorrection>,
+}
+
+/// Dipole sums under a laterally periodic (slab, ideal poles) or fully periodic boundary,
+/// at a requested relative field error: a [`FieldOperator`] (see the [module docs](self)
+/// for the equations).
+///
+/// # Accuracy
+/// [`new`](Self::new) takes the requested relative error $\varepsilon$ of the field in the
+/// same measure as [`FastMultipole`](crate::FastMultipole): the RMS over the particles of
+/// $|\mathbf B_i - \mathbf B_i^\mathrm{ref}|$ relative to the RMS of $|\mathbf B_i^\mathrm{ref}|$,
+/// against [`PeriodicSum::reference`]. It sets $\alpha r_c$ from $\varepsilon$, the cut-off
+/// from the particle density (about 60 neighbours), the mesh from $\alpha$ and $\varepsilon$,
+/// and for a slab the vacuum padding and the layer correction's wave vectors. Tested on
+/// random suspensions and on chains (`tests/field_periodic.rs`).
+///
+/// # Cost and state
+/// The parameters, cell lists and mesh weights are prepared for the particle count and
+/// reused while the positions are bitwise unchanged (as in a self-consistent solve); only
+/// the moment-dependent sums are redone per call.
+///
+/// ```
+/// use mrfluid::{glam::DVec3, field::periodic::{Periodicity, PeriodicSum}, FieldOperator, MU0};
+/// // One dipole midway between ideal poles 2 um apart, alone in a wide periodic cell:
+/// // its images give B = mu0 * 4 zeta(3)/(4 pi) m/h^3 along m (docs/reference.md, sec. 6).
+/// let h = 2e-6;
+/// let geometry = Periodicity::Poles { lx: 40e-6, ly: 40e-6, z_lo: 0.0, z_hi: h };
+/// let mut op = PeriodicSum::reference(geometry)?;
+/// let (pos, mom) = ([DVec3::new(20e-6, 20e-6, h / 2.0)], [DVec3::new(0.0, 0.0, 1e-12)]);
+/// let mut b = [DVec3::ZERO];
+/// op.fields(&pos, &mom, &mut b);
+/// let zeta3 = 1.2020569031595942;
+/// let expected = MU0 * 4.0 * zeta3 / (4.0 * std::f64::consts::PI) * 1e-12 / (h * h * h);
+/// assert!((b[0].z / expected - 1.0).abs() < 1e-6);
+/// # Ok::<(), mrfluid::ParameterError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct PeriodicSum {
+    geometry: Periodicity,
+    accuracy: f64,
+    reciprocal: Reciprocal,
+    threads: usize,
+    cutoff_override: Option<f64>,
+    prepared: Option<Prepared>,
+    /// Sources (particles, and images for poles).
+    src_pos: Vec<DVec3>,
+    src_mom: Vec<DVec3>,
+    /// Per-source reciprocal field and gradient scratch (mesh method).
+    rec_h: Vec<DVec3>,
+    rec_g: Vec<DVec3>,
+}
+
+/// Smallest accuracy accepted by [`PeriodicSum::new`].
+pub const MIN_ACCURACY: f64 = 1e-12;
+
+impl PeriodicSum {
+    /// The fast method ([`Reciprocal::Mesh`]) for `geometry` at requested relative field
+    /// error `accuracy`.
+    ///
+    /// # Errors
+    /// [`ParameterError::OutOfRange`] for an accuracy outside $[10^{-12}, 0.1]$;
+    /// [`ParameterError::NotPositive`] for a non-positive or non-finite period or gap.
+    pub fn new(geometry: Periodicity, accuracy: f64) -> Result<Self, ParameterError> {
+        if !(MIN_ACCURACY..=0.1).contains(&accuracy) {
+            return Err(ParameterError::OutOfRange {
+                name: "accuracy (relative field error)",
+                value: accuracy,
+                range: "[1e-12, 0.1]",
+            });
+        }
+        geometry.validate()?;
+        Ok(Self {
+            geometry,
+            accuracy,
+            reciprocal: Reciprocal::Mesh,
+            threads: 1,
+            cutoff_override: None,
+            prepared: None,
+            src_pos: Vec::new(),
+            src_mom: Vec::new(),
+            rec_h: Vec::new(),
+            rec_g: Vec::new(),
+        })
+    }
+
+    /// The reference: plain wave-vector sum with every series converged to about
+    /// $10^{-14}$ relative ([`Reciprocal::Exact`]), for tests and small systems ($O(N^2)$).
+    ///
+    /// # Errors
+    /// As [`new`](Self::new).
+    pub fn reference(geometry: Periodicity) -> Result<Self, ParameterError> {
+        let mut s = Self::new(geometry, MIN_ACCURACY)?;
+        s.reciprocal = Reciprocal::Exact;
+        s.accuracy = 1e-15;
+        Ok(s)
+    }
+
+    /// Uses `reciprocal` for the wave-vector part (the accuracy stays as requested).
+    pub fn with_reciprocal(mut self, reciprocal: Reciprocal) -> Self {
+        self.reciprocal = reciprocal;
+        self.prepared = None;
+        self
+    }
+
+    /// Sets the real-space cut-off $r_c$ \[m\] instead of choosing it from the density
+    /// ($\alpha$ follows from it and the accuracy).
+    ///
+    /// # Errors
+    /// [`ParameterError::NotPositive`] for a non-positive or non-finite cut-off.
+    pub fn with_cutoff(mut self, cutoff: f64) -> Result<Self, ParameterError> {
+        if !(cutoff > 0.0 && cutoff.is_finite()) {
+            return Err(ParameterError::NotPositive {
+                name: "real-space cut-off [m]",
+                value: cutoff,
+            });
+        }
+        self.cutoff_override = Some(cutoff);
+        self.prepared = None;
+        Ok(self)
+    }
+
+    /// Splits the per-particle work over `threads` parts on the current rayon pool (`1`
+    /// serial). Results are bitwise identical for every value.
+    #[cfg(feature = "rayon")]
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self.prepared = None;
+        self
+    }
+
+    /// The geometry.
+    pub fn geometry(&self) -> Periodicity {
+        self.geometry
+    }
+
+    /// The requested accuracy.
+    pub fn accuracy(&self) -> f64 {
+        self.accuracy
+    }
+
+    /// The parameters chosen for the last evaluated particle count (`None` before the first
+    /// call).
+    pub fn parameters(&self) -> Option<EwaldParameters> {
+        self.prepared.as_ref().map(|p| p.params)
+    }
+
+    /// Bytes of scratch held.
+    pub fn memory_bytes(&self) -> usize {
+        let v = (self.src_pos.capacity()
+            + self.src_mom.capacity()
+            + self.rec_h.capacity()
+            + self.rec_g.capacity())
+            * 24;
+        v + self.prepared.as_ref().map_or(0, |p| {
+            p.real.memory_bytes()
+                + match &p.recip {
+                    Recip::Exact(k) => k.len() * 64,
+                    Recip::Mesh(m) => m.memory_bytes(),
+                }
+                + p.layer.as_ref().map_or(0, |l| l.len() * 64)
+        })
+    }
+
+    /// Fills the source arrays (images for poles).
+    fn load_sources(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+        self.src_pos.clear();
+        self.src_mom.clear();
+        self.src_pos.extend_from_slice(positions);
+        self.src_mom.extend_from_slice(moments);
+        if let Periodicity::Poles { z_lo, .. } = self.geometry {
+            for (&r, &m) in positions.iter().zip(moments) {
+                self.src_pos.push(DVec3::new(r.x, r.y, 2.0 * z_lo - r.z));
+                self.src_mom.push(DVec3::new(-m.x, -m.y, m.z));
+            }
+        }
+    }
+
+    /// Chooses the parameters for `n` particles (skipped if already prepared for `n`).
+    fn prepare(&mut self, n: usize) {
+        if self.prepared.as_ref().is_some_and(|p| p.n == n) {
+            return;
+        }
+        let eps = self.accuracy;
+        let exact = self.reciprocal == Reciprocal::Exact;
+        let (lo, lengths, gap, extent, z_centre) = match self.geometry {
+            Periodicity::Full { lo, lengths } => (lo, lengths, 0.0, 0.0, 0.0),
+            Periodicity::Poles { lx, ly, z_lo, z_hi } => {
+                let h = z_hi - z_lo;
+                (
+                    DVec3::new(0.0, 0.0, z_lo - h),
+                    DVec3::new(lx, ly, 2.0 * h),
+                    0.0,
+                    0.0,
+                    0.0,
+                )
+            }
+            Periodicity::Slab { lx, ly, z_lo, z_hi } => {
+                let h = z_hi - z_lo;
+                // Padding: at least the gap itself, and enough that the layer correction
+                // needs few wave vectors (G_c L/2pi of about 5).
+                let gap = h.max((1.0 / eps).ln() * lx.max(ly) / (10.0 * PI));
+                (
+                    DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
+                    DVec3::new(lx, ly, h + gap),
+                    gap,
+                    h,
+                    0.5 * (z_lo + z_hi),
+                )
+            }
+        };
+        // Real space: alpha r_c from the accuracy, r_c from the density.
+        let x = if exact {
+            6.2
+        } else {
+            ((1.0 / eps).ln()).sqrt() + 0.4
+        };
+        let cell_volume = self.geometry.cell_volume();
+        let density = n.max(1) as f64 / cell_volume;
+        let cutoff = self
+            .cutoff_override
+            .unwrap_or_else(|| (3.0 * 60.0 / (4.0 * PI * density)).cbrt());
+        let alpha = x / cutoff;
+        let real = RealSpace::new(lo, lengths, alpha, cutoff);
+        let (recip, mesh, order, nk) = if exact {
+            let k = KSpace::new(lengths, alpha, 1e-17);
+            let nk = k.len();
+            (Recip::Exact(k), [0; 3], 0, nk)
+        } else {
+            let (mesh, order) = pme::Pme::parameters_for(lengths, alpha, 0.5 * eps);
+            let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
+            p.set_threads(self.threads);
+            (Recip::Mesh(Box::new(p)), mesh, order, 0)
+        };
+        let layer = matches!(self.geometry, Periodicity::Slab { .. }).then(|| {
+            let tol = if exact { 1e-17 } else { 0.05 * eps };
+            LayerCorrection::new(lengths.x, lengths.y, lengths.z, 1.5 * extent, z_centre, tol)
+        });
+        let params = EwaldParameters {
+            alpha,
+            cutoff,
+            mesh,
+            order,
+            wave_vectors: nk,
+            slab_gap: gap,
+            layer_wave_vectors: layer.as_ref().map_or(0, |l| l.len()),
+        };
+        self.prepared = Some(Prepared {
+            n,
+            params,
+            lo,
+            lengths,
+            real,
+            recip,
+            layer,
+        });
+    }
+
+    /// The common evaluation: `h` (and `g`) at the first `targets.len()` sources, or at
+    /// arbitrary points.
+    fn evaluate(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        points: Option<&[DVec3]>,
+        h_out: &mut [DVec3],
+        mut g_out: Option<&mut [DVec3]>,
+    ) {
+        let n = positions.len();
+        self.load_sources(positions, moments);
+        self.prepare(n);
+        let grad = g_out.is_some();
+        let p = self.prepared.as_mut().expect("prepared above");
+        p.real.load(&self.src_pos, &self.src_mom);
+        let n_src = self.src_pos.len();
+        match &mut p.recip {
+            Recip::Exact(k) => k.load(&self.src_pos, &self.src_mom),
+            Recip::Mesh(m) => {
+                if let Some(pts) = points {
+                    self.rec_h.resize(pts.len(), DVec3::ZERO);
+                    m.field_at_points(&self.src_pos, &self.src_mom, pts, &mut self.rec_h);
+                } else {
+                    self.rec_h.resize(n_src, DVec3::ZERO);
+                    if grad {
+                        self.rec_g.resize(n_src, DVec3::ZERO);
+                        m.apply(
+                            &self.src_pos,
+                            &self.src_mom,
+                            &mut self.rec_h,
+                            Some(&mut self.rec_g),
+                        );
+                    } else {
+                        m.apply(&self.src_pos, &self.src_mom, &mut self.rec_h, None);
+                    }
+                }
+            }
+        }
+        if let Some(l) = &mut p.layer {
+            l.load(&self.src_pos, &self.src_mom);
+        }
+        let alpha = p.params.alpha;
+        let self_coeff = alpha * alpha * alpha / (3.0 * PI * PI.sqrt());
+        // Uniform field of the metallic boundary that a slab must lose.
+        let uniform = if p.layer.is_some() {
+            let mz: f64 = self.src_mom.iter().map(|m| m.z).sum();
+            DVec3::new(0.0, 0.0, mz / (p.lengths.x * p.lengths.y * p.lengths.z))
+        } else {
+            DVec3::ZERO
+        };
+        let _ = p.lo;
+        let (src_pos, src_mom) = (&self.src_pos, &self.src_mom);
+        let (rec_h, rec_g) = (&self.rec_h, &self.rec_g);
+        let p = &*p;
+        let one = |i: usize| -> (DVec3, DVec3) {
+            let (pt, m, skip) = match points {
+                Some(pts) => (pts[i], DVec3::ZERO, None),
+                None => (src_pos[i], src_mom[i], Some(i)),
+            };
+            let (mut h, mut g) = p.real.at(pt, m, skip, grad);
+            match &p.recip {
+                Recip::Exact(k) => {
+                    let (hr, gr) = k.at(pt, m, grad);
+                    h += hr;
+                    g += gr;
+                }
+                Recip::Mesh(_) => {
+                    h += rec_h[i];
+                    if grad {
+                        g += rec_g[i];
+                    }
+                }
+            }
+            if skip.is_some() {
+                h += self_coeff * m;
+            }
+            h -= uniform;
+            if let Some(l) = &p.layer {
+                let (hl, gl) = l.at(pt, m, grad);
+                h -= hl;
+                g -= gl;
+            }
+            (h, g)
+        };
+        let m_targets = h_out.len();
+        let threads = self.threads;
+        run_targets(threads, m_targets, h_out, g_out.as_deref_mut(), &one);
+        for h in h_out.iter_mut() {
+            *h *= MU0;
+        }
+        if let Some(g) = g_out {
+            for f in g.iter_mut() {
+                *f *= MU0;
+            }
+        }
+    }
+}
+
+/// Runs `one(i)` for every target, in parallel parts when `threads > 1`.
+fn run_targets<F>(
+    threads: usize,
+    n: usize,
+    h: &mut [DVec3],
+    g: Option<&mut [DVec3]>,
+    one: &F,
+) where
+    F: Fn(usize) -> (DVec3, DVec3) + Sync,
+{
+    #[cfg(feature = "rayon")]
+    if threads > 1 && n > 64 {
+        use rayon::prelude::*;
+        let chunk = n.div_ceil(threads);
+        match g {
+            Some(g) => h
+                .par_chunks_mut(chunk)
+                .zip(g.par_chunks_mut(chunk))
+                .enumerate()
+                .for_each(|(c, (hc, gc))| {
+                    for k in 0..hc.len() {
+                        let (a, b) = one(c * chunk + k);
+                        hc[k] = a;
+                        gc[k] = b;
+                    }
+                }),
+            None => h.par_chunks_mut(chunk).enumerate().for_each(|(c, hc)| {
+                for k in 0..hc.len() {
+                    hc[k] = one(c * chunk + k).0;
+                }
+            }),
+        }
+        return;
+    }
+    #[cfg(not(feature = "rayon"))]
+    let _ = threads;
+    match g {
+        Some(g) => {
+            for i in 0..n {
+                let (a, b) = one(i);
+                h[i] = a;
+                g[i] = b;
+            }
+        }
+        None => {
+            for i in 0..n {
+                h[i] = one(i).0;
+            }
+        }
+    }
+}
+
+impl FieldOperator for PeriodicSum {
+    fn fields(&mut self, positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]) {
+        let n = positions.len();
+        self.evaluate(positions, moments, None, &mut fields[..n], None);
+    }
+
+    fn fields_and_forces(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        fields: &mut [DVec3],
+        forces: &mut [DVec3],
+    ) {
+        let n = positions.len();
+        self.evaluate(
+            positions,
+            moments,
+            None,
+            &mut fields[..n],
+            Some(&mut forces[..n]),
+        );
+    }
+
+    /// Field at arbitrary points. For a slab, points more than a quarter of the vacuum
+    /// padding outside the wall planes get the layer's Fourier sum instead (exponentially
+    /// convergent there).
+    fn field_at_points(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        points: &[DVec3],
+        out: &mut [DVec3],
+    ) {
+        let out = &mut out[..points.len()];
+        if let Periodicity::Slab { lx, ly, z_lo, z_hi } = self.geometry {
+            let h = z_hi - z_lo;
+            let margin = 0.25 * h;
+            let outside =
+                |p: &DVec3| p.z < z_lo - margin || p.z > z_hi + margin || positions.is_empty();
+            if points.iter().any(outside) {
+                for (p, o) in points.iter().zip(out.iter_mut()) {
+                    *o = if outside(p) {
+                        MU0 * layer::layer_field_outside(lx, ly, positions, moments, *p, 1e-16)
+                    } else {
+                        let mut one = [DVec3::ZERO];
+                        self.evaluate(positions, moments, Some(std::slice::from_ref(p)), &mut one, None);
+                        one[0]
+                    };
+                }
+                return;
+            }
+        }
+        self.evaluate(positions, moments, Some(points), out, None);
+    }
+
+    fn name(&self) -> &'static str {
+        match (self.geometry, self.reciprocal) {
+            (Periodicity::Slab { .. }, Reciprocal::Mesh) => "slab-pme",
+            (Periodicity::Slab { .. }, Reciprocal::Exact) => "slab-ewald",
+            (Periodicity::Poles { .. }, Reciprocal::Mesh) => "poles-pme",
+            (Periodicity::Poles { .. }, Reciprocal::Exact) => "poles-ewald",
+            (Periodicity::Full { .. }, Reciprocal::Mesh) => "periodic-pme",
+            (Periodicity::Full { .. }, Reciprocal::Exact) => "periodic-ewald",
+        }
+    }
+}

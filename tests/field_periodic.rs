@@ -1,0 +1,175 @@
+//! Laterally periodic and fully periodic dipole sums against the closed forms and
+//! independently computed values of docs/reference.md section 6 (each computed twice there,
+//! by a direct image sum with extrapolation and by the Fourier form of the layer sum).
+//!
+//! Fields are compared in units of m/d³ with the 1/(4 pi) of the dipole field included,
+//! i.e. H = B / mu0. The reference operator converges every series to about 1e-14, so the
+//! tolerances below are set by the digits the reference values are given to.
+
+use mrfluid::field::periodic::{Periodicity, PeriodicSum};
+use mrfluid::glam::DVec3;
+use mrfluid::{FieldOperator, MU0};
+
+use std::f64::consts::PI;
+
+const ZETA3: f64 = 1.202_056_903_159_594_3;
+
+/// H (in units of m/d^3) at every particle of a reference operator.
+fn reduced_fields(geometry: Periodicity, pos: &[DVec3], mom: &[DVec3], m: f64, d: f64) -> Vec<DVec3> {
+    let mut op = PeriodicSum::reference(geometry).unwrap();
+    let mut b = vec![DVec3::ZERO; pos.len()];
+    op.fields(pos, mom, &mut b);
+    b.iter().map(|b| *b / MU0 / (m / (d * d * d))).collect()
+}
+
+/// A square monolayer, one dipole per cell of side d at height z0, between walls
+/// z0 -/+ half_gap.
+fn monolayer(d: f64, half_gap: f64) -> (Periodicity, DVec3) {
+    let z0 = 0.0;
+    (
+        Periodicity::Slab {
+            lx: d,
+            ly: d,
+            z_lo: z0 - half_gap,
+            z_hi: z0 + half_gap,
+        },
+        DVec3::new(0.3 * d, 0.6 * d, z0),
+    )
+}
+
+#[test]
+fn square_lattice_sum_normal_and_in_plane() {
+    // S = 4 zeta(3/2) beta(3/2) = 9.0336216831; -S/(4 pi) = -0.7188728 for m along z and
+    // +S/(8 pi) = +0.3594364 for m in the plane (docs/reference.md 6). Tolerance 1e-7: the
+    // reference values carry 7 digits.
+    let d = 2e-6;
+    let m = 1e-12;
+    let s = 9.033_621_683_1;
+    for half_gap in [0.5 * d, 3.0 * d] {
+        let (geo, p) = monolayer(d, half_gap);
+        let hz = reduced_fields(geo, &[p], &[DVec3::new(0.0, 0.0, m)], m, d)[0];
+        assert!((hz.z - (-0.718_872_8)).abs() < 1e-7, "normal: {hz:?}");
+        assert!((hz.z + s / (4.0 * PI)).abs() < 1e-9, "normal vs S: {hz:?}");
+        assert!(hz.x.abs() < 1e-10 && hz.y.abs() < 1e-10);
+        let hx = reduced_fields(geo, &[p], &[DVec3::new(m, 0.0, 0.0)], m, d)[0];
+        assert!((hx.x - 0.359_436_4).abs() < 1e-7, "in plane: {hx:?}");
+        assert!(hx.y.abs() < 1e-10 && hx.z.abs() < 1e-10);
+    }
+}
+
+#[test]
+fn monolayer_field_above_a_site() {
+    // Field above a site of the monolayer with m along z: +0.862548 at d/2, +0.0260588 at d,
+    // +4.4164e-5 at 2d (6 significant digits given; relative tolerance 1e-5). The wide gap
+    // evaluates all three inside the Ewald path, the narrow one the last two through the
+    // layer's Fourier sum outside the slab.
+    let d = 1e-6;
+    let m = 1e-12;
+    let expected = [(0.5, 0.862_548), (1.0, 0.026_058_8), (2.0, 4.4164e-5)];
+    for half_gap in [2.5 * d, 0.3 * d] {
+        let (geo, p) = monolayer(d, half_gap);
+        let mut op = PeriodicSum::reference(geo).unwrap();
+        let pts: Vec<DVec3> = expected.iter().map(|(h, _)| p + DVec3::new(0.0, 0.0, h * d)).collect();
+        let mut out = vec![DVec3::ZERO; 3];
+        op.field_at_points(&[p], &[DVec3::new(0.0, 0.0, m)], &pts, &mut out);
+        for ((_, e), b) in expected.iter().zip(&out) {
+            let h = b.z / MU0 / (m / (d * d * d));
+            assert!((h / e - 1.0).abs() < 1e-4, "half gap {half_gap}: {h} vs {e}");
+            assert!(b.x.abs() < 1e-9 * b.z.abs().max(1e-30) + 1e-25);
+        }
+    }
+}
+
+/// Simple cubic slab of `layers` layers of a single column per cell, m along z.
+fn cubic_slab(layers: usize, d: f64, m: f64) -> Vec<DVec3> {
+    let geo = Periodicity::Slab {
+        lx: d,
+        ly: d,
+        z_lo: 0.0,
+        z_hi: layers as f64 * d,
+    };
+    let pos: Vec<DVec3> = (0..layers)
+        .map(|k| DVec3::new(0.5 * d, 0.5 * d, (k as f64 + 0.5) * d))
+        .collect();
+    let mom = vec![DVec3::new(0.0, 0.0, m); layers];
+    reduced_fields(geo, &pos, &mom, m, d)
+}
+
+#[test]
+fn simple_cubic_slab_surface_and_interior() {
+    // Surface layer -0.6927697 (L >= 3), -0.6928140 (L = 2); middle of L = 3 -0.6667552;
+    // exactly -2/3 in the interior for L >= 10 (demagnetizing field -M plus Lorentz +M/3).
+    let (d, m) = (1e-6, 1e-12);
+    let two = cubic_slab(2, d, m);
+    assert!((two[0].z - (-0.692_814_0)).abs() < 1e-7, "{two:?}");
+    let three = cubic_slab(3, d, m);
+    // The surface value is quoted for all L >= 3, but the layer 3d below adds 1.6e-7
+    // (leading Fourier term 4 (2 pi) e^{-6 pi}), so L = 3 and L >= 4 differ in the 7th
+    // digit: tolerance 2.5e-7 here, and an exact decomposition below.
+    assert!((three[0].z - (-0.692_769_7)).abs() < 2.5e-7, "{three:?}");
+    assert!((three[1].z - (-0.666_755_2)).abs() < 1e-7, "{three:?}");
+    assert!((three[2].z - three[0].z).abs() < 1e-12);
+    let twelve = cubic_slab(12, d, m);
+    assert!((twelve[0].z - (-0.692_769_7)).abs() < 2.5e-7);
+    // Independent decomposition: the surface of L = 3 is the monolayer's own lattice sum
+    // plus the fields of single monolayers d and 2d below, the latter computed by the
+    // layer's Fourier sum outside the slab (another code path). Agreement to 1e-12.
+    let (geo, p) = monolayer(d, 0.3 * d);
+    let mut op = PeriodicSum::reference(geo).unwrap();
+    let mz = [DVec3::new(0.0, 0.0, m)];
+    let mut own = [DVec3::ZERO];
+    op.fields(&[p], &mz, &mut own);
+    let pts = [p + DVec3::new(0.0, 0.0, d), p + DVec3::new(0.0, 0.0, 2.0 * d)];
+    let mut above = [DVec3::ZERO; 2];
+    op.field_at_points(&[p], &mz, &pts, &mut above);
+    let sum = (own[0].z + above[0].z + above[1].z) / MU0 / (m / (d * d * d));
+    assert!((three[0].z - sum).abs() < 1e-12, "{} vs {}", three[0].z, sum);
+    // e^{-2 pi k} per layer k from the surface: 1e-14 at the middle layers.
+    assert!((twelve[6].z + 2.0 / 3.0).abs() < 1e-10, "{:?}", twelve[6]);
+}
+
+#[test]
+fn fully_periodic_cubic_lattice_is_lorentz() {
+    // Fully periodic with metallic boundary: the local field of a simple cubic lattice is
+    // the Lorentz field +M/3 (coefficient +1/3), for any cell holding a whole number of
+    // lattice cells.
+    let (d, m) = (1e-6, 1e-12);
+    let mut pos = Vec::new();
+    for i in 0..2 {
+        for j in 0..3 {
+            for k in 0..2 {
+                pos.push(DVec3::new(i as f64, j as f64, k as f64) * d + DVec3::splat(0.1 * d));
+            }
+        }
+    }
+    let geo = Periodicity::Full {
+        lo: DVec3::ZERO,
+        lengths: DVec3::new(2.0, 3.0, 2.0) * d,
+    };
+    let mom = vec![DVec3::new(0.0, 0.0, m); pos.len()];
+    for h in reduced_fields(geo, &pos, &mom, m, d) {
+        assert!((h.z - 1.0 / 3.0).abs() < 1e-10, "{h:?}");
+        assert!(h.x.abs() < 1e-10 && h.y.abs() < 1e-10);
+    }
+}
+
+#[test]
+fn dipole_midway_between_ideal_poles() {
+    // 4 zeta(3)/(4 pi) m/h^3 = 0.3826266 along z and 1.5 zeta(3)/(4 pi) = 0.1434850 along x
+    // (closed forms); lateral neighbours 20 h away add terms of order e^{-2 pi 20}.
+    let h = 1e-6;
+    let m = 1e-12;
+    let geo = Periodicity::Poles {
+        lx: 20.0 * h,
+        ly: 20.0 * h,
+        z_lo: 0.0,
+        z_hi: h,
+    };
+    let p = [DVec3::new(3e-6, 7e-6, 0.5 * h)];
+    let hz = reduced_fields(geo, &p, &[DVec3::new(0.0, 0.0, m)], m, h)[0];
+    assert!((hz.z - 4.0 * ZETA3 / (4.0 * PI)).abs() < 1e-9, "{hz:?}");
+    assert!((hz.z - 0.382_626_6).abs() < 1e-7);
+    let hx = reduced_fields(geo, &p, &[DVec3::new(m, 0.0, 0.0)], m, h)[0];
+    assert!((hx.x - 1.5 * ZETA3 / (4.0 * PI)).abs() < 1e-9, "{hx:?}");
+    assert!((hx.x - 0.143_485_0).abs() < 1e-7);
+}

@@ -67,6 +67,7 @@ pub mod system;
 
 pub use consts::MU0;
 pub use error::{BuildError, ParameterError, SceneError, SolveError, StepError};
+pub use field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 pub use field::tree::{FastMultipole, TreeStats};
 pub use field::{DirectSum, FieldOperator};
 pub use force::{

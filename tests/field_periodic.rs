@@ -6,7 +6,7 @@
 //! i.e. H = B / mu0. The reference operator converges every series to about 1e-14, so the
 //! tolerances below are set by the digits the reference values are given to.
 
-use mrfluid::field::periodic::{Periodicity, PeriodicSum};
+use mrfluid::field::periodic::{PeriodicSum, Periodicity};
 use mrfluid::glam::DVec3;
 use mrfluid::{FieldOperator, MU0};
 
@@ -15,7 +15,13 @@ use std::f64::consts::PI;
 const ZETA3: f64 = 1.202_056_903_159_594_3;
 
 /// H (in units of m/d^3) at every particle of a reference operator.
-fn reduced_fields(geometry: Periodicity, pos: &[DVec3], mom: &[DVec3], m: f64, d: f64) -> Vec<DVec3> {
+fn reduced_fields(
+    geometry: Periodicity,
+    pos: &[DVec3],
+    mom: &[DVec3],
+    m: f64,
+    d: f64,
+) -> Vec<DVec3> {
     let mut op = PeriodicSum::reference(geometry).unwrap();
     let mut b = vec![DVec3::ZERO; pos.len()];
     op.fields(pos, mom, &mut b);
@@ -69,12 +75,18 @@ fn monolayer_field_above_a_site() {
     for half_gap in [2.5 * d, 0.3 * d] {
         let (geo, p) = monolayer(d, half_gap);
         let mut op = PeriodicSum::reference(geo).unwrap();
-        let pts: Vec<DVec3> = expected.iter().map(|(h, _)| p + DVec3::new(0.0, 0.0, h * d)).collect();
+        let pts: Vec<DVec3> = expected
+            .iter()
+            .map(|(h, _)| p + DVec3::new(0.0, 0.0, h * d))
+            .collect();
         let mut out = vec![DVec3::ZERO; 3];
         op.field_at_points(&[p], &[DVec3::new(0.0, 0.0, m)], &pts, &mut out);
         for ((_, e), b) in expected.iter().zip(&out) {
             let h = b.z / MU0 / (m / (d * d * d));
-            assert!((h / e - 1.0).abs() < 1e-4, "half gap {half_gap}: {h} vs {e}");
+            assert!(
+                (h / e - 1.0).abs() < 1e-4,
+                "half gap {half_gap}: {h} vs {e}"
+            );
             assert!(b.x.abs() < 1e-9 * b.z.abs().max(1e-30) + 1e-25);
         }
     }
@@ -119,11 +131,19 @@ fn simple_cubic_slab_surface_and_interior() {
     let mz = [DVec3::new(0.0, 0.0, m)];
     let mut own = [DVec3::ZERO];
     op.fields(&[p], &mz, &mut own);
-    let pts = [p + DVec3::new(0.0, 0.0, d), p + DVec3::new(0.0, 0.0, 2.0 * d)];
+    let pts = [
+        p + DVec3::new(0.0, 0.0, d),
+        p + DVec3::new(0.0, 0.0, 2.0 * d),
+    ];
     let mut above = [DVec3::ZERO; 2];
     op.field_at_points(&[p], &mz, &pts, &mut above);
     let sum = (own[0].z + above[0].z + above[1].z) / MU0 / (m / (d * d * d));
-    assert!((three[0].z - sum).abs() < 1e-12, "{} vs {}", three[0].z, sum);
+    assert!(
+        (three[0].z - sum).abs() < 1e-12,
+        "{} vs {}",
+        three[0].z,
+        sum
+    );
     // e^{-2 pi k} per layer k from the surface: 1e-14 at the middle layers.
     assert!((twelve[6].z + 2.0 / 3.0).abs() < 1e-10, "{:?}", twelve[6]);
 }

@@ -33,7 +33,8 @@ impl ForceField for DipoleForce {
 
     fn add_forces(&mut self, ctx: &mut ForceContext<'_>, forces: &mut [DVec3]) {
         let n = ctx.n_magnetic();
-        if n < 2 {
+        // One particle still feels its periodic or mirror images.
+        if n == 0 {
             return;
         }
         let positions = &ctx.positions()[..n];
@@ -48,11 +49,25 @@ impl ForceField for DipoleForce {
         }
     }
 
-    /// Total dipolar energy $\sum_{i<j} E_{ij}$ (Eq. 2) at the current moments \[J\].
+    /// Total dipolar energy $\sum_{i<j} E_{ij}$ (Eq. 2) at the current moments \[J\], as
+    /// $-\frac12\sum_i\mathbf m_i\cdot\mathbf B_i$ with the fields of the system's field
+    /// operator, so that it honours the magnetic boundary (periodic images and pole images
+    /// included; for the Ewald sums the self-energy of the screening is removed).
     fn energy(&mut self, ctx: &mut ForceContext<'_>) -> Option<f64> {
         let n = ctx.n_magnetic();
-        let p = ctx.positions();
-        let m = ctx.moments();
+        let p = ctx.positions()[..n].to_vec();
+        let m = ctx.moments().to_vec();
+        if let Some(op) = ctx.field_operator() {
+            self.fields.resize(n, DVec3::ZERO);
+            op.fields(&p, &m, &mut self.fields);
+            return Some(
+                -0.5 * m
+                    .iter()
+                    .zip(&self.fields)
+                    .map(|(m, b)| m.dot(*b))
+                    .sum::<f64>(),
+            );
+        }
         let mut e = 0.0;
         for i in 0..n {
             for j in (i + 1)..n {

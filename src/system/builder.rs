@@ -6,6 +6,7 @@ use super::dynamics::{DynState, MomentPolicy};
 use super::System;
 use crate::consts::{sphere_volume, IRON_DENSITY, MU0};
 use crate::error::{BuildError, ParameterError};
+use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 use crate::field::{DirectSum, FieldOperator};
 use crate::force::{DipoleForce, ForceField, Hertz, Stokes};
 use crate::geometry::SimBox;
@@ -33,6 +34,7 @@ pub struct SystemBuilder {
     field: Option<Box<dyn FieldOperator>>,
     field_method: FieldMethod,
     threads: usize,
+    magnetic_boundary: Option<MagneticBoundary>,
     allow_overlap: f64,
     sim_box: SimBox,
     walls: Option<(f64, f64)>,
@@ -63,6 +65,7 @@ impl Default for SystemBuilder {
             field: None,
             field_method: FieldMethod::default(),
             threads: 1,
+            magnetic_boundary: None,
             allow_overlap: 0.0,
             sim_box: SimBox::open(),
             walls: None,
@@ -132,7 +135,21 @@ impl FieldMethod {
         self,
         n_magnetic: usize,
         threads: usize,
+        periodicity: Option<Periodicity>,
     ) -> Result<Box<dyn FieldOperator>, ParameterError> {
+        if let Some(geometry) = periodicity {
+            // Periodic boundaries: the exact Ewald reference for `Direct`, the particle-mesh
+            // Ewald sum at the requested accuracy otherwise.
+            let op = match self {
+                Self::Direct => PeriodicSum::reference(geometry)?,
+                Self::Fast { accuracy } | Self::Auto { accuracy } => {
+                    PeriodicSum::new(geometry, accuracy)?
+                }
+            };
+            #[cfg(feature = "rayon")]
+            let op = op.with_threads(threads);
+            return Ok(Box::new(op));
+        }
         let direct = || {
             let op = DirectSum::new();
             #[cfg(feature = "rayon")]
@@ -349,6 +366,29 @@ impl SystemBuilder {
         self
     }
 
+    /// The magnetic boundary of the dipole sums (see [`crate::field::periodic`]). Default:
+    /// [`MagneticBoundary::Slab`] (laterally periodic, non-magnetic walls) for a periodic box
+    /// ([`SimBox::slab`]), [`MagneticBoundary::Open`] otherwise. Choose
+    /// [`MagneticBoundary::Poles`] for the iron poles of a clutch or rheometer (the applied
+    /// field is then $\mu_0 H_\mathrm{gap}$), or [`MagneticBoundary::Open`] for a finite
+    /// sample in a periodic box (the magnetic sums then ignore the periodicity).
+    ///
+    /// ```
+    /// use mrfluid::{glam::DVec3, MagneticBoundary, Material, SimBox, System, Tanh, MU0};
+    /// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+    /// let system = System::builder()
+    ///     .sim_box(SimBox::slab(4e-6, 4e-6, 0.0, 2e-6)?)
+    ///     .magnetic_particles(&[DVec3::new(2e-6, 2e-6, 1e-6)], 0.5e-6, iron)
+    ///     .magnetic_boundary(MagneticBoundary::Poles)
+    ///     .build()?;
+    /// assert_eq!(system.magnetic_boundary(), MagneticBoundary::Poles);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn magnetic_boundary(mut self, boundary: MagneticBoundary) -> Self {
+        self.magnetic_boundary = Some(boundary);
+        self
+    }
+
     /// The simulation box (default: open, no walls).
     pub fn sim_box(mut self, sim_box: SimBox) -> Self {
         self.sim_box = sim_box;
@@ -495,6 +535,25 @@ impl SystemBuilder {
                     z_min: lo,
                     z_max: hi,
                 });
+            }
+        }
+        let magnetic_boundary = self.magnetic_boundary.unwrap_or(
+            if self.sim_box.is_periodic_xy() && self.sim_box.has_walls() {
+                MagneticBoundary::Slab
+            } else {
+                MagneticBoundary::Open
+            },
+        );
+        let periodicity = Periodicity::for_box(&self.sim_box, magnetic_boundary)?;
+        if periodicity.is_some() {
+            let gap = self.sim_box.z_hi() - self.sim_box.z_lo();
+            let r_max = radii[..n_magnetic].iter().cloned().fold(0.0, f64::max);
+            if gap < 2.0 * r_max {
+                return Err(BuildError::Parameter(ParameterError::OutOfRange {
+                    name: "gap z_hi - z_lo [m] of a periodic magnetic boundary",
+                    value: gap,
+                    range: "at least one particle diameter: widen the gap or use smaller particles",
+                }));
             }
         }
         if !(self.density > 0.0 && self.density.is_finite()) {
@@ -651,12 +710,20 @@ impl SystemBuilder {
             materials,
             b_applied: b,
             fluid_volume,
+            magnetic_boundary,
+            periodicity,
+            field_accuracy: match self.field_method {
+                FieldMethod::Direct => None,
+                FieldMethod::Auto { accuracy } | FieldMethod::Fast { accuracy } => Some(accuracy),
+            },
             sim_box: self.sim_box,
             force_fields: self.forces,
             solver: self.solver,
             field_op: match self.field {
                 Some(op) => op,
-                None => self.field_method.operator(n_magnetic, self.threads)?,
+                None => self
+                    .field_method
+                    .operator(n_magnetic, self.threads, periodicity)?,
             },
             solved: false,
             forces_current: false,

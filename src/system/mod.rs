@@ -31,6 +31,7 @@ use glam::DVec3;
 use crate::consts::MU0;
 use crate::dipole::dipole_field;
 use crate::error::{ParameterError, SolveError};
+use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 use crate::field::FieldOperator;
 use crate::force::{ForceContext, ForceField};
 use crate::geometry::SimBox;
@@ -63,6 +64,10 @@ pub struct System {
     pub(crate) dipolar_fields: Vec<DVec3>,
     pub(crate) b_applied: DVec3,
     pub(crate) fluid_volume: f64,
+    pub(crate) magnetic_boundary: MagneticBoundary,
+    pub(crate) periodicity: Option<Periodicity>,
+    /// Accuracy of the field method (`None` for the exact sums), for `field_at`.
+    pub(crate) field_accuracy: Option<f64>,
     pub(crate) sim_box: SimBox,
     pub(crate) force_fields: Vec<Box<dyn ForceField>>,
     pub(crate) solver: SelfConsistentSolver,
@@ -176,9 +181,16 @@ impl System {
         Ok(())
     }
 
-    /// Name of the dipole-sum method in use (`"direct"`, `"fast-multipole"`, ...).
+    /// Name of the dipole-sum method in use: `"direct"`, `"fmm"`, or for a periodic
+    /// boundary `"slab-pme"`, `"poles-pme"` (fast) and `"slab-ewald"`, `"poles-ewald"` (the
+    /// exact reference), or the name of a user's operator.
     pub fn field_method_name(&self) -> &'static str {
         self.field_op.name()
+    }
+
+    /// The magnetic boundary of the dipole sums (see [`crate::field::periodic`]).
+    pub fn magnetic_boundary(&self) -> MagneticBoundary {
+        self.magnetic_boundary
     }
 
     /// The solver settings.
@@ -336,7 +348,27 @@ impl System {
 
     /// Induction $\mathbf B$ \[T\] at `point` \[m\]: the applied field plus the fields of all
     /// magnetic dipoles (Eqs. 7-8), the "measured" field of Sec. 4. Non-finite on a dipole.
+    ///
+    /// Under a periodic boundary the field includes every image (an operator of the
+    /// system's accuracy is prepared for the call; use [`fields_at`](Self::fields_at) for
+    /// many points).
     pub fn field_at(&self, point: DVec3) -> DVec3 {
+        if let Some(geometry) = self.periodicity {
+            let op = match self.field_accuracy {
+                Some(acc) => PeriodicSum::new(geometry, acc),
+                None => PeriodicSum::reference(geometry),
+            };
+            if let Ok(mut op) = op {
+                let mut out = [DVec3::ZERO];
+                op.field_at_points(
+                    &self.positions[..self.n_magnetic],
+                    &self.moments,
+                    &[point],
+                    &mut out,
+                );
+                return self.b_applied + out[0];
+            }
+        }
         self.positions[..self.n_magnetic]
             .iter()
             .zip(&self.moments)

@@ -67,7 +67,14 @@ impl LayerCorrection {
     /// targets spread over at most `extent` \[m\] in $z$ around `z_centre`, kept while the
     /// largest term $e^{-G(L_z - \mathrm{extent})}G$ in units of the smallest $G$ exceeds
     /// `tolerance`.
-    pub(crate) fn new(lx: f64, ly: f64, lz: f64, extent: f64, z_centre: f64, tolerance: f64) -> Self {
+    pub(crate) fn new(
+        lx: f64,
+        ly: f64,
+        lz: f64,
+        extent: f64,
+        z_centre: f64,
+        tolerance: f64,
+    ) -> Self {
         let d = (lz - extent).max(1e-300);
         let g_min = 2.0 * PI / lx.max(ly);
         // e^{-G d} G / g_min <= tolerance, solved by a few fixed-point steps.

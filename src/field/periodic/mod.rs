@@ -625,13 +625,8 @@ impl PeriodicSum {
 }
 
 /// Runs `one(i)` for every target, in parallel parts when `threads > 1`.
-fn run_targets<F>(
-    threads: usize,
-    n: usize,
-    h: &mut [DVec3],
-    g: Option<&mut [DVec3]>,
-    one: &F,
-) where
+fn run_targets<F>(threads: usize, n: usize, h: &mut [DVec3], g: Option<&mut [DVec3]>, one: &F)
+where
     F: Fn(usize) -> (DVec3, DVec3) + Sync,
 {
     #[cfg(feature = "rayon")]
@@ -721,7 +716,13 @@ impl FieldOperator for PeriodicSum {
                         MU0 * layer::layer_field_outside(lx, ly, positions, moments, *p, 1e-16)
                     } else {
                         let mut one = [DVec3::ZERO];
-                        self.evaluate(positions, moments, Some(std::slice::from_ref(p)), &mut one, None);
+                        self.evaluate(
+                            positions,
+                            moments,
+                            Some(std::slice::from_ref(p)),
+                            &mut one,
+                            None,
+                        );
                         one[0]
                     };
                 }

@@ -7,6 +7,11 @@
 //! Hertz contacts with a softened Young's modulus (Eq. 6) and Stokes drag (Eq. 5). They
 //! form chains along the field, which raises the magnetization M_MRF (Eq. 25).
 //!
+//! Magnetic boundary: the gap as in a clutch, laterally periodic between ideal iron poles
+//! (`MagneticBoundary::Poles`, mu -> infinity walls): the applied field is mu0 H_gap and
+//! chains anchor on the poles. `--boundary slab` uses non-magnetic walls instead, `--boundary
+//! open` the finite-block sums of earlier versions.
+//!
 //! ```text
 //! cargo run --release --example chain_formation            # ~600 particles, < 1 min
 //! cargo run --release --example chain_formation -- --quick # ~250 particles, seconds
@@ -29,7 +34,9 @@ use std::time::Instant;
 
 use mrfluid::glam::DVec3;
 use mrfluid::integrate::{TimeStep, TimeStepScales};
-use mrfluid::{DipoleForce, Hertz, Material, Overdamped, SimBox, Stokes, System, Tanh, MU0};
+use mrfluid::{
+    DipoleForce, Hertz, MagneticBoundary, Material, Overdamped, SimBox, Stokes, System, Tanh, MU0,
+};
 
 #[path = "support/csv.rs"]
 mod csv;
@@ -74,12 +81,14 @@ struct Setup {
 struct Options {
     quick: bool,
     out: PathBuf,
+    boundary: MagneticBoundary,
 }
 
 fn parse_args() -> Result<Option<Options>, String> {
     let mut opts = Options {
         quick: false,
         out: PathBuf::from("out/chain_formation"),
+        boundary: MagneticBoundary::Poles,
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -88,10 +97,19 @@ fn parse_args() -> Result<Option<Options>, String> {
             "--out" => {
                 opts.out = PathBuf::from(args.next().ok_or("--out needs a directory")?);
             }
+            "--boundary" => {
+                opts.boundary = match args.next().as_deref() {
+                    Some("poles") => MagneticBoundary::Poles,
+                    Some("slab") => MagneticBoundary::Slab,
+                    Some("open") => MagneticBoundary::Open,
+                    _ => return Err("--boundary takes poles, slab or open".into()),
+                };
+            }
             "-h" | "--help" => {
                 println!(
-                    "usage: chain_formation [--quick] [--out DIR]\n\
+                    "usage: chain_formation [--quick] [--boundary poles|slab|open] [--out DIR]\n\
                      \x20 --quick    ~250 particles, a few seconds (default ~600, under a minute)\n\
+                     \x20 --boundary magnetic boundary of the gap (default poles: iron walls)\n\
                      \x20 --out DIR  output directory (default out/chain_formation)"
                 );
                 return Ok(None);
@@ -183,6 +201,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         .magnetic_particles(&pos, R, iron.clone())
         .applied_field(DVec3::new(0.0, 0.0, B))
         .sim_box(SimBox::slab(l, l, 0.0, gap)?)
+        .magnetic_boundary(opts.boundary)
         .walls(2.0 * R_WALL, R_WALL)
         .force(DipoleForce::new())
         .force(hertz)
@@ -203,13 +222,16 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     let (lower, upper) = sys.wall_ranges();
     println!(
         "chain formation: {n} magnetic spheres (R = {:.2} um) at phi = {:.3}, box {:.1} x {:.1} x \
-         {:.1} um, {} wall spheres; mu0 H = {B} T along z; dt = {dt:.3e} s, {} steps",
+         {:.1} um, {} wall spheres; mu0 H = {B} T along z; magnetic boundary {} ({}); dt = \
+         {dt:.3e} s, {} steps",
         R * 1e6,
         n as f64 * v_part / (l * l * gap),
         l * 1e6,
         l * 1e6,
         gap * 1e6,
         lower.len() + upper.len(),
+        opts.boundary,
+        sys.field_method_name(),
         setup.steps
     );
 

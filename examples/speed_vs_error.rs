@@ -6,7 +6,15 @@
 //! cargo run --release --all-features --example speed_vs_error -- --quick  # N up to 1e4
 //! cargo run --release --all-features --example speed_vs_error -- --large  # adds N = 1e6
 //! cargo run --release --all-features --example speed_vs_error -- --dem [ACC TOL STEPS ROUNDS]  # DEM at 1e5
+//! cargo run --release --all-features --example speed_vs_error -- --periodic [N ...]  # slab and poles
 //! ```
+//! `--periodic` times the laterally periodic sums (`PeriodicSum`: slab and ideal poles) on a
+//! random suspension at phi = 0.3 in a slab 20 um thick (default N = 1e4 and 1e5), at
+//! requested accuracies 1e-3, 1e-5 and 1e-7, against a reference: the exact Ewald sum
+//! (`PeriodicSum::reference`) up to N = 2000, above it the particle-mesh sum at 1e-10
+//! (itself checked against the exact sum in `tests/field_periodic.rs`). The open fast
+//! multipole method at 1e-5 on the same particles is timed beside them. Cold call (with the
+//! preparation) and warm call (positions unchanged, as inside a solve) are both reported.
 //! `--dem` prints the moment-solve cost of 100 DEM steps at $N = 1000$ (as the default
 //! mode does) and times DEM steps at $N = 10^5$ (defaults: fast multipole method at
 //! $10^{-5}$, Anderson at $10^{-6}$, 4 steps after a cold one, 3 rounds), serial and with
@@ -385,11 +393,23 @@ fn main() -> Result<(), Box<dyn Error>> {
     let large = args.iter().any(|a| a == "--large");
     if let Some(bad) = args
         .iter()
-        .take_while(|a| a.as_str() != "--dem")
+        .take_while(|a| a.as_str() != "--dem" && a.as_str() != "--periodic")
         .find(|a| !matches!(a.as_str(), "--quick" | "--large"))
     {
-        eprintln!("unknown argument {bad}; use --quick, --large or --dem");
+        eprintln!("unknown argument {bad}; use --quick, --large, --dem or --periodic");
         std::process::exit(2);
+    }
+    if let Some(k) = args.iter().position(|a| a == "--periodic") {
+        let sizes: Vec<usize> = args[k + 1..]
+            .iter()
+            .map(|a| a.parse::<usize>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("--periodic N ...: {e}"))?;
+        return periodic(if sizes.is_empty() {
+            vec![10_000, 100_000]
+        } else {
+            sizes
+        });
     }
     if let Some(k) = args.iter().position(|a| a == "--dem") {
         let arg = |i: usize, default: f64| {
@@ -536,5 +556,85 @@ fn main() -> Result<(), Box<dyn Error>> {
     }
     p.save_svg(Path::new("out/speed_vs_error_solvers.svg"))?;
     println!("wrote out/speed_vs_error.csv, out/speed_vs_error_solvers.csv, out/speed_vs_error_fields.svg, out/speed_vs_error_solvers.svg");
+    Ok(())
+}
+
+/// A random suspension at phi = 0.3 in a slab of thickness `h` [m] with a square cell sized
+/// for `n` spheres; returns the positions and the box.
+fn slab_suspension(n: usize, h: f64, seed: u64) -> (Vec<DVec3>, mrfluid::SimBox) {
+    let v = 4.0 / 3.0 * std::f64::consts::PI * RADIUS.powi(3);
+    let l = (n as f64 * v / (0.3 * h)).sqrt();
+    let pos = mrfluid::scene::random_suspension(0.3, RADIUS, l, l, 0.0, h, seed)
+        .expect("a valid suspension");
+    (
+        pos,
+        mrfluid::SimBox::slab(l, l, 0.0, h).expect("a valid box"),
+    )
+}
+
+fn periodic(sizes: Vec<usize>) -> Result<(), Box<dyn Error>> {
+    use mrfluid::{MagneticBoundary, PeriodicSum, Periodicity};
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_default();
+    println!("periodic sums, one thread, CPU {cpu}; slab 20 um thick, phi = 0.3");
+    println!("  method                         N      cold [s]   warm [s]   us/particle  rms err   max err   parameters");
+    for n in sizes {
+        let (pos, bx) = slab_suspension(n, 20e-6, 1);
+        let n = pos.len();
+        let m = moments(&pos, 2);
+        for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
+            let geo = Periodicity::for_box(&bx, boundary)?.expect("periodic");
+            let mut refs = vec![DVec3::ZERO; n];
+            let mut reference = if n <= 2000 {
+                PeriodicSum::reference(geo)?
+            } else {
+                PeriodicSum::new(geo, 1e-10)?
+            };
+            reference.fields(&pos, &m, &mut refs);
+            let all: Vec<usize> = (0..n).collect();
+            let mut out = vec![DVec3::ZERO; n];
+            for acc in [1e-3, 1e-5, 1e-7] {
+                let mut op = PeriodicSum::new(geo, acc)?;
+                let t = Instant::now();
+                op.fields(&pos, &m, &mut out);
+                let cold = t.elapsed().as_secs_f64();
+                let warm = time_min(if n <= 10_000 { 3 } else { 1 }, || {
+                    op.fields(&pos, &m, &mut out)
+                });
+                let (rms, max) = errors(&out, &all, &refs);
+                let p = op.parameters().expect("evaluated");
+                println!(
+                    "  {:<26} {n:>8} {cold:>10.3} {warm:>10.3} {:>10.3}  {rms:>9.2e} {max:>9.2e}   rc {:.2} um, alpha rc {:.2}, mesh {:?} p {}, layer k {}, {:.0} B/particle",
+                    format!("{boundary} pme {acc:.0e}"),
+                    1e6 * warm / n as f64,
+                    p.cutoff * 1e6,
+                    p.alpha * p.cutoff,
+                    p.mesh,
+                    p.order,
+                    p.layer_wave_vectors,
+                    op.memory_bytes() as f64 / n as f64,
+                );
+            }
+        }
+        let mut fmm = FastMultipole::new(1e-5)?;
+        let t = Instant::now();
+        let mut out = vec![DVec3::ZERO; n];
+        fmm.fields(&pos, &m, &mut out);
+        let cold = t.elapsed().as_secs_f64();
+        let warm = time_min(if n <= 10_000 { 3 } else { 1 }, || {
+            fmm.fields(&pos, &m, &mut out)
+        });
+        println!(
+            "  {:<26} {n:>8} {cold:>10.3} {warm:>10.3} {:>10.3}  (open boundary: other physics, timing only)",
+            "open fmm 1e-5",
+            1e6 * warm / n as f64
+        );
+    }
     Ok(())
 }

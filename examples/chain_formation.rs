@@ -294,7 +294,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         Axis::linear("t [µs]"),
         Axis::linear("fraction").range(0.0, 1.0),
     )
-    .series(Series::from_xy("M_MRF / M_S,MRF (Eq. 27)", &t_us, &scaled).color(0))
+    .series(Series::from_xy("M_MRF / M_{S,MRF} (Eq. 27)", &t_us, &scaled).color(0))
     .series(
         Series::from_xy("aligned fraction (bond within 30° of B)", &t_us, &aligned)
             .color(1)

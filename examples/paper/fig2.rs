@@ -148,13 +148,15 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     }
     csv.finish()?;
 
-    let ymax = prof
+    // The y range shows every value of both kinds of curve, the negative spikes too.
+    let (ymin, ymax) = prof
         .iter()
+        .chain(&plane)
         .flat_map(|p| p.delta_bz.iter())
         .filter(|v| v.is_finite())
-        .fold(0.0f64, |m, v| m.max(v.abs()))
-        * 1e3
-        * 1.1;
+        .fold((0.0f64, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(*v)));
+    let pad = 0.04 * (ymax - ymin) * 1e3;
+    let (ymin, ymax) = (ymin * 1e3 - pad, ymax * 1e3 + pad);
     let mut plot = Plot::new(
         format!(
             "Fig. 2: field of the MRF at y = 0, averaged over x (N = {}, φ = {:.3})",
@@ -162,20 +164,21 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             run.sample.phi()
         ),
         Axis::linear("measuring position z₀ [µm]"),
-        Axis::linear("⟨B_z − B_applied⟩ [mT]").range(-0.1 * ymax, ymax),
+        Axis::linear("⟨B_z − B_applied⟩ [mT]").range(ymin, ymax),
     )
     .legend(Legend::UpperLeft)
     .size(900, 600);
     for (k, p) in prof.iter().enumerate() {
         plot.push(
             Series::line(
-                format!("μ₀H = {} T", p.b),
+                format!("μ₀H = {} T, on the line y = 0", p.b),
                 z0.iter()
                     .zip(&p.delta_bz)
                     .map(|(z, v)| (z * 1e6, v * 1e3))
                     .collect(),
             )
-            .color(k),
+            .color(k)
+            .width(1),
         );
         plot.push(
             Series::line(
@@ -187,7 +190,8 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                     .collect(),
             )
             .color(k)
-            .style(LineStyle::Dashed),
+            .style(LineStyle::Dashed)
+            .width(3),
         );
     }
     for (k, zw) in [-HALF_THICKNESS, HALF_THICKNESS].iter().enumerate() {
@@ -198,11 +202,11 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 } else {
                     ""
                 },
-                vec![(zw * 1e6, -0.1 * ymax), (zw * 1e6, ymax)],
+                vec![(zw * 1e6, ymin), (zw * 1e6, ymax)],
             )
-            .color(4)
-            .style(LineStyle::Dashed)
-            .width(3),
+            .color(7)
+            .style(LineStyle::Dotted)
+            .width(2),
         );
     }
     plot.save_svg(&out.path("fig2_local_field.svg"))?;

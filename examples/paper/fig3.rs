@@ -14,7 +14,7 @@ use mrfluid::glam::DVec3;
 
 use super::csv::Csv;
 use super::disc::{disc, log_space, DiscRun, FIT_FAR, FIT_NEAR, HALF_THICKNESS};
-use super::plot::{Axis, Legend, LineStyle, Plot, Series};
+use super::plot::{pow10_label, Axis, Legend, LineStyle, Plot, Series};
 use super::suspension::line_fit;
 use super::{Config, Output};
 
@@ -93,7 +93,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         );
         plot.push(
             Series::line(
-                format!("c/z³, c = {:.3e} T m³", f.fit.c),
+                format!("c/z³, c = {} T m³", pow10_label(f.fit.c)),
                 z.iter().map(|a| (a * 1e6, f.fit.c / a.powi(3))).collect(),
             )
             .color(k)

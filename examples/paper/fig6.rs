@@ -37,7 +37,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             all[0].n, cfg.structure
         ),
         Axis::linear("μ₀H_applied [T]").range(0.0, B_MAX),
-        Axis::linear("μ_r,dif"),
+        Axis::linear("μ_{r,dif}"),
     )
     .legend(Legend::UpperRight)
     .size(900, 620);

@@ -139,7 +139,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
 
     let grid: Vec<f64> = (0..=80).map(|i| 0.4 * i as f64 / 80.0).collect();
     let curve = |f: &dyn Fn(f64) -> f64| grid.iter().map(|&p| (p, f(p))).collect::<Vec<_>>();
-    let mut plot = Plot::new(
+    let plot = Plot::new(
         format!(
             "Fig. 7: low-field susceptibility vs φ (χ_mat = 5.7, N = {n}, {} seeds, {})",
             seeds.len(),
@@ -152,16 +152,20 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     .size(900, 640)
     .series(
         Series::scatter(
-            "χ_MRF simulated (Eq. 29), mean over seeds",
+            "χ_MRF simulated (Eq. 29), mean ± std over seeds",
             points.iter().map(|p| (p.phi, p.mean)).collect(),
         )
+        .y_errors(points.iter().map(|p| p.std).collect())
         .color(0),
     )
     .series(
         Series::line(
             format!(
-                "linear fit {:.4} φ {:+.4} (R² = {:.5})",
-                lf.slope, lf.intercept, lf.r2
+                "linear fit {:.4} φ {} {:.4} (R² = {:.5})",
+                lf.slope,
+                if lf.intercept < 0.0 { '−' } else { '+' },
+                lf.intercept.abs(),
+                lf.r2
             ),
             curve(&|p| lf.slope * p + lf.intercept),
         )
@@ -175,10 +179,20 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     )
     .series(
         Series::scatter(
-            "χ_eff = χ_MRF/(1 − χ_MRF/3), shape-corrected",
+            "χ_eff = χ_MRF/(1 − χ_MRF/3), shape-corrected, mean ± std over seeds",
             points
                 .iter()
                 .map(|p| (p.phi, intrinsic(p.mean, DEMAG_CUBE)))
+                .collect(),
+        )
+        // The spread of the seeds' own shape-corrected values.
+        .y_errors(
+            points
+                .iter()
+                .map(|p| {
+                    let eff: Vec<f64> = p.chi.iter().map(|&c| intrinsic(c, DEMAG_CUBE)).collect();
+                    mean_std(&eff).1
+                })
                 .collect(),
         )
         .marker(Marker::Square)
@@ -194,14 +208,6 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             .color(2)
             .style(LineStyle::Dashed),
     );
-    // Error bars: +- one standard deviation over seeds (unnamed, so not in the legend).
-    for p in &points {
-        plot.push(
-            Series::line("", vec![(p.phi, p.mean - p.std), (p.phi, p.mean + p.std)])
-                .color(0)
-                .width(1),
-        );
-    }
     plot.save_svg(&out.path("fig7_chi_vs_phi.svg"))?;
 
     let (dev_mg, dev_br) = mixing_deviation();

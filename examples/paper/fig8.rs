@@ -73,7 +73,6 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     }
     csv.finish()?;
 
-    let dense = log_space(1.0, 1000.0, 121);
     let mut plot = Plot::new(
         format!(
             "Fig. 8: χ_MRF vs material susceptibility (N = {n}, {})",
@@ -97,13 +96,16 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             .marker(Marker::Circle)
             .color(k),
         );
+        // The reference at the simulated χ_mat, with triangles, so that it stays apart
+        // from a simulated curve (circles) where the two meet.
         plot.push(
             Series::line(
-                if k == 0 { "3φβ(χ_mat)" } else { "" },
-                dense.iter().map(|&c| (c, 3.0 * phi * beta(c))).collect(),
+                format!("3φβ(χ_mat) at φ = {phi:.2}"),
+                chi_mats.iter().map(|&c| (c, 3.0 * phi * beta(c))).collect(),
             )
             .color(k)
             .style(LineStyle::Dashed)
+            .marker(Marker::Triangle)
             .width(1),
         );
     }

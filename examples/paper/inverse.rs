@@ -203,7 +203,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     )
     .series(
         Series::line(
-            format!("Carlson (2005): 20.95 φ^1.133 = {published:.2} (unreachable)"),
+            format!("Carlson (2005): 20.95 φ^{{1.133}} = {published:.2} (unreachable)"),
             hline(published),
         )
         .color(1)

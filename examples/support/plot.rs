@@ -24,10 +24,10 @@ use std::error::Error;
 use std::fmt;
 use std::path::Path;
 
-use plotters::chart::SeriesAnno;
 use plotters::coord::cartesian::Cartesian2d;
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::element::DashedPathElement;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::prelude::*;
 
 /// Errors of [`Plot::save_svg`] / [`Plot::to_svg`].
@@ -158,6 +158,7 @@ pub struct Series {
     style: LineStyle,
     marker: Option<Marker>,
     width: u32,
+    yerr: Vec<f64>,
 }
 
 impl Series {
@@ -170,6 +171,7 @@ impl Series {
             style: LineStyle::Solid,
             marker: None,
             width: 2,
+            yerr: Vec::new(),
         }
     }
 
@@ -211,6 +213,12 @@ impl Series {
         self
     }
 
+    /// Vertical error bars: half-widths, one per point (in the order of the points).
+    pub fn y_errors(mut self, half_widths: Vec<f64>) -> Self {
+        self.yerr = half_widths;
+        self
+    }
+
     /// Line width in pixels (default 2).
     pub fn width(mut self, width: u32) -> Self {
         self.width = width.max(1);
@@ -218,7 +226,9 @@ impl Series {
     }
 }
 
-/// Where the legend goes.
+/// Where the legend goes: the preferred corner inside the plot. If the legend would cover
+/// data there, the first free one of the other corners is taken, and if none is free the
+/// legend goes below the chart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Legend {
     /// Inside the plot, upper left corner.
@@ -287,24 +297,133 @@ impl Plot {
     }
 
     /// The plot as an SVG document.
+    ///
+    /// The title is wrapped to lines that fit the width. The legend goes into the preferred
+    /// corner if it covers no data there, else into the first free one of the other corners,
+    /// else below the chart (the image grows by its height). Text markup `_{…}` / `_word`
+    /// (subscript) and `^{…}` (superscript) is drawn as raised or lowered text.
     pub fn to_svg(&self) -> Result<String, PlotError> {
         let xr = axis_range(&self.x, "x", self.drawable().map(|p| p.0))?;
-        let yr = axis_range(&self.y, "y", self.drawable().map(|p| p.1))?;
+        let yr = axis_range(&self.y, "y", self.drawable_y())?;
         let (Some(xr), Some(yr)) = (xr, yr) else {
             return Err(PlotError::NoData {
                 title: self.title.clone(),
             });
         };
+        // First pass: the chart alone, to see where the data are drawn.
+        let first = self.render(xr, yr, None)?;
+        match first.1 {
+            Some(_) => Ok(rich_text(&first.0)),
+            None if self.legend == Legend::Hidden || self.entries().next().is_none() => {
+                Ok(rich_text(&first.0))
+            }
+            None => {
+                let below = self.render(xr, yr, Some(self.legend_below_height()))?;
+                Ok(rich_text(&below.0))
+            }
+        }
+    }
+
+    /// Labelled series, in order.
+    fn entries(&self) -> impl Iterator<Item = &Series> + '_ {
+        self.series.iter().filter(|s| !s.name.is_empty())
+    }
+
+    /// Legend geometry: (entry width, entry height, number of entries).
+    fn legend_cell(&self) -> (i32, i32, i32) {
+        let text = self
+            .entries()
+            .map(|s| text_width(&s.name, LEGEND_FONT_PX))
+            .fold(0.0f64, f64::max);
+        let n = self.entries().count() as i32;
+        (
+            LEGEND_SAMPLE + 10 + text.ceil() as i32 + 12,
+            LEGEND_ROW,
+            n,
+        )
+    }
+
+    /// Columns of the legend below the chart.
+    fn legend_below_columns(&self) -> i32 {
+        let (w, _, n) = self.legend_cell();
+        ((self.size.0 as i32 - 2 * MARGIN) / w.max(1)).clamp(1, n.max(1))
+    }
+
+    /// Height added below the chart for the legend there.
+    fn legend_below_height(&self) -> u32 {
+        let (_, h, n) = self.legend_cell();
+        let cols = self.legend_below_columns();
+        let rows = (n + cols - 1) / cols;
+        (rows * h + 2 * LEGEND_PAD + 8) as u32
+    }
+
+    /// Draws the plot; `below` is the height of a legend area under the chart, or `None`
+    /// to put the legend inside. Returns the SVG and, for an inside legend, whether a free
+    /// corner was found (`None`: none was, and the SVG has no legend).
+    fn render(
+        &self,
+        xr: (f64, f64),
+        yr: (f64, f64),
+        below: Option<u32>,
+    ) -> Result<(String, Option<()>), PlotError> {
         let mut svg = String::new();
+        let mut placed = None;
         {
-            let root = SVGBackend::with_string(&mut svg, self.size).into_drawing_area();
+            let (w, h) = (self.size.0, self.size.1 + below.unwrap_or(0));
+            let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
             root.fill(&WHITE).map_err(draw_err)?;
+            let lines = wrap(&self.title, w as f64 - 2.0 * MARGIN as f64, TITLE_FONT_PX);
+            let title_h = 10 + TITLE_ROW * lines.len() as i32;
+            for (i, line) in lines.iter().enumerate() {
+                let style = TextStyle::from(("sans-serif", TITLE_FONT).into_font())
+                    .pos(Pos::new(HPos::Center, VPos::Center));
+                root.draw(&Text::new(
+                    line.clone(),
+                    (w as i32 / 2, 8 + TITLE_ROW * i as i32 + TITLE_ROW / 2),
+                    style,
+                ))
+                .map_err(draw_err)?;
+            }
+            let (_, rest) = root.split_vertically(title_h);
+            let (chart_area, legend_area) = rest.split_vertically(self.size.1 as i32 - title_h);
             let x = AxisCoord::new(self.x.scale, xr);
             let y = AxisCoord::new(self.y.scale, yr);
-            self.draw(&root, x, y)?;
+            let (xd, yd) = (x.labels, y.labels);
+            let mut chart = ChartBuilder::on(&chart_area)
+                .margin(MARGIN)
+                .margin_top(8)
+                // Room for half of the last x tick label.
+                .margin_right(MARGIN + 34)
+                .x_label_area_size(56)
+                .y_label_area_size(84)
+                .build_cartesian_2d(x, y)
+                .map_err(draw_err)?;
+            self.draw(&mut chart, xd, yd)?;
+            if self.legend != Legend::Hidden && self.entries().next().is_some() {
+                match below {
+                    Some(_) => {
+                        let (x0, _) = legend_area.get_base_pixel();
+                        let (_, y0) = legend_area.get_base_pixel();
+                        let cols = self.legend_below_columns();
+                        let (cw, _, _) = self.legend_cell();
+                        let total = cols * cw + 2 * LEGEND_PAD;
+                        let left = x0 + (w as i32 - total) / 2;
+                        self.draw_legend(&root, (left, y0 + 4), cols)?;
+                        placed = Some(());
+                    }
+                    None => {
+                        if let Some(corner) = self.free_corner(&chart) {
+                            self.draw_legend(&root, corner, 1)?;
+                            placed = Some(());
+                        }
+                    }
+                }
+            } else {
+                placed = Some(());
+            }
             root.present().map_err(draw_err)?;
         }
-        Ok(svg)
+        Ok((svg, placed))
     }
 
     /// All points that the axes can show (x and y both finite and, on log axes, positive).
@@ -315,20 +434,151 @@ impl Plot {
             .filter(|&(x, y)| fits(self.x.scale, x) && fits(self.y.scale, y))
     }
 
-    fn draw(
+    /// The y values the axis must show: the drawable points and the ends of error bars.
+    fn drawable_y(&self) -> impl Iterator<Item = f64> + '_ {
+        self.series.iter().flat_map(move |s| {
+            s.points.iter().enumerate().flat_map(move |(i, &(x, y))| {
+                let ok = fits(self.x.scale, x) && fits(self.y.scale, y);
+                let e = s.yerr.get(i).copied().filter(|e| e.is_finite()).unwrap_or(0.0);
+                let vals = if ok { vec![y, y - e, y + e] } else { Vec::new() };
+                vals.into_iter()
+            })
+        })
+    }
+
+    /// The top-left pixel of a legend box inside the plotting area that covers no drawn
+    /// point, line or error bar: the preferred corner first, then the others.
+    fn free_corner(&self, chart: &Chart<'_, '_>) -> Option<(i32, i32)> {
+        let (cw, ch, n) = self.legend_cell();
+        let (bw, bh) = (cw + 2 * LEGEND_PAD, n * ch + 2 * LEGEND_PAD);
+        let (px, py) = chart.plotting_area().get_pixel_range();
+        let inset = 10;
+        let left = px.start + inset;
+        let right = px.end - inset - bw;
+        let top = py.start + inset;
+        let bottom = py.end - inset - bh;
+        if right < left || bottom < top {
+            return None;
+        }
+        let corner = |l: Legend| match l {
+            Legend::UpperLeft | Legend::Hidden => (left, top),
+            Legend::UpperRight => (right, top),
+            Legend::LowerLeft => (left, bottom),
+            Legend::LowerRight => (right, bottom),
+        };
+        let mut order = vec![self.legend];
+        for l in [
+            Legend::UpperLeft,
+            Legend::UpperRight,
+            Legend::LowerRight,
+            Legend::LowerLeft,
+        ] {
+            if !order.contains(&l) {
+                order.push(l);
+            }
+        }
+        let pixels = self.ink(chart);
+        order.into_iter().map(corner).find(|&(x0, y0)| {
+            let pad = 4;
+            !pixels.iter().any(|&(x, y)| {
+                x >= x0 - pad && x <= x0 + bw + pad && y >= y0 - pad && y <= y0 + bh + pad
+            })
+        })
+    }
+
+    /// Pixels covered by the data: points along every drawn line (every 2 px), markers
+    /// (their bounding box corners) and error bars.
+    fn ink(&self, chart: &Chart<'_, '_>) -> Vec<(i32, i32)> {
+        let (xs, ys) = (self.x.scale, self.y.scale);
+        let mut out = Vec::new();
+        for s in &self.series {
+            let mut prev: Option<(i32, i32)> = None;
+            for (i, &(x, y)) in s.points.iter().enumerate() {
+                if !(fits(xs, x) && fits(ys, y)) {
+                    prev = None;
+                    continue;
+                }
+                let p = chart.backend_coord(&(x, y));
+                if s.style != LineStyle::None {
+                    if let Some(q) = prev {
+                        let (dx, dy) = ((p.0 - q.0) as f64, (p.1 - q.1) as f64);
+                        let steps = ((dx.hypot(dy) / 2.0).ceil() as i32).clamp(1, 100_000);
+                        for k in 0..=steps {
+                            let t = f64::from(k) / f64::from(steps);
+                            out.push((
+                                (f64::from(q.0) + t * dx).round() as i32,
+                                (f64::from(q.1) + t * dy).round() as i32,
+                            ));
+                        }
+                    }
+                }
+                out.push(p);
+                if s.marker.is_some() {
+                    for d in [(-5, -5), (5, -5), (-5, 5), (5, 5)] {
+                        out.push((p.0 + d.0, p.1 + d.1));
+                    }
+                }
+                if let Some(&e) = s.yerr.get(i).filter(|e| e.is_finite() && **e > 0.0) {
+                    let a = chart.backend_coord(&(x, y - e));
+                    let b = chart.backend_coord(&(x, y + e));
+                    let (lo, hi) = (a.1.min(b.1), a.1.max(b.1));
+                    let mut yy = lo;
+                    while yy <= hi {
+                        out.push((p.0, yy));
+                        yy += 2;
+                    }
+                }
+                prev = Some(p);
+            }
+        }
+        out
+    }
+
+    /// Draws the legend with its top-left corner at `at`, entries in `cols` columns.
+    fn draw_legend(
         &self,
         root: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
-        x: AxisCoord,
-        y: AxisCoord,
+        at: (i32, i32),
+        cols: i32,
     ) -> Result<(), PlotError> {
-        let (xd, yd) = (x.labels, y.labels);
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 26))
-            .margin(16)
-            .x_label_area_size(56)
-            .y_label_area_size(84)
-            .build_cartesian_2d(x, y)
+        let (cw, ch, n) = self.legend_cell();
+        let rows = (n + cols - 1) / cols;
+        let (bw, bh) = (cols * cw + 2 * LEGEND_PAD, rows * ch + 2 * LEGEND_PAD);
+        root.draw(&Rectangle::new(
+            [at, (at.0 + bw, at.1 + bh)],
+            ShapeStyle::from(WHITE.mix(0.9)).filled(),
+        ))
+        .map_err(draw_err)?;
+        root.draw(&Rectangle::new(
+            [at, (at.0 + bw, at.1 + bh)],
+            ShapeStyle::from(RGBColor(150, 150, 150)).stroke_width(1),
+        ))
+        .map_err(draw_err)?;
+        let font = TextStyle::from(("sans-serif", LEGEND_FONT).into_font())
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        for (k, (index, s)) in self
+            .series
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.name.is_empty())
+            .enumerate()
+        {
+            let (col, row) = (k as i32 / rows, k as i32 % rows);
+            let x = at.0 + LEGEND_PAD + col * cw;
+            let y = at.1 + LEGEND_PAD + row * ch + ch / 2;
+            let color = s.color.unwrap_or(PALETTE[index % PALETTE.len()]);
+            draw_sample(root, s, color, (x, y))?;
+            root.draw(&Text::new(
+                s.name.clone(),
+                (x + LEGEND_SAMPLE + 10, y),
+                font.clone(),
+            ))
             .map_err(draw_err)?;
+        }
+        Ok(())
+    }
+
+    fn draw(&self, chart: &mut Chart<'_, '_>, xd: Labels, yd: Labels) -> Result<(), PlotError> {
         let x_fmt = move |v: &f64| tick_text(*v, xd);
         let y_fmt = move |v: &f64| tick_text(*v, yd);
         chart
@@ -349,6 +599,27 @@ impl Plot {
         for (index, s) in self.series.iter().enumerate() {
             let color = s.color.unwrap_or(PALETTE[index % PALETTE.len()]);
             let line = ShapeStyle::from(color).stroke_width(s.width);
+            // Error bars first, so that markers sit on top.
+            if !s.yerr.is_empty() {
+                let bar = ShapeStyle::from(color).stroke_width(1);
+                for (&(px, py), &e) in s.points.iter().zip(&s.yerr) {
+                    if !(fits(xs, px) && fits(ys, py) && e.is_finite() && e > 0.0) {
+                        continue;
+                    }
+                    let (lo, hi) = (py - e, py + e);
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            vec![(px, lo), (px, hi)],
+                            bar,
+                        )))
+                        .map_err(draw_err)?;
+                    chart
+                        .draw_series([lo, hi].into_iter().map(|v| {
+                            EmptyElement::at((px, v)) + PathElement::new(vec![(-5, 0), (5, 0)], bar)
+                        }))
+                        .map_err(draw_err)?;
+                }
+            }
             // Split the series at points the axes cannot show.
             let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
             for &(px, py) in &s.points {
@@ -360,71 +631,254 @@ impl Plot {
                     runs.push(Vec::new());
                 }
             }
-            let mut unlabelled = !s.name.is_empty();
             for run in runs.into_iter().filter(|r| !r.is_empty()) {
                 let pts = run.iter().copied();
-                let anno = match s.style {
-                    LineStyle::Solid => Some(chart.draw_series(LineSeries::new(pts, line))),
+                match s.style {
+                    LineStyle::Solid => {
+                        chart.draw_series(LineSeries::new(pts, line)).map_err(draw_err)?;
+                    }
                     LineStyle::Dashed => {
-                        Some(chart.draw_series(DashedLineSeries::new(pts, 10, 6, line)))
+                        chart
+                            .draw_series(DashedLineSeries::new(pts, 10, 6, line))
+                            .map_err(draw_err)?;
                     }
-                    LineStyle::Dotted => Some(chart.draw_series(DashedLineSeries::new(
-                        pts,
-                        2 * s.width,
-                        2 * s.width + 2,
-                        line,
-                    ))),
-                    LineStyle::None => None,
-                };
-                if let Some(anno) = anno {
-                    let anno = anno.map_err(draw_err)?;
-                    if unlabelled {
-                        unlabelled = false;
-                        attach_legend(anno, s, color);
+                    LineStyle::Dotted => {
+                        chart
+                            .draw_series(DashedLineSeries::new(
+                                pts,
+                                2 * s.width,
+                                2 * s.width + 2,
+                                line,
+                            ))
+                            .map_err(draw_err)?;
                     }
+                    LineStyle::None => {}
                 }
                 if let Some(m) = s.marker {
-                    let anno = draw_markers(&mut chart, &run, m, color)?;
-                    if unlabelled {
-                        unlabelled = false;
-                        attach_legend(anno, s, color);
-                    }
+                    draw_markers(chart, &run, m, color)?;
                 }
             }
-        }
-
-        let position = match self.legend {
-            Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
-            Legend::UpperRight => SeriesLabelPosition::UpperRight,
-            Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
-            Legend::LowerRight => SeriesLabelPosition::LowerRight,
-            Legend::Hidden => return Ok(()),
-        };
-        if self.series.iter().any(|s| !s.name.is_empty()) {
-            chart
-                .configure_series_labels()
-                .position(position)
-                .margin(12)
-                .legend_area_size(34)
-                .label_font(("sans-serif", 18))
-                .background_style(WHITE.mix(0.9))
-                .border_style(RGBColor(150, 150, 150))
-                .draw()
-                .map_err(draw_err)?;
         }
         Ok(())
     }
 }
 
+/// Outer margin of the chart [px].
+const MARGIN: i32 = 16;
+/// Title font size (plotters units; the SVG font size is this / 1.24).
+const TITLE_FONT: f64 = 26.0;
+const TITLE_FONT_PX: f64 = TITLE_FONT / 1.24;
+/// Height of one title line [px].
+const TITLE_ROW: i32 = 28;
+/// Legend font size (plotters units) and its SVG size.
+const LEGEND_FONT: f64 = 18.0;
+const LEGEND_FONT_PX: f64 = LEGEND_FONT / 1.24;
+/// Legend row height, sample length and inner padding [px].
+const LEGEND_ROW: i32 = 24;
+const LEGEND_SAMPLE: i32 = 30;
+const LEGEND_PAD: i32 = 8;
+
+/// Estimated width in pixels of `text` (with `_{…}` / `^{…}` markup) in a sans-serif font
+/// of `px` pixels: a generous 0.62 em per character (DejaVu Sans, the usual fallback, is
+/// wide), 0.72 of that in sub- and superscripts.
+pub fn text_width(text: &str, px: f64) -> f64 {
+    rich_segments(text)
+        .iter()
+        .map(|(t, shift)| {
+            let scale = if *shift == 0 { 1.0 } else { SCRIPT_SCALE };
+            t.chars().count() as f64 * 0.62 * px * scale
+        })
+        .sum()
+}
+
+/// `text` cut at spaces into lines no wider than `width` pixels (a single word may be wider).
+pub fn wrap(text: &str, width: f64, px: f64) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut cur = String::new();
+    for word in text.split(' ') {
+        let candidate = if cur.is_empty() {
+            word.to_string()
+        } else {
+            format!("{cur} {word}")
+        };
+        if !cur.is_empty() && text_width(&candidate, px) > width {
+            lines.push(std::mem::take(&mut cur));
+            cur = word.to_string();
+        } else {
+            cur = candidate;
+        }
+    }
+    if !cur.is_empty() || lines.is_empty() {
+        lines.push(cur);
+    }
+    lines
+}
+
+/// Size of sub- and superscripts relative to the text.
+const SCRIPT_SCALE: f64 = 0.72;
+
+/// `text` split into runs of normal text (0), subscript (1) and superscript (-1):
+/// `_{…}` and `^{…}` take the braces' contents, `_` followed by letters or digits takes
+/// that run of letters and digits (`χ_MRF`, `H_in`; write `μ_{r,dif}` for more).
+pub fn rich_segments(text: &str) -> Vec<(String, i8)> {
+    let chars: Vec<char> = text.chars().collect();
+    let mut out: Vec<(String, i8)> = Vec::new();
+    let mut cur = String::new();
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let shift = match c {
+            '_' => 1,
+            '^' => -1,
+            _ => 0,
+        };
+        if shift != 0 && i + 1 < chars.len() {
+            let (script, next) = if chars[i + 1] == '{' {
+                match chars[i + 2..].iter().position(|&c| c == '}') {
+                    Some(len) => (
+                        chars[i + 2..i + 2 + len].iter().collect::<String>(),
+                        i + 3 + len,
+                    ),
+                    None => (String::new(), i),
+                }
+            } else if shift == 1 {
+                let len = chars[i + 1..]
+                    .iter()
+                    .take_while(|c| c.is_alphanumeric())
+                    .count();
+                (chars[i + 1..i + 1 + len].iter().collect(), i + 1 + len)
+            } else {
+                (String::new(), i)
+            };
+            if !script.is_empty() {
+                if !cur.is_empty() {
+                    out.push((std::mem::take(&mut cur), 0));
+                }
+                out.push((script, shift));
+                i = next;
+                continue;
+            }
+        }
+        cur.push(c);
+        i += 1;
+    }
+    if !cur.is_empty() {
+        out.push((cur, 0));
+    }
+    out
+}
+
+/// Rewrites the text of every SVG `<text>` element with sub- and superscript markup
+/// (see [`rich_segments`]) as `<tspan>`s shifted by `dy` and drawn smaller.
+fn rich_text(svg: &str) -> String {
+    let mut out = String::with_capacity(svg.len() + svg.len() / 8);
+    let mut rest = svg;
+    while let Some(open) = rest.find("<text") {
+        let Some(gt) = rest[open..].find('>').map(|g| open + g + 1) else {
+            break;
+        };
+        let Some(close) = rest[gt..].find("</text>").map(|c| gt + c) else {
+            break;
+        };
+        let tag = &rest[open..gt];
+        out.push_str(&rest[..open]);
+        let px = tag
+            .split("font-size=\"")
+            .nth(1)
+            .and_then(|t| t.split('"').next())
+            .and_then(|t| t.parse::<f64>().ok())
+            .unwrap_or(16.0);
+        let content = &rest[gt..close];
+        let segments = rich_segments(content);
+        if segments.iter().all(|(_, s)| *s == 0) {
+            out.push_str(tag);
+            out.push_str(content);
+        } else {
+            // Spaces at the edges of a tspan are kept only with xml:space="preserve"
+            // (librsvg; browsers also honour the CSS).
+            out.push_str("<text xml:space=\"preserve\" style=\"white-space:pre\"");
+            out.push_str(&tag["<text".len()..]);
+            let mut level = 0.0f64;
+            for (t, shift) in segments {
+                let target = match shift {
+                    1 => 0.28 * px,
+                    -1 => -0.4 * px,
+                    _ => 0.0,
+                };
+                let t = t.trim_matches('\n');
+                let dy = target - level;
+                level = target;
+                let size = if shift == 0 {
+                    String::new()
+                } else {
+                    format!(" font-size=\"{:.1}\"", px * SCRIPT_SCALE)
+                };
+                out.push_str(&format!("<tspan dy=\"{dy:.1}\"{size}>{t}</tspan>"));
+            }
+        }
+        rest = &rest[close..];
+    }
+    out.push_str(rest);
+    out
+}
+
+/// The legend sample of `s`, a line of [`LEGEND_SAMPLE`] px in the series' style with its
+/// marker in the middle, starting at `at`.
+fn draw_sample(
+    root: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>,
+    s: &Series,
+    color: RGBColor,
+    at: (i32, i32),
+) -> Result<(), PlotError> {
+    let (x, y) = at;
+    let line = ShapeStyle::from(color).stroke_width(s.width);
+    let end = (x + LEGEND_SAMPLE, y);
+    match s.style {
+        LineStyle::Solid => root.draw(&PathElement::new(vec![(x, y), end], line)),
+        LineStyle::Dashed => root.draw(&DashedPathElement::new(vec![(x, y), end], 8, 4, line)),
+        LineStyle::Dotted => root.draw(&DashedPathElement::new(
+            vec![(x, y), end],
+            2 * s.width,
+            2 * s.width + 2,
+            line,
+        )),
+        LineStyle::None => Ok(()),
+    }
+    .map_err(draw_err)?;
+    let mid = (x + LEGEND_SAMPLE / 2, y);
+    if !s.yerr.is_empty() {
+        let bar = ShapeStyle::from(color).stroke_width(1);
+        root.draw(&PathElement::new(vec![(mid.0, y - 8), (mid.0, y + 8)], bar))
+            .map_err(draw_err)?;
+        for yy in [y - 8, y + 8] {
+            root.draw(&PathElement::new(vec![(mid.0 - 4, yy), (mid.0 + 4, yy)], bar))
+                .map_err(draw_err)?;
+        }
+    }
+    let fill = ShapeStyle::from(color).filled();
+    let stroke = ShapeStyle::from(color).stroke_width(2);
+    match s.marker {
+        None => Ok(()),
+        Some(Marker::Circle) => root.draw(&Circle::new(mid, 4, fill)),
+        Some(Marker::Square) => root.draw(&Rectangle::new(
+            [(mid.0 - 4, y - 4), (mid.0 + 4, y + 4)],
+            fill,
+        )),
+        Some(Marker::Triangle) => root.draw(&TriangleMarker::new(mid, 5, fill)),
+        Some(Marker::Cross) => root.draw(&Cross::new(mid, 4, stroke)),
+    }
+    .map_err(draw_err)
+}
+
 type Chart<'a, 's> = ChartContext<'a, SVGBackend<'s>, Cartesian2d<AxisCoord, AxisCoord>>;
 
 /// Draws a marker at every point of `run`.
-fn draw_markers<'a, 'c, 's>(
-    chart: &'c mut Chart<'a, 's>,
+fn draw_markers(
+    chart: &mut Chart<'_, '_>,
     run: &[(f64, f64)],
     marker: Marker,
     color: RGBColor,
-) -> Result<&'c mut SeriesAnno<'a, SVGBackend<'s>>, PlotError> {
+) -> Result<(), PlotError> {
     let fill = ShapeStyle::from(color).filled();
     let stroke = ShapeStyle::from(color).stroke_width(2);
     let pts = run.iter().copied();
@@ -441,44 +895,8 @@ fn draw_markers<'a, 'c, 's>(
             chart.draw_series(pts.map(|p| EmptyElement::at(p) + Cross::new((0, 0), 4, stroke)))
         }
     }
+    .map(|_| ())
     .map_err(draw_err)
-}
-
-/// Names the series in the legend, with a sample: a 26 px line in the series' style and
-/// its marker in the middle.
-fn attach_legend<'a, DB: DrawingBackend + 'a>(
-    anno: &mut SeriesAnno<'a, DB>,
-    s: &Series,
-    color: RGBColor,
-) {
-    // Every line style as one element type (a solid line is one long dash), so that each
-    // marker type needs only one legend closure.
-    let (dash, gap, line_color) = match s.style {
-        LineStyle::Solid => (30, 1, color.to_rgba()),
-        LineStyle::Dashed => (8, 4, color.to_rgba()),
-        LineStyle::Dotted => (2 * s.width, 2 * s.width + 2, color.to_rgba()),
-        LineStyle::None => (30, 1, TRANSPARENT),
-    };
-    let line_style = ShapeStyle::from(line_color).stroke_width(s.width);
-    let line = move || DashedPathElement::new(vec![(0, 0), (26, 0)], dash, gap, line_style);
-    let fill = ShapeStyle::from(color).filled();
-    let stroke = ShapeStyle::from(color).stroke_width(2);
-    anno.label(s.name.as_str());
-    match s.marker {
-        None => anno.legend(move |(x, y)| EmptyElement::at((x, y)) + line()),
-        Some(Marker::Circle) => anno.legend(move |(x, y)| {
-            EmptyElement::at((x, y)) + line() + Circle::new((13, 0), 4, fill)
-        }),
-        Some(Marker::Square) => anno.legend(move |(x, y)| {
-            EmptyElement::at((x, y)) + line() + Rectangle::new([(9, -4), (17, 4)], fill)
-        }),
-        Some(Marker::Triangle) => anno.legend(move |(x, y)| {
-            EmptyElement::at((x, y)) + line() + TriangleMarker::new((13, 0), 5, fill)
-        }),
-        Some(Marker::Cross) => anno.legend(move |(x, y)| {
-            EmptyElement::at((x, y)) + line() + Cross::new((13, 0), 4, stroke)
-        }),
-    };
 }
 
 /// One axis' coordinate map (linear or base-10 logarithmic) with precomputed ticks.
@@ -680,8 +1098,9 @@ enum Labels {
     Pow10,
 }
 
+/// A tick label with a real minus sign (U+2212) instead of the hyphen.
 fn tick_text(v: f64, labels: Labels) -> String {
-    match labels {
+    let text = match labels {
         Labels::Fixed(d) => {
             let s = format!("{v:.d$}");
             // No "-0.0" from rounding noise around zero.
@@ -693,10 +1112,11 @@ fn tick_text(v: f64, labels: Labels) -> String {
         }
         Labels::Short => tick_label(v),
         Labels::Pow10 => pow10_label(v),
-    }
+    };
+    text.replace('-', "−")
 }
 
-/// `v` as a power of ten with Unicode superscripts: `10⁻⁶`, `2×10³`, `-10²`.
+/// `v` as a power of ten with Unicode superscripts: `10⁻⁶`, `2×10³`, `−10²`.
 pub fn pow10_label(v: f64) -> String {
     if v == 0.0 || !v.is_finite() {
         return tick_label(v);
@@ -726,7 +1146,7 @@ pub fn pow10_label(v: f64) -> String {
             other => other,
         })
         .collect();
-    let sign = if v < 0.0 { "-" } else { "" };
+    let sign = if v < 0.0 { "−" } else { "" };
     let mant = tick_label((mant * 1e4).round() / 1e4);
     if mant == "1" {
         format!("{sign}10{digits}")

@@ -1,9 +1,9 @@
 //! Physical constants, in SI units.
 //!
 //! The crate uses the paper's value of the vacuum permeability,
-//! $\mu_0 = 4\pi\cdot 10^{-7}\ \mathrm{T\,m/A}$ (paper, below Eq. 2). Since the 2019
+//! $\mu_0 = 4\pi\cdot 10^{-7}\ \mathrm{T\\,m/A}$ (paper, below Eq. 2). Since the 2019
 //! redefinition of the SI, $\mu_0$ is a measured quantity; CODATA 2018 gives
-//! $\mu_0 = 1.256\,637\,062\,12(19)\cdot 10^{-6}\ \mathrm{T\,m/A}$, which is larger than
+//! $\mu_0 = 1.256\\,637\\,062\\,12(19)\cdot 10^{-6}\ \mathrm{T\\,m/A}$, which is larger than
 //! $4\pi\cdot 10^{-7}$ by a relative $5.5\cdot 10^{-10}$. That difference is far below
 //! every other uncertainty of the model; [`MU0_CODATA2018`] is provided for users who
 //! want to quantify it.

@@ -12,8 +12,8 @@ use crate::consts::MU0_OVER_4PI;
 /// Field \[T\] at $\mathbf r_i$ of a dipole $\mathbf m_j$ at $\mathbf r_j$, with
 /// `r_ij` $= \mathbf r_i - \mathbf r_j$ (Eq. 8):
 ///
-/// $$ \mathbf B_{ij} = \frac{\mu_0}{4\pi}\left[\frac{3(\mathbf m_j\cdot\mathbf r_{ij})\,
-///    \mathbf r_{ij}}{r_{ij}^5} - \frac{\mathbf m_j}{r_{ij}^3}\right]. $$
+/// $$ \mathbf B_{ij} = \frac{\mu_0}{4\pi}\left[\frac{3(\mathbf m_j\cdot\mathbf r_{ij})\\,
+///    \mathbf r_{ij}}{r_{ij}^5} - \frac{\mathbf m_j}{r_{ij}^3}\right]. \tag{8} $$
 ///
 /// ```
 /// use mrfluid::{dipole::dipole_field, glam::DVec3, MU0};
@@ -33,8 +33,8 @@ pub fn dipole_field(r_ij: DVec3, m_j: DVec3) -> DVec3 {
 /// Interaction energy \[J\] of dipoles $\mathbf m_i$, $\mathbf m_j$ at separation `r_ij` (Eq. 2):
 ///
 /// $$ E_{ij} = \frac{\mu_0}{4\pi}\left[\frac{\mathbf m_i\cdot\mathbf m_j}{r_{ij}^3} -
-///    \frac{3(\mathbf m_i\cdot\mathbf r_{ij})(\mathbf m_j\cdot\mathbf r_{ij})}{r_{ij}^5}\right] =
-///    -\mathbf m_i\cdot\mathbf B_{ij}. $$
+///    \frac{3(\mathbf m_i\cdot\mathbf r_{ij})(\mathbf m_j\cdot\mathbf r_{ij})}{r_{ij}^5}\right]
+///    = {}-\mathbf m_i\cdot\mathbf B_{ij}. \tag{2} $$
 ///
 /// ```
 /// use mrfluid::{dipole::dipole_energy, glam::DVec3};
@@ -56,7 +56,7 @@ pub fn dipole_energy(r_ij: DVec3, m_i: DVec3, m_j: DVec3) -> f64 {
 ///
 /// $$ \mathbf F_{ij} = \frac{3\mu_0}{4\pi}\left[\frac{(\mathbf m_i\cdot\mathbf m_j)\mathbf r_{ij} +
 ///   (\mathbf m_j\cdot\mathbf r_{ij})\mathbf m_i + (\mathbf m_i\cdot\mathbf r_{ij})\mathbf m_j}{r_{ij}^5} -
-///   5\frac{(\mathbf m_i\cdot\mathbf r_{ij})(\mathbf m_j\cdot\mathbf r_{ij})\,\mathbf r_{ij}}{r_{ij}^7}\right]. $$
+///   5\frac{(\mathbf m_i\cdot\mathbf r_{ij})(\mathbf m_j\cdot\mathbf r_{ij})\\,\mathbf r_{ij}}{r_{ij}^7}\right]. \tag{3} $$
 ///
 /// Antisymmetric: `dipole_force(-r, m_j, m_i) == -dipole_force(r, m_i, m_j)`.
 ///

@@ -150,7 +150,7 @@ impl SimBox {
 
     /// Volume between the walls, $V = l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})$ [m^3], or
     /// `None` for an open box. The volume fraction of $N$ spheres of radius $R$ is
-    /// $\phi = N\,\tfrac43\pi R^3 / V$.
+    /// $\phi = N\\,\tfrac43\pi R^3 / V$.
     pub fn volume(&self) -> Option<f64> {
         if self.walls {
             self.wall_area().map(|a| a * self.gap())

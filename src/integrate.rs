@@ -133,7 +133,7 @@ impl Integrator {
 /// First half of a velocity Verlet step, on the mobile particles: with the forces `force`
 /// \[N\] of the current positions, inverse masses `inv_mass` [1/kg] and step `dt` \[s\],
 ///
-/// $$ \mathbf r \mathrel{+}= \mathbf v\,\Delta t + \frac{\mathbf F}{2m}\Delta t^2,\qquad
+/// $$ \mathbf r \mathrel{+}= \mathbf v\\,\Delta t + \frac{\mathbf F}{2m}\Delta t^2,\qquad
 ///    \mathbf v \mathrel{+}= \frac{\mathbf F}{2m}\Delta t. $$
 ///
 /// Positions \[m\] and velocities [m/s] are updated in place; afterwards the velocities
@@ -189,7 +189,7 @@ pub fn verlet_kick(vel: &mut [DVec3], force: &[DVec3], inv_mass: &[f64], dt: f64
 /// `drag_coeff` $= 6\pi\eta R_i$ [kg/s] and the step `dt` \[s\],
 ///
 /// $$ \mathbf v = \mathbf v_\mathrm{fluid} + \frac{\mathbf F}{6\pi\eta R},\qquad
-///    \mathbf r \mathrel{+}= \mathbf v\,\Delta t. $$
+///    \mathbf r \mathrel{+}= \mathbf v\\,\Delta t. $$
 ///
 /// The velocities are written to `vel_out` (for output and for the rebuild test of the
 /// neighbour list); positions \[m\] are updated in place. All slices have the same length.
@@ -259,7 +259,7 @@ pub fn stokes_relaxation_time(radius: f64, density: f64, viscosity: f64) -> f64 
     2.0 * density * radius * radius / (9.0 * viscosity)
 }
 
-/// $\int_0^1 (1 - u^{5/2})^{-1/2}\,\mathrm du = \Gamma(7/5)\sqrt\pi/\Gamma(9/10)$, the
+/// $\int_0^1 (1 - u^{5/2})^{-1/2}\\,\mathrm du = \Gamma(7/5)\sqrt\pi/\Gamma(9/10)$, the
 /// dimensionless half-duration of a Hertz collision.
 const HERTZ_DURATION_INTEGRAL: f64 = 1.471_637_592_162_353;
 
@@ -273,7 +273,7 @@ fn reduced(a: f64, b: f64) -> f64 {
 /// Largest overlap \[m\] of an elastic Hertz collision of spheres with radii `r_i`, `r_j`
 /// \[m\] and masses `m_i`, `m_j` \[kg\] (infinite for a fixed partner) at normal impact speed
 /// `speed` [m/s]. Energy balance $\tfrac12 m_\mathrm{eff}v^2 = \tfrac25 K\xi_\mathrm{max}^{5/2}$
-/// with $F = K\xi^{3/2}$, $K = \tfrac23 E'\sqrt{R_\mathrm{eff}}$:
+/// with $F = K\xi^{3/2}$, $K = \tfrac23 E^\prime\sqrt{R_\mathrm{eff}}$:
 ///
 /// $$ \xi_\mathrm{max} = \left(\frac{5 m_\mathrm{eff} v^2}{4K}\right)^{2/5}. $$
 pub fn hertz_max_overlap(hertz: &Hertz, r_i: f64, r_j: f64, m_i: f64, m_j: f64, speed: f64) -> f64 {
@@ -284,8 +284,8 @@ pub fn hertz_max_overlap(hertz: &Hertz, r_i: f64, r_j: f64, m_i: f64, m_j: f64, 
 /// Duration \[s\] of an elastic Hertz collision (same arguments as
 /// [`hertz_max_overlap`]), from integrating $m_\mathrm{eff}\ddot\xi = -K\xi^{3/2}$:
 ///
-/// $$ t_c = 2\,\frac{\xi_\mathrm{max}}{v}\int_0^1\frac{\mathrm du}{\sqrt{1-u^{5/2}}}
-///    = 2.9433\,\frac{\xi_\mathrm{max}}{v}
+/// $$ t_c = 2\\,\frac{\xi_\mathrm{max}}{v}\int_0^1\frac{\mathrm du}{\sqrt{1-u^{5/2}}}
+///    = 2.9433\\,\frac{\xi_\mathrm{max}}{v}
 ///    = 3.2181\left(\frac{m_\mathrm{eff}^2}{K^2 v}\right)^{1/5}. $$
 ///
 /// ```
@@ -409,7 +409,7 @@ impl TimeStepScales {
         Ok(self)
     }
 
-    /// Particle mass $\rho\,\tfrac43\pi R^3$ \[kg\].
+    /// Particle mass $\rho\\,\tfrac43\pi R^3$ \[kg\].
     pub fn mass(&self) -> f64 {
         self.density * crate::consts::sphere_volume(self.radius)
     }

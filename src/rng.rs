@@ -165,7 +165,7 @@ impl Rng {
 /// Natural logarithm from basic IEEE-754 operations only (bit-reproducible everywhere),
 /// accurate to about an ulp for positive normal `x`: with $x = 2^e m$,
 /// $m \in [\sqrt{1/2}, \sqrt 2)$ and $s = (m-1)/(m+1)$,
-/// $\ln x = e\ln 2 + 2\,\mathrm{artanh}\,s$, the series truncated after $s^{25}$
+/// $\ln x = e\ln 2 + 2\\,\mathrm{artanh}\\,s$, the series truncated after $s^{25}$
 /// ($|s| \le 0.172$, so the first omitted term is below $10^{-20}$).
 /// Non-positive, subnormal and non-finite arguments give NaN.
 ///

@@ -72,7 +72,7 @@ fn wrap01(x: f64, l: f64) -> f64 {
 /// slab $[0, l_x)\times[0, l_y)\times[z_\mathrm{lo}, z_\mathrm{hi}]$ (lengths \[m\]),
 /// periodic in x and y, at volume fraction
 ///
-/// $$ \phi = \frac{N\,\tfrac43\pi R^3}{l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})}, $$
+/// $$ \phi = \frac{N\\,\tfrac43\pi R^3}{l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})}, $$
 ///
 /// with $N$ the nearest integer (so the realised $\phi$ differs from the requested one by
 /// less than half a particle). Guarantees: no pair closer than $2R$ (minimum image), no
@@ -305,7 +305,7 @@ fn relax(
 
 /// A flat, dense square layer of wall particles at height `z` \[m\] covering the periodic
 /// cell $[0, l_x)\times[0, l_y)$ (lengths \[m\]), with centre spacing at most `spacing`
-/// \[m\]: $n_x = \lceil l_x/s\rceil$ columns at $(i + \tfrac12)\,l_x/n_x$, likewise in y, so
+/// \[m\]: $n_x = \lceil l_x/s\rceil$ columns at $(i + \tfrac12)\\,l_x/n_x$, likewise in y, so
 /// the layer tiles the periodic box seamlessly. `radius` \[m\] is the wall particles'
 /// radius; the layer is dense (no gap between neighbours) only if `spacing <= 2 radius`.
 ///
@@ -392,7 +392,7 @@ pub fn simple_cubic_in_sphere(spacing: f64, sample_radius: f64) -> Result<Vec<DV
 
 /// `n` points on a straight line along `direction` (any length, normalised here) with
 /// spacing `spacing` \[m\], centred on `centre` \[m\]: $\mathbf r_k = \mathbf c +
-/// (k - \tfrac{n-1}{2})\,s\,\hat{\mathbf d}$. Touching spheres of radius $R$: $s = 2R$.
+/// (k - \tfrac{n-1}{2})\\,s\\,\hat{\mathbf d}$. Touching spheres of radius $R$: $s = 2R$.
 ///
 /// ```
 /// use mrfluid::{glam::DVec3, scene::chain};

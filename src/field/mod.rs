@@ -305,8 +305,8 @@ fn scalar_fields(positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]) {
     }
 }
 
-/// Scalar reference field and force sums: each unordered pair once, $\mathbf F_{ji} =
-/// -\mathbf F_{ij}$.
+/// Scalar reference field and force sums: each unordered pair once, $\mathbf F_{ji}
+/// = -\mathbf F_{ij}$.
 fn scalar_fields_and_forces(
     positions: &[DVec3],
     moments: &[DVec3],

@@ -9,7 +9,7 @@
 //!
 //! Per pair, with $\mathbf r = \mathbf r_i - \mathbf r_j$ and $u = 1/r$, the kernels form
 //!
-//! $$ \mathbf b_{ij} = u^3\left(3(\mathbf m_j\cdot\mathbf r)\,u^2\,\mathbf r - \mathbf m_j\right),
+//! $$ \mathbf b_{ij} = u^3\left(3(\mathbf m_j\cdot\mathbf r)\\,u^2\\,\mathbf r - \mathbf m_j\right),
 //! \qquad
 //! \mathbf f_{ij} = u^5\left[\big(\mathbf m_i\cdot\mathbf m_j - 5(\mathbf m_i\cdot\mathbf r)
 //! (\mathbf m_j\cdot\mathbf r)u^2\big)\mathbf r + (\mathbf m_j\cdot\mathbf r)\mathbf m_i +
@@ -33,7 +33,7 @@
 //! $x^{-1/2} = y_0 (1-\epsilon)^{-1/2}$; the kernel evaluates the binomial series through
 //! $\epsilon^4$ (Horner form, fused multiply-adds),
 //!
-//! $$ x^{-1/2} \approx y_0 + y_0\,\epsilon\left(\tfrac12 + \tfrac38\epsilon +
+//! $$ x^{-1/2} \approx y_0 + y_0\\,\epsilon\left(\tfrac12 + \tfrac38\epsilon +
 //!    \tfrac{5}{16}\epsilon^2 + \tfrac{35}{128}\epsilon^3\right), $$
 //!
 //! whose truncation error $\tfrac{63}{256}\epsilon^5 < 10^{-20}$ (relative) is far below one

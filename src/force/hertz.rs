@@ -14,8 +14,8 @@ fn effective_radius(r_i: f64, r_j: f64) -> f64 {
 /// `r_j` \[m\] at overlap `overlap` $= \xi = R_i + R_j - r_{ij}$ \[m\], for the contact
 /// modulus `modulus` $= Y/(1-\nu^2)$ \[Pa\]:
 ///
-/// $$ F = \frac{2}{3}\,\frac{Y}{1-\nu^2}\,\sqrt{R_\mathrm{eff}}\;\xi^{3/2},\qquad
-///    R_\mathrm{eff} = \frac{R_iR_j}{R_i+R_j}. $$
+/// $$ F = \frac{2}{3}\\,\frac{Y}{1-\nu^2}\\,\sqrt{R_\mathrm{eff}}\\;\xi^{3/2},\qquad
+///    R_\mathrm{eff} = \frac{R_iR_j}{R_i+R_j}. \tag{6} $$
 ///
 /// Zero for $\xi \le 0$ (no contact). A radius may be `f64::INFINITY` (a flat wall:
 /// $R_\mathrm{eff} = R_i$).
@@ -40,7 +40,7 @@ pub fn hertz_force(modulus: f64, r_i: f64, r_j: f64, overlap: f64) -> f64 {
 /// Elastic energy \[J\] stored in a Hertz contact (the potential of Eq. 6, with
 /// $F = \mathrm dU/\mathrm d\xi$), same arguments as [`hertz_force`]:
 ///
-/// $$ U = \frac{4}{15}\,\frac{Y}{1-\nu^2}\,\sqrt{R_\mathrm{eff}}\;\xi^{5/2} = \frac25 F\xi. $$
+/// $$ U = \frac{4}{15}\\,\frac{Y}{1-\nu^2}\\,\sqrt{R_\mathrm{eff}}\\;\xi^{5/2} = \frac25 F\xi. $$
 ///
 /// ```
 /// use mrfluid::force::{hertz_energy, hertz_force};
@@ -66,8 +66,8 @@ pub struct ContactStats {
 /// Hertzian normal repulsion between spheres (paper Eq. 6), with optional viscoelastic
 /// normal damping:
 ///
-/// $$ \mathbf F_i^n = \frac{2}{3}\,\frac{Y}{1-\nu^2}\,\sqrt{R_\mathrm{eff}}
-///    \left(\xi^{3/2} + \tfrac32 A\,\xi^{1/2}\dot\xi\right)
+/// $$ \mathbf F_i^n = \frac{2}{3}\\,\frac{Y}{1-\nu^2}\\,\sqrt{R_\mathrm{eff}}
+///    \left(\xi^{3/2} + \tfrac32 A\\,\xi^{1/2}\dot\xi\right)
 ///    \frac{\mathbf r_{ij}}{r_{ij}},\qquad \xi = \max(R_i+R_j-r_{ij}, 0), $$
 ///
 /// | symbol | meaning | unit |
@@ -195,8 +195,8 @@ impl Hertz {
     }
 
     /// Overlap \[m\] at which the elastic force equals `force` \[N\], the inverse of
-    /// [`force_magnitude`](Self::force_magnitude): $\xi = \left(3F/(2E'\sqrt{R_\mathrm{eff}})
-    /// \right)^{2/3}$ with $E' = Y/(1-\nu^2)$.
+    /// [`force_magnitude`](Self::force_magnitude): $\xi = \left(3F/(2E^\prime\sqrt{R_\mathrm{eff}})
+    /// \right)^{2/3}$ with $E^\prime = Y/(1-\nu^2)$.
     ///
     /// ```
     /// let h = mrfluid::Hertz::new(200e9, 0.29)?;

@@ -19,7 +19,7 @@ pub enum FluidVelocity {
     /// [m/s] at `z_lo` \[m\], `v_hi` [m/s] at `z_hi` \[m\], linear in between,
     ///
     /// $$ \mathbf v_\mathrm{fluid}(z) = \mathbf v_\mathrm{lo} + \frac{z - z_\mathrm{lo}}
-    ///    {z_\mathrm{hi} - z_\mathrm{lo}}\,(\mathbf v_\mathrm{hi} - \mathbf v_\mathrm{lo}), $$
+    ///    {z_\mathrm{hi} - z_\mathrm{lo}}\\,(\mathbf v_\mathrm{hi} - \mathbf v_\mathrm{lo}), $$
     ///
     /// and equal to the wall velocity beyond each wall (z is clamped to
     /// $[z_\mathrm{lo}, z_\mathrm{hi}]$). Shear rate
@@ -126,8 +126,8 @@ impl FluidVelocity {
 
 /// Stokes drag of the carrier oil on each mobile particle (paper Eq. 5):
 ///
-/// $$ \mathbf F_i^\mathrm{Stokes} = 6\pi\eta R_i\,(\mathbf v_\mathrm{fluid}(\mathbf r_i, t)
-///    - \mathbf v_i), $$
+/// $$ \mathbf F_i^\mathrm{Stokes} = 6\pi\eta R_i\\,(\mathbf v_\mathrm{fluid}(\mathbf r_i, t) -
+///    \mathbf v_i), \tag{5} $$
 ///
 /// with $\eta$ the viscosity \[Pa s\], $R_i$ the radius \[m\] and $\mathbf v_\mathrm{fluid}$ a
 /// [`FluidVelocity`]. Fixed particles (indices `>= n_mobile`) feel no drag. Dissipative:

@@ -5,7 +5,7 @@ use crate::error::ParameterError;
 ///
 /// $$ \mu_0 M = \mu_0 M_S \frac{x}{1 + \lvert x\rvert}, \qquad
 ///    \frac{\mathrm{d}M}{\mathrm{d}H_\mathrm{in}} = \frac{\chi}{(1+\lvert x\rvert)^2}, \qquad
-///    x = \frac{\chi}{M_S} H_\mathrm{in}, $$
+///    x = \frac{\chi}{M_S} H_\mathrm{in}, \tag{14} $$
 ///
 /// extended oddly to negative fields (the paper writes it for $x \ge 0$).
 ///
@@ -17,9 +17,9 @@ use crate::error::ParameterError;
 /// | $b = \chi/M_S$ | field scale of Eq. 10 | m/A |
 ///
 /// # How it is computed
-/// With $r = 1/(1+\lvert x\rvert)$: $M = \chi H_\mathrm{in}\, r$ for $\lvert x\rvert < 1$
+/// With $r = 1/(1+\lvert x\rvert)$: $M = \chi H_\mathrm{in}\\, r$ for $\lvert x\rvert < 1$
 /// (exact for tiny fields, exact zero at zero) and $M = \pm M_S (1 - r)$ otherwise (no
-/// cancellation since $r \le 1/2$; finite for huge and infinite $x$); $M' = (\chi r)\,r$.
+/// cancellation since $r \le 1/2$; finite for huge and infinite $x$); $M^\prime = (\chi r)\\,r$.
 /// A few ulps everywhere.
 ///
 /// # Limits

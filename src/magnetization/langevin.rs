@@ -4,9 +4,9 @@ use crate::error::ParameterError;
 /// The modified Langevin law (paper Eq. 13), a phenomenological model for isotropic
 /// material:
 ///
-/// $$ \mu_0 M = \mu_0 M_S\, \mathcal L(y), \qquad \mathcal L(y) = \coth y - \frac{1}{y},
+/// $$ \mu_0 M = \mu_0 M_S\\, \mathcal L(y), \qquad \mathcal L(y) = \coth y - \frac{1}{y},
 ///    \qquad y = \frac{3\chi}{M_S} H_\mathrm{in}, \qquad
-///    \frac{\mathrm{d}M}{\mathrm{d}H_\mathrm{in}} = 3\chi\, \mathcal L'(y). $$
+///    \frac{\mathrm{d}M}{\mathrm{d}H_\mathrm{in}} = 3\chi\\, \mathcal L^\prime(y). \tag{13} $$
 ///
 /// | symbol | meaning | unit |
 /// |---|---|---|
@@ -15,7 +15,7 @@ use crate::error::ParameterError;
 /// | $H_\mathrm{in}$ | inner field (Eq. 9) | A/m |
 /// | $b = 3\chi/M_S$ | field scale of Eq. 10 | m/A |
 ///
-/// Since $\mathcal L'(0) = 1/3$ the factor 3 makes the slope at zero equal to $\chi$.
+/// Since $\mathcal L^\prime(0) = 1/3$ the factor 3 makes the slope at zero equal to $\chi$.
 ///
 /// # How it is computed
 /// $\coth y - 1/y$ cancels catastrophically for small $y$. For $\lvert y\rvert \le 1$ the
@@ -23,15 +23,15 @@ use crate::error::ParameterError;
 /// $g(y) = 3\mathcal L(y)/y = \sum_{k\ge0} a_k y^{2k}$, $a_k = 3\cdot 2^{2k+2}B_{2k+2}/(2k+2)!$
 /// ($B_n$ Bernoulli numbers; $g = 1 - y^2/15 + 2y^4/315 - \dots$), truncated after 18
 /// terms (the terms shrink like $(y/\pi)^{2k}$, so the remainder is below $10^{-18}$) and
-/// summed by Estrin's scheme, and returns $M = \chi H_\mathrm{in}\, g(y)$: exact zero at
+/// summed by Estrin's scheme, and returns $M = \chi H_\mathrm{in}\\, g(y)$: exact zero at
 /// zero, full relative accuracy down to the smallest normal field. The derivative follows
-/// from the Riccati identity $\mathcal L' = 1 - \mathcal L^2 - 2\mathcal L/y$, i.e.
-/// $3\mathcal L' = 3 - 2g - y^2 g^2/3$, which cancels by at most a factor 4 there.
+/// from the Riccati identity $\mathcal L^\prime = 1 - \mathcal L^2 - 2\mathcal L/y$, i.e.
+/// $3\mathcal L^\prime = 3 - 2g - y^2 g^2/3$, which cancels by at most a factor 4 there.
 ///
 /// For $a = \lvert y\rvert > 1$, with $e = e^{-2a} < 0.14$ (one exponential for both):
 /// $\mathcal L(a) = (1 - 1/a) + 2e/(1-e)$, a sum of two non-negative terms (with
 /// $1 - 1/a = (a-1)/a$ for $a < 2$, $a - 1$ being exact), accurate to a few ulps; and
-/// $\mathcal L'(a) = 1/a^2 - 4e/(1-e)^2$, which cancels by at most a factor 4 (at $a = 1$).
+/// $\mathcal L^\prime(a) = 1/a^2 - 4e/(1-e)^2$, which cancels by at most a factor 4 (at $a = 1$).
 /// Both saturate to $1$ and $0$ without overflow ($1/a^2$ is formed as $(1/a)^2$).
 ///
 /// Measured against a double-double continued fraction in `tests/magnetization.rs`: below
@@ -101,7 +101,7 @@ fn g_series(t: f64) -> f64 {
     (r0 + r1 * t8) + p(16) * t16
 }
 
-/// $(g, 3\mathcal L')$ for $\lvert y\rvert \le 1$.
+/// $(g, 3\mathcal L^\prime)$ for $\lvert y\rvert \le 1$.
 #[inline]
 fn series(y: f64) -> (f64, f64) {
     let t = y * y;
@@ -109,7 +109,7 @@ fn series(y: f64) -> (f64, f64) {
     (g, (3.0 - 2.0 * g) - t * g * g * (1.0 / 3.0))
 }
 
-/// $(\mathcal L(a), \mathcal L'(a))$ for $a > 1$ (or $+\infty$).
+/// $(\mathcal L(a), \mathcal L^\prime(a))$ for $a > 1$ (or $+\infty$).
 #[inline]
 fn closed_form(a: f64) -> (f64, f64) {
     let e = (-2.0 * a).exp();
@@ -140,8 +140,8 @@ pub fn langevin_function(y: f64) -> f64 {
     }
 }
 
-/// The derivative $\mathcal L'(y) = 1/y^2 - 1/\sinh^2 y$ (dimensionless), accurate to
-/// $10^{-14}$ relative at every finite $y$; $\mathcal L'(0) = 1/3$.
+/// The derivative $\mathcal L^\prime(y) = 1/y^2 - 1/\sinh^2 y$ (dimensionless), accurate to
+/// $10^{-14}$ relative at every finite $y$; $\mathcal L^\prime(0) = 1/3$.
 ///
 /// ```
 /// use mrfluid::magnetization::langevin_derivative;

@@ -2,7 +2,7 @@
 //!
 //! A law is a scaled, saturating function of the particle's *inner* field,
 //!
-//! $$ M = M_S\, f(b\, H_\mathrm{in}), \qquad f'(0)\, b\, M_S = \chi \quad \text{(Eqs. 10, 15)}, $$
+//! $$ M = M_S\\, f(b\\, H_\mathrm{in}), \qquad f^\prime(0)\\, b\\, M_S = \chi, \tag{10, 15} $$
 //!
 //! odd in $H_\mathrm{in}$, monotone, bounded by $M_S$ and with slope $\chi = \chi_\mathrm{mat}$ at
 //! the origin. The crate ships three laws, [`Tanh`] (Eq. 12), [`Langevin`] (Eq. 13) and
@@ -152,9 +152,9 @@ impl Material {
     ///
     /// # Why $\alpha\chi < 1$
     /// For an isolated particle in the external field $h$, Eq. 10 reads $g(M) = M -
-    /// F(h + \alpha M) = 0$ with $F$ the law. Its slope is $g'(M) = 1 - \alpha F'$. With
+    /// F(h + \alpha M) = 0$ with $F$ the law. Its slope is $g^\prime(M) = 1 - \alpha F^\prime$. With
     /// $\alpha \le 0$ it is at least 1; with $\alpha > 0$ it stays positive exactly when
-    /// $\alpha \max F' < 1$, which for the paper's concave laws is $\alpha\chi < 1$. Then
+    /// $\alpha \max F^\prime < 1$, which for the paper's concave laws is $\alpha\chi < 1$. Then
     /// $g$ is strictly increasing on the bracket $[0, M_S]$, where it changes sign, so the
     /// root exists and is unique. Otherwise the self-field feedback can create several
     /// roots (a spontaneously magnetized state), and the model no longer describes a soft,
@@ -165,7 +165,7 @@ impl Material {
     /// [`ParameterError::NotFinite`] for a non-finite `alpha`,
     /// [`ParameterError::NotPositive`] when the law reports a non-positive or non-finite
     /// $M_S$ or $\chi$, and [`ParameterError::SelfFeedback`] when
-    /// $\alpha\,\max(\chi, \max F') \ge 1$.
+    /// $\alpha\\,\max(\chi, \max F^\prime) \ge 1$.
     ///
     /// ```
     /// use mrfluid::{Material, ParameterError, Tanh, MU0};
@@ -291,7 +291,7 @@ impl Material {
 
     /// $\mathrm{d}\lvert M\rvert/\mathrm{d}h_\mathrm{ext}$ (dimensionless) of an isolated
     /// particle at `h_ext` [A/m], by implicit differentiation of Eq. 10:
-    /// $\frac{\mathrm{d}M}{\mathrm{d}h} = \frac{F'}{1-\alpha F'}$, $F'$ at the solved inner
+    /// $\frac{\mathrm{d}M}{\mathrm{d}h} = \frac{F^\prime}{1-\alpha F^\prime}$, $F^\prime$ at the solved inner
     /// field, evaluated afresh at the solved point (full precision; the derivative returned
     /// by [`solve`](Self::solve) may be extrapolated). Equals $\chi_\mathrm{part}$ at zero;
     /// even in `h_ext`.
@@ -333,12 +333,12 @@ impl Material {
     ///   fewer: it was measured at one evaluation more on average.)
     /// - Step: Newton if it lands strictly inside the bracket, bisection otherwise.
     /// - Stop when the Newton correction is below the rounding level
-    ///   $8\epsilon\lvert M\rvert/\min(1, g')$ (the law's rounding noise; the Newton point,
+    ///   $8\epsilon\lvert M\rvert/\min(1, g^\prime)$ (the law's rounding noise; the Newton point,
     ///   accurate to that noise, is then returned) or the bracket
     ///   has shrunk to $2\epsilon$ relative. For the shipped laws, which are analytic on the
     ///   bracket, the confirming evaluation is skipped when the quadratic-convergence
     ///   estimate of the next correction, $\delta_k^3/\delta_{k-1}^2$, is below a quarter of
-    ///   that level; $F'$ at the returned point is then extrapolated with the $F''$ of the
+    ///   that level; $F^\prime$ at the returned point is then extrapolated with the $F^{\prime\prime}$ of the
     ///   cubic Hermite interpolant through the last two iterates (relative error below
     ///   $10^{-10}$ in `dM/dh_ext`, typically $10^{-12}$;
     ///   [`magnetization_derivative`](Self::magnetization_derivative) evaluates it afresh).
@@ -468,7 +468,7 @@ pub fn chi_particle(chi_mat: f64, alpha: f64) -> f64 {
     chi_mat / (1.0 - alpha * chi_mat)
 }
 
-/// Saturation magnetization of a suspension, $M_S = \phi\, M_{S,\mathrm{bulk}}$ (Sec. 3.2.2,
+/// Saturation magnetization of a suspension, $M_S = \phi\\, M_{S,\mathrm{bulk}}$ (Sec. 3.2.2,
 /// following the paper's ref. \[11\]), with `phi` the volume fraction and `ms_bulk` [A/m].
 ///
 /// # Errors

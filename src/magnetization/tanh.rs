@@ -4,9 +4,9 @@ use crate::error::ParameterError;
 /// The hyperbolic-tangent law (paper Eq. 12), for axially anisotropic material with the
 /// field along the easy axis:
 ///
-/// $$ \mu_0 M = \mu_0 M_S \tanh\!\left(\frac{\chi}{M_S} H_\mathrm{in}\right), \qquad
-///    \frac{\mathrm{d}M}{\mathrm{d}H_\mathrm{in}} = \chi\,\mathrm{sech}^2 x, \qquad
-///    x = \frac{\chi}{M_S} H_\mathrm{in}. $$
+/// $$ \mu_0 M = \mu_0 M_S \tanh\\!\left(\frac{\chi}{M_S} H_\mathrm{in}\right), \qquad
+///    \frac{\mathrm{d}M}{\mathrm{d}H_\mathrm{in}} = \chi\\,\mathrm{sech}^2 x, \qquad
+///    x = \frac{\chi}{M_S} H_\mathrm{in}. \tag{12} $$
 ///
 /// | symbol | meaning | unit |
 /// |---|---|---|
@@ -16,7 +16,7 @@ use crate::error::ParameterError;
 /// | $b = \chi/M_S$ | field scale of Eq. 10 | m/A |
 ///
 /// # How it is computed
-/// - $\lvert x\rvert < 10^{-8}$: $M = \chi H_\mathrm{in}$ and $M' = \chi$; the dropped
+/// - $\lvert x\rvert < 10^{-8}$: $M = \chi H_\mathrm{in}$ and $M^\prime = \chi$; the dropped
 ///   $x^2/3$ is below half an ulp. This avoids the subnormal product $b H_\mathrm{in}$ for
 ///   tiny fields and makes zero map to exactly zero.
 /// - [`magnetization`](MagnetizationModel::magnetization) alone: $M_S \tanh x$ with the
@@ -29,7 +29,7 @@ use crate::error::ParameterError;
 ///   Relative error a few ulps for both values.
 ///
 /// # Limits
-/// $M/M_S = x - x^3/3 + O(x^5)$ for small $x$; $M \to \pm M_S$ and $M' \to 0$ (underflowing
+/// $M/M_S = x - x^3/3 + O(x^5)$ for small $x$; $M \to \pm M_S$ and $M^\prime \to 0$ (underflowing
 /// to exactly $0$, never NaN) for $\lvert x\rvert \to \infty$, including infinite fields.
 ///
 /// ```

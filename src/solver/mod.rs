@@ -7,7 +7,7 @@
 //! and the moment is $\mathbf m_i = V_i \mathbf M_i(\mathbf B_i)$ with $\mathbf M_i$ the
 //! isolated-particle response of Eq. 10 ([`Material::magnetization_vector`]). Writing the
 //! moments as one vector $x$, the solution is a fixed point $x = G(x)$ of the map
-//! $G(x)_i = V_i \mathbf M_i(\mathbf B_\mathrm{applied} + [T x]_i)$, where $T$ is the dipole
+//! $G(x)\_i = V_i \mathbf M_i(\mathbf B_\mathrm{applied} + [T x]\_i)$, where $T$ is the dipole
 //! field operator ([`FieldOperator`]). One evaluation of $G$ costs one field evaluation
 //! (none at $x = 0$) and $N$ scalar root finds of Eq. 10.
 //!

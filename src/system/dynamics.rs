@@ -62,10 +62,10 @@ impl System {
     /// Advances the system by one time step `dt` \[s\].
     ///
     /// **Velocity Verlet** (Newton's Eq. 1 with all forces, drag included):
-    /// $\mathbf v \mathrel{+}= \tfrac{\Delta t}{2m}\mathbf F$, $\mathbf r \mathrel{+}= \Delta t\,\mathbf v$,
+    /// $\mathbf v \mathrel{+}= \tfrac{\Delta t}{2m}\mathbf F$, $\mathbf r \mathrel{+}= \Delta t\\,\mathbf v$,
     /// new moments and forces, $\mathbf v \mathrel{+}= \tfrac{\Delta t}{2m}\mathbf F$.
     /// **Overdamped**: $\mathbf v = \mathbf v_\mathrm{fluid} + \mathbf F/(6\pi\eta R)$ with
-    /// $\mathbf F$ all forces but the Stokes drag, $\mathbf r \mathrel{+}= \Delta t\,\mathbf v$.
+    /// $\mathbf F$ all forces but the Stokes drag, $\mathbf r \mathrel{+}= \Delta t\\,\mathbf v$.
     /// Wall particles move with their prescribed velocity; mobile particles are wrapped in
     /// the periodic directions. The moments are re-solved as the [`MomentPolicy`] says,
     /// warm-started from a quadratic extrapolation of the last three solutions and with the

@@ -484,9 +484,9 @@ impl System {
         self.forces_current = true;
     }
 
-    /// Solves the tangent problem $(I - J T)\,\delta\mathbf m = J\,\hat{\mathbf e}$ for the
+    /// Solves the tangent problem $(I - J T)\\,\delta\mathbf m = J\\,\hat{\mathbf e}$ for the
     /// moment response to a unit change of the applied field along `e`; `at_zero` uses the
-    /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\, I$.
+    /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\\, I$.
     fn tangent_response(&mut self, e: DVec3, at_zero: bool) -> Result<(f64, usize), SolveError> {
         let n = self.n_magnetic;
         if n == 0 {
@@ -548,10 +548,10 @@ impl System {
         self.b_applied.try_normalize().unwrap_or(DVec3::Z)
     }
 
-    /// $\mu_{r,\mathrm{dif}} = 1 + \mu_0\,\mathrm dM_\mathrm{MRF}/\mathrm dB_\mathrm{applied}$ (Eq. 28)
+    /// $\mu_{r,\mathrm{dif}} = 1 + \mu_0\\,\mathrm dM_\mathrm{MRF}/\mathrm dB_\mathrm{applied}$ (Eq. 28)
     /// at fixed positions, for the component of $\mathbf M_\mathrm{MRF}$ along the applied
     /// field ($\hat z$ at zero field). Computed exactly by solving the tangent
-    /// self-consistent problem $(I - J T)\,\delta\mathbf m = J\hat{\mathbf e}$ with GMRES, $J$
+    /// self-consistent problem $(I - J T)\\,\delta\mathbf m = J\hat{\mathbf e}$ with GMRES, $J$
     /// the per-particle Jacobian of Eq. 10 and $T$ the dipole field operator - not by finite
     /// differences. Solves the moments first if needed.
     ///

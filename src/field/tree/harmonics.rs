@@ -8,7 +8,7 @@
 //! $$ R_n^m(\mathbf r) = \frac{r^n}{(n+m)!}P_n^m(\cos\theta)e^{im\phi},\qquad
 //!    I_n^m(\mathbf r) = \frac{(n-m)!}{r^{n+1}}P_n^m(\cos\theta)e^{im\phi}, $$
 //! so that $R_n^{-m} = (-1)^m\overline{R_n^m}$ (likewise $I$) and
-//! $1/|\mathbf r-\mathbf a| = \sum_{n,m}\overline{R_n^m(\mathbf a)}\,I_n^m(\mathbf r)$ for
+//! $1/|\mathbf r-\mathbf a| = \sum_{n,m}\overline{R_n^m(\mathbf a)}\\,I_n^m(\mathbf r)$ for
 //! $a<r$. With $D_z=\partial_z$, $D_\pm=\pm\partial_x+i\partial_y$ they obey the ladder rules
 //! $D_z R_n^m = R_{n-1}^m$, $D_\pm R_n^m = R_{n-1}^{m\pm1}$, $D_z I_n^m = -I_{n+1}^m$,
 //! $D_\pm I_n^m = I_{n+1}^{m\pm1}$, from which every operator below follows.
@@ -16,12 +16,12 @@
 //! The potential of dipoles $\mathbf m_j$ at $\mathbf r_j$ is
 //! $\Phi(\mathbf r) = \sum_j \mathbf m_j\cdot(\mathbf r-\mathbf r_j)/|\mathbf r-\mathbf r_j|^3$;
 //! the field is $\mathbf B = -\frac{\mu_0}{4\pi}\nabla\Phi$ and the force on a dipole
-//! $\mathbf m_i$ is $\mathbf F_i = -\frac{\mu_0}{4\pi}(\nabla\nabla\Phi)\,\mathbf m_i$.
+//! $\mathbf m_i$ is $\mathbf F_i = -\frac{\mu_0}{4\pi}(\nabla\nabla\Phi)\\,\mathbf m_i$.
 //! A multipole expansion about a centre $\mathbf c$ is
 //! $\Phi = \sum M_n^m I_n^m(\mathbf r-\mathbf c)$ with
 //! $M_n^m = \sum_j \overline{(\mathbf m_j\cdot\nabla)R_n^m}(\mathbf r_j-\mathbf c)$; a local
 //! expansion is $\Phi = \sum L_n^m R_n^m(\mathbf r-\mathbf c)$. Both are real functions, so
-//! only $m\ge0$ is stored: an expansion of order $p$ is a slice of $2\,n_c$ numbers,
+//! only $m\ge0$ is stored: an expansion of order $p$ is a slice of $2\\,n_c$ numbers,
 //! $n_c=(p+1)(p+2)/2$, the real parts of $(n,m)$ at [`idx`]`(n, m)` followed by the
 //! imaginary parts.
 //!
@@ -169,8 +169,8 @@ struct Swap {
     im: Vec<f64>,
     off_re: Vec<usize>,
     off_im: Vec<usize>,
-    /// The same matrices without their zeros: a row $m'$ of degree $n$ only couples to
-    /// inputs $m \equiv m' + n$ (cosine block) or $m \equiv m' + n + 1$ (sine block)
+    /// The same matrices without their zeros: a row $m^\prime$ of degree $n$ only couples to
+    /// inputs $m \equiv m^\prime + n$ (cosine block) or $m \equiv m^\prime + n + 1$ (sine block)
     /// modulo 2, so each block splits into two dense parity classes.
     classes: Vec<Class>,
     packed: Vec<f64>,
@@ -178,7 +178,7 @@ struct Swap {
     max_dropped: f64,
 }
 
-/// A dense parity class of a swap block: outputs $m' = $ `out0 + 2r`, inputs
+/// A dense parity class of a swap block: outputs $m^\prime = $ `out0 + 2r`, inputs
 /// $m = $ `in0 + 2c`, of degree `n`, in the sine block if `im`.
 #[derive(Debug, Clone, Copy)]
 struct Class {
@@ -204,7 +204,7 @@ pub(super) struct Rotation {
 }
 
 impl Rotation {
-    /// The rotation taking `d` onto $|d|\,\hat z$, for expansions up to order `p`.
+    /// The rotation taking `d` onto $|d|\\,\hat z$, for expansions up to order `p`.
     pub(super) fn new(d: DVec3, p: usize) -> Self {
         let rho = (d.x * d.x + d.y * d.y).sqrt();
         let dist = (rho * rho + d.z * d.z).sqrt();

@@ -45,7 +45,7 @@ pub struct TreeStats {
 /// $$ \mathbf B(\mathbf r) = -\frac{\mu_0}{4\pi}\nabla\Phi,\qquad
 ///    \Phi(\mathbf r) = \sum_j \frac{\mathbf m_j\cdot(\mathbf r-\mathbf r_j)}{|\mathbf r-\mathbf r_j|^3}, $$
 /// and the force on dipole $i$ at fixed moments is
-/// $\mathbf F_i = \nabla(\mathbf m_i\cdot\mathbf B) = -\frac{\mu_0}{4\pi}(\nabla\nabla\Phi)\,\mathbf m_i$,
+/// $\mathbf F_i = \nabla(\mathbf m_i\cdot\mathbf B) = -\frac{\mu_0}{4\pi}(\nabla\nabla\Phi)\\,\mathbf m_i$,
 /// which equals $\sum_{j\ne i}\mathbf F_{ij}$ of Eq. 3.
 ///
 /// 1. *Tree.* The particles are sorted into an adaptive binary tree: a cell splits in two
@@ -797,8 +797,8 @@ fn flush_l2l(
 }
 
 /// Translation order for a pair of cells at `ratio` $= (r_A + r_B)/d < \theta$: the order
-/// $q\le p$ whose truncation factor $(c\,\rho)^{q+1}$ matches that of the worst accepted
-/// pair, $(c\,\theta)^{p+1}$. The particles of a cell sit on average well inside its
+/// $q\le p$ whose truncation factor $(c\\,\rho)^{q+1}$ matches that of the worst accepted
+/// pair, $(c\\,\theta)^{p+1}$. The particles of a cell sit on average well inside its
 /// radius; $c = 0.6$ accounts for that (with $c = 1$, the worst-case bound, pairs far
 /// inside the criterion would be truncated too early and dominate the error).
 fn translation_order(ratio: f64, theta: f64, p: usize) -> usize {

@@ -4,7 +4,7 @@
 //! particles form chains along the field: the fraction of particles with a contact bond
 //! within 30 degrees of the field rises far above its value in the random configuration,
 //! and so does the magnetization M_MRF (Eq. 25), because particles in chains along the
-//! field magnetise each other (REFERENCE.md section 2).
+//! field magnetise each other (docs/reference.md section 2).
 //!
 //! Cost: about 4 s in release (N = 400 magnetic spheres and 2 x 289 wall spheres, 700
 //! steps, 6.5 field evaluations per step with the predictor; the O(N^2) field sums
@@ -115,7 +115,7 @@ fn field_turns_a_random_suspension_into_chains() {
     // most particles touch another one or a wall (a chain of k has k - 1 bonds)
     assert!(contacts > n / 4, "{contacts} contacts");
     // M_MRF rises: chained particles along the field magnetise each other (a touching
-    // pair is 17 % above the isolated sphere at 0.42 T, REFERENCE.md section 2; measured
+    // pair is 17 % above the isolated sphere at 0.42 T, docs/reference.md section 2; measured
     // +17 % here)
     assert!(
         m_chains > 1.08 * m_random,

@@ -105,7 +105,7 @@ fn pair_comes_to_rest_where_hertz_balances_the_dipole_attraction() {
         assert!((m.z - m_ref).abs() < 1e-7 * m_ref && m.x == 0.0 && m.y == 0.0);
     }
     // mutual induction: the touching pair is magnetised above the isolated sphere
-    // (REFERENCE.md section 2: 0.54954 vs 0.469293 of Ms at 0.42 T, touching)
+    // (docs/reference.md section 2: 0.54954 vs 0.469293 of Ms at 0.42 T, touching)
     let m_iso = iron().magnetization(B / mrfluid::MU0) * dem_common::volume(R);
     assert!(m_ref > 1.15 * m_iso && m_ref < 1.20 * m_iso);
     let (count, max_rel) = sys.contacts();

@@ -16,7 +16,7 @@ use mrfluid::{
     MU0,
 };
 
-/// The paper's carbonyl iron: $\mu_0 M_S = 1.709$ T, $\chi = 5.7$ (REFERENCE.md).
+/// The paper's carbonyl iron: $\mu_0 M_S = 1.709$ T, $\chi = 5.7$ (docs/reference.md section 0).
 const MS: f64 = 1.709 / MU0;
 const CHI: f64 = 5.7;
 const SPHERE: f64 = -1.0 / 3.0;
@@ -82,10 +82,10 @@ fn bisect_eq10(law: &dyn MagnetizationModel, alpha: f64, h: f64) -> f64 {
 }
 
 // ---------------------------------------------------------------------------------------
-// 1. REFERENCE.md section 1
+// 1. docs/reference.md section 1
 // ---------------------------------------------------------------------------------------
 
-/// REFERENCE.md section 1: an isolated sphere ($\alpha = -1/3$, Eq. 10) of the paper's iron
+/// docs/reference.md section 1: an isolated sphere ($\alpha = -1/3$, Eq. 10) of the paper's iron
 /// at applied $\mu_0 H$ = 0.14 / 0.42 / 1.4 T, for the three laws.
 ///
 /// Tolerance: 1e-6 relative, or half a unit of the table's last printed digit (5e-7) where
@@ -124,7 +124,7 @@ fn reference_isolated_sphere_section1() {
     assert!((tanh.magnetization(0.14 / MU0) / MS - 0.160_530_705).abs() < 1e-9);
 }
 
-/// REFERENCE.md section 1: for Frohlich-Kennelly, Eq. 10 of an isolated particle is the
+/// docs/reference.md section 1: for Frohlich-Kennelly, Eq. 10 of an isolated particle is the
 /// quadratic $(\chi N) m^2 - (1 + \chi h + \chi N) m + \chi h = 0$ in $m = M/M_S$,
 /// $h = H/M_S$, $N = -\alpha$, whose root continuous at $N = 0$ is the smaller one for
 /// $N > 0$. It is evaluated here without cancellation as $m = 2\chi h/(B + \sqrt D)$ with

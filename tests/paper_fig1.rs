@@ -170,16 +170,16 @@ fn fig1_stage_writes_curves_plot_and_summary() {
             assert!(sphere < law && law <= MU0_MS, "row {i}, law {k}");
             assert!(law > rows[i - 1][1 + k] && sphere > rows[i - 1][4 + k]);
         }
-        // Froehlich-Kennelly sphere in closed form (REFERENCE.md 1): the smaller root of
-        // (chi N) m^2 - (1 + chi h + chi N) m + chi h = 0, N = 1/3, h = H/Ms, written in the
-        // cancellation-free form 2c / (b + sqrt(b^2 - 4ac)). Tolerance 1e-12 T.
+        // Froehlich-Kennelly sphere in closed form (docs/reference.md section 1): the smaller
+        // root of (chi N) m^2 - (1 + chi h + chi N) m + chi h = 0, N = 1/3, h = H/Ms, written
+        // in the cancellation-free form 2c / (b + sqrt(b^2 - 4ac)). Tolerance 1e-12 T.
         let h = b / MU0_MS;
         let (qa, qb, qc) = (CHI / 3.0, 1.0 + CHI * h + CHI / 3.0, CHI * h);
         let m = 2.0 * qc / (qb + (qb * qb - 4.0 * qa * qc).sqrt());
         assert!((r[6] - MU0_MS * m).abs() < 1e-12, "FK sphere at {b} T");
     }
 
-    // REFERENCE.md section 1, M/Ms at 0.14 / 0.42 / 1.4 T applied, given to 6 decimals:
+    // docs/reference.md section 1, M/Ms at 0.14 / 0.42 / 1.4 T applied, given to 6 decimals:
     // tolerance 1e-6 (the rounding of the table, plus margin).
     let reference = [
         [0.160531, 0.469293, 0.992391],

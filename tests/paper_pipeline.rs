@@ -5,7 +5,7 @@
 //! - Table 1: the far-field moment (Eq. 21) and $|\sum m_i|$ (Eq. 24) agree within 1 %;
 //! - Figs. 4-6: $M/M_S \in [0, 1]$, $\mu_{r,dif} \ge 1$, falling to 1 at saturation;
 //! - Fig. 7: $\chi_{MRF}$ grows with $\phi$, linearly, close to $3\phi\beta$;
-//! - effective-medium formulas against REFERENCE.md section 3;
+//! - effective-medium formulas against docs/reference.md section 3;
 //! - the inverse fit recovers the $\chi_{mat}$ a "measurement" was simulated with;
 //! - the sample generators make what they promise; the exact two-sphere solution reduces
 //!   to the point-dipole one where it must.
@@ -303,7 +303,7 @@ fn chi_mrf_grows_linearly_with_phi() {
 
 #[test]
 fn effective_medium_formulas_match_reference_table() {
-    // REFERENCE.md section 3, four decimals: 1e-4 (half a unit plus margin).
+    // docs/reference.md section 3, four decimals: 1e-4 (half a unit plus margin).
     let (dev_mg, dev_br) = fig7::mixing_deviation();
     assert!(dev_mg < 1e-4 && dev_br < 1e-4, "{dev_mg} {dev_br}");
     // Bruggeman's closed form solves its equation (rounding: 1e-13), and has its limits:
@@ -378,7 +378,7 @@ fn inverse_fit_recovers_the_material_susceptibility() {
 #[test]
 fn exact_two_sphere_solution_reduces_to_point_dipoles() {
     let b = beta(CHI);
-    // Dipoles only (L = 1): exactly the REFERENCE.md pair formula (rounding).
+    // Dipoles only (L = 1): exactly the pair formula of docs/reference.md section 2 (rounding).
     for d in [2.0, 3.0, 5.0] {
         let e = contact::exact_pair(CHI, d, 1);
         assert!((e - contact::dipole_pair(b, d)).abs() < 1e-14);

@@ -1,6 +1,6 @@
 //! Dipole forces (Eqs. 3-4) of the self-consistent moments: minus the gradient of the
 //! total dipole energy (Eq. 2) at fixed moments, Newton's third law, and the saturated
-//! touching pair of REFERENCE.md section 4.
+//! touching pair of docs/reference.md section 4.
 
 mod common;
 

@@ -1,4 +1,4 @@
-//! REFERENCE.md section 5: hard cases for the self-consistent solver at chi_mat = 100
+//! docs/reference.md section 5: hard cases for the self-consistent solver at chi_mat = 100
 //! (beta = 100/103 = 0.971), each from a cold start.
 //!
 //! In the linear regime the Picard map has the Jacobian beta K (K the dipole coupling in
@@ -112,7 +112,8 @@ fn bct_bundle_of_touching_chains() {
     assert!(min_gap_ratio(&pos, A) >= 1.0 - 1e-12);
     // Nearest chains touch: every sphere has touching neighbours in other chains.
     assert!(((pos[0] - pos[8]).length() - 2.0 * A).abs() < 1e-12 * A);
-    // rho(beta K) > 1 (observed K in [-1.27, 0.68]; REFERENCE.md, infinite: [-1.36, 0.73]).
+    // rho(beta K) > 1 (observed K in [-1.27, 0.68]; docs/reference.md section 5, infinite:
+    // [-1.36, 0.73]).
     let rho = rho_k_lower_bound(&pos);
     assert!(beta_of(CHI_HARD) * rho > 1.1, "rho(K) >= {rho}");
     // Observed: 19 evaluations at both fields.

@@ -1,4 +1,4 @@
-//! REFERENCE.md section 3: point dipoles on a simple cubic lattice cut to a sphere.
+//! docs/reference.md section 3: point dipoles on a simple cubic lattice cut to a sphere.
 //!
 //! The dipole sum over a cubic-symmetric set of uniform moments vanishes (Lorentz), so in a
 //! spherical sample the local field (Eq. 7) at an interior site equals the applied field:

@@ -72,7 +72,7 @@ fn low_field_susceptibility_is_mu_r_dif_at_zero_field() {
         sys.solve_moments().unwrap();
         let chi_again = sys.low_field_susceptibility().unwrap();
         assert!(rel(chi_again, chi) < 1e-9);
-        // Mutual induction raises chi_MRF above the dilute value 3 beta phi (REFERENCE.md
+        // Mutual induction raises chi_MRF above the dilute value 3 beta phi (docs/reference.md
         // section 3, "linear 3 beta phi" column) at phi = 0.25.
         assert!(chi > 3.0 * beta_of(CHI) * 0.25, "{chi}");
     }

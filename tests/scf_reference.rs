@@ -1,4 +1,4 @@
-//! REFERENCE.md sections 1 and 2: the self-consistent moments of isolated spheres, pairs,
+//! docs/reference.md sections 1 and 2: the self-consistent moments of isolated spheres, pairs,
 //! finite and infinite touching chains, in the linear and the nonlinear regime.
 //!
 //! m0 is the isolated-sphere moment V |M| of `Material::magnetization` (Eq. 10); the
@@ -48,7 +48,7 @@ fn enhancement(pos: &[DVec3], mat: &Material, b: DVec3) -> Vec<f64> {
 
 #[test]
 fn isolated_sphere_matches_section_1_for_all_laws() {
-    // REFERENCE.md section 1, six digits shown: tolerance 1e-6 absolute on M/Ms (half a
+    // docs/reference.md section 1, six digits shown: tolerance 1e-6 absolute on M/Ms (half a
     // unit of the last digit, plus the 1e-15 accuracy of the Eq. 10 solve).
     let table = [
         (Law::Tanh, [0.160531, 0.469293, 0.992391]),
@@ -69,7 +69,7 @@ fn isolated_sphere_matches_section_1_for_all_laws() {
             assert_eq!(m[0].y, 0.0);
         }
     }
-    // Frohlich-Kennelly closed form (REFERENCE.md section 1): smaller root of
+    // Frohlich-Kennelly closed form (docs/reference.md section 1): smaller root of
     // (chi N) m^2 - (1 + chi h + chi N) m + chi h = 0, N = 1/3, h = H/Ms.
     let mat = material(Law::FrohlichKennelly, CHI);
     for b in [0.01, 0.14, 0.42, 1.4, 5.0] {
@@ -86,7 +86,8 @@ fn isolated_sphere_matches_section_1_for_all_laws() {
 fn pairs_along_and_across_the_field_match_closed_forms() {
     let mat = iron();
     let beta = beta_of(CHI);
-    // The closed forms reproduce REFERENCE.md's touching values (six digits: 1e-6).
+    // The closed forms reproduce the touching values of docs/reference.md section 2 (six
+    // digits: 1e-6).
     let along = |r: f64| 1.0 / (1.0 - 2.0 * beta * (A / r).powi(3));
     let across = |r: f64| 1.0 / (1.0 + beta * (A / r).powi(3));
     assert!((along(2.0 * A) - 1.195876).abs() < 1e-6);
@@ -170,7 +171,7 @@ fn finite_touching_chains_match_reference_at_beta_0_655() {
     // chi_mat = 5.7 gives beta = 5.7 / 8.7 = 0.6551724..., the table's beta = 0.655172.
     let mat = iron();
     assert!((beta_of(CHI) - 0.655172).abs() < 1e-6);
-    // Six significant digits in REFERENCE.md: tolerance 1e-5 absolute.
+    // Six significant digits in docs/reference.md section 2: tolerance 1e-5 absolute.
     let table = [
         (3, [1.25697, 1.41177, 1.30857]),
         (5, [1.29024, 1.54520, 1.42635]),
@@ -204,7 +205,7 @@ fn finite_touching_chains_match_reference_at_beta_1() {
         assert!((c - centre).abs() < 1e-5, "n={n} centre {c} vs {centre}");
         assert!((m - mean).abs() < 1e-5, "n={n} mean {m} vs {mean}");
     }
-    // The touching pair along the field at beta = 1: 4/3 (REFERENCE.md section 2).
+    // The touching pair along the field at beta = 1: 4/3 (docs/reference.md section 2).
     let pos = [DVec3::new(0.0, 0.0, -A), DVec3::new(0.0, 0.0, A)];
     let m = enhancement(&pos, &mat, DVec3::new(0.0, 0.0, B_LINEAR));
     assert!((m[0] - 4.0 / 3.0).abs() < 1e-7, "{}", m[0]);
@@ -250,7 +251,7 @@ fn extrapolated_centre(ns: [usize; 3], mat: &Material, along: bool) -> (f64, f64
 
 #[test]
 fn infinite_chain_limit_by_extrapolation() {
-    // Closed forms (REFERENCE.md section 2) against the table's six digits.
+    // Closed forms (docs/reference.md section 2) against the table's six digits.
     let inf_along = |beta: f64| 1.0 / (1.0 - 4.0 * ZETA3 * beta / 8.0);
     let inf_across = |beta: f64| 1.0 / (1.0 + 2.0 * ZETA3 * beta / 8.0);
     let b = beta_of(CHI);
@@ -280,7 +281,7 @@ fn infinite_chain_limit_by_extrapolation() {
 
 #[test]
 fn nonlinear_touching_pair_matches_reference_for_all_laws() {
-    // REFERENCE.md section 2, five significant digits: tolerance 1e-5 absolute on M/Ms.
+    // docs/reference.md section 2, five significant digits: tolerance 1e-5 absolute on M/Ms.
     let table = [
         (Law::Tanh, [0.19156, 0.54954, 0.99699]),
         (Law::Langevin, [0.19077, 0.52780, 0.90152]),

@@ -188,7 +188,7 @@ fn verlet_converges_to_terminal_velocity() {
 #[test]
 fn verlet_velocity_relaxes_exponentially_with_first_order_error() {
     let tau = stokes_relaxation_time(R, IRON_DENSITY, ETA);
-    // the paper's particles in 0.1 Pa s oil: 4.37 ns (REFERENCE-independent: 2 rho R^2/9 eta)
+    // the paper's particles in 0.1 Pa s oil: 4.37 ns (docs/reference.md section 4: 2 rho R^2/9 eta)
     assert!((tau - 2.0 * 7874.0 * 0.25e-12 / 0.9).abs() < 1e-22);
     let v0 = DVec3::new(1e-3, -2e-3, 5e-4);
     let t_end = 2.0 * tau;

@@ -2,7 +2,7 @@
 //! reference the particle-mesh method is checked against ($O(N N_k)$).
 //!
 //! $$ \mathbf H_\mathrm{rec}(\mathbf r) = -\frac{1}{V}\sum_{\mathbf k\ne0}
-//!    \frac{e^{-k^2/4\alpha^2}}{k^2}\,\mathbf k\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))
+//!    \frac{e^{-k^2/4\alpha^2}}{k^2}\\,\mathbf k\\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))
 //!    e^{i\mathbf k\cdot\mathbf r}\big],\qquad
 //!    \mathbf S(\mathbf k) = \sum_j\mathbf m_j e^{-i\mathbf k\cdot\mathbf r_j}, $$
 //! with $\mathbf k = 2\pi(n_1/L_x, n_2/L_y, n_3/L_z)$ and no $\mathbf k = 0$ term (metallic,

@@ -4,8 +4,8 @@
 //!
 //! The dipoles of one laterally periodic layer (cell area $A = L_xL_y$) give, at a point
 //! that is not in the plane of a source ($\Delta z = z - z_j \ne 0$), by Poisson summation,
-//! $$ \mathbf H(\mathbf r) = \frac{1}{2A}\sum_j\sum_{\mathbf G\ne0}\frac{1}{G}\,
-//!    \mathbf q\,(\mathbf q\cdot\mathbf m_j)\,e^{i\mathbf G\cdot(\boldsymbol\rho-\boldsymbol\rho_j)-G|\Delta z|},
+//! $$ \mathbf H(\mathbf r) = \frac{1}{2A}\sum_j\sum_{\mathbf G\ne0}\frac{1}{G}\\,
+//!    \mathbf q\\,(\mathbf q\cdot\mathbf m_j)\\,e^{i\mathbf G\cdot(\boldsymbol\rho-\boldsymbol\rho_j)-G|\Delta z|},
 //!    \qquad \mathbf q = (iG_x, iG_y, -G\operatorname{sgn}\Delta z), $$
 //! with $\mathbf G = 2\pi(n_1/L_x, n_2/L_y)$; the $\mathbf G = 0$ term carries no field off
 //! the layer (a uniformly magnetized sheet has none outside). A 3D-periodic system of
@@ -44,7 +44,7 @@ fn q_dot(g: DVec3, sigma: f64, v: DVec3) -> C {
     C(sigma * g.z * v.z, g.x * v.x + g.y * v.y)
 }
 
-/// Real part of $\mathbf q\,c$ for $\mathbf q = (iG_x, iG_y, \sigma G)$ and a complex $c$.
+/// Real part of $\mathbf q\\,c$ for $\mathbf q = (iG_x, iG_y, \sigma G)$ and a complex $c$.
 #[inline]
 fn re_q_times(g: DVec3, sigma: f64, c: C) -> DVec3 {
     DVec3::new(-g.x * c.1, -g.y * c.1, sigma * g.z * c.0)

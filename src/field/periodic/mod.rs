@@ -15,7 +15,7 @@
 //!   choose. $\mathbf B_\mathrm{a}$ is the uniform field far outside the layer. Inside the
 //!   layer the mean field is $\langle\mathbf H\rangle = \mathbf H_\mathrm{a} - \langle M_z\rangle\hat z$
 //!   (demagnetizing factor 1 along the normal, 0 in the plane), so $M_\mathrm{MRF}$ and
-//!   $\mu_{r,\mathrm{dif}} = 1 + \mu_0\,\mathrm dM/\mathrm dB_\mathrm{a}$ of a field along $z$
+//!   $\mu_{r,\mathrm{dif}} = 1 + \mu_0\\,\mathrm dM/\mathrm dB_\mathrm{a}$ of a field along $z$
 //!   are those of the layer as a whole ("apparent"): with the fluid's own susceptibility
 //!   $\chi$ a field along $z$ gives $M = \chi H_\mathrm{a}/(1+\chi)$.
 //! - **Ideal poles** ([`Periodicity::Poles`]): walls of $\mu\to\infty$ (the iron of a clutch
@@ -33,14 +33,14 @@
 //!
 //! # The sums
 //! Every periodic boundary is computed as a fully periodic dipolar Ewald sum (metallic
-//! boundary), with field $\mathbf H_i = \mathbf H^\mathrm{real}_i + \mathbf H^\mathrm{rec}_i +
-//! \frac{\alpha^3}{3\pi^{3/2}}\mathbf m_i$ (the last term removes the particle's own
+//! boundary), with field $\mathbf H_i = \mathbf H_i^{\mathrm{real}} + \mathbf H_i^{\mathrm{rec}} +
+//! \frac{\alpha^3}{3\pi^{3/2}}\mathbf m_{i}$ (the last term removes the particle's own
 //! screened field from the wave-vector sum):
 //! $$ \mathbf H^\mathrm{real}_i = \frac{1}{4\pi}\sum_{\mathbf n}\sum_j{}^{\prime}
 //!    \Big[B_2(r)(\mathbf m_j\cdot\mathbf r)\mathbf r - B_1(r)\mathbf m_j\Big]_{\mathbf r = \mathbf r_i-\mathbf r_j-\mathbf n},
 //!    \qquad
 //!    \mathbf H^\mathrm{rec}_i = -\frac{1}{V}\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{k^2}
-//!    \mathbf k\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))e^{i\mathbf k\cdot\mathbf r_i}\big], $$
+//!    \mathbf k\\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))e^{i\mathbf k\cdot\mathbf r_i}\big], $$
 //! with $\mathbf S(\mathbf k) = \sum_j\mathbf m_je^{-i\mathbf k\cdot\mathbf r_j}$,
 //! $B_1 = [\operatorname{erfc}(\alpha r) + \frac{2\alpha r}{\sqrt\pi}e^{-\alpha^2r^2}]/r^3$ and $B_2$
 //! as in [`crate::dipole`]'s screened relatives (Wang and Holm 2001). The primed sum skips

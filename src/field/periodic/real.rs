@@ -6,8 +6,8 @@
 //! the screened field of dipole $j$ at separation $\mathbf r$ is
 //! $\mathbf H = \frac{1}{4\pi}\left[B_2(\mathbf m_j\cdot\mathbf r)\mathbf r - B_1\mathbf m_j\right]$
 //! and its contribution to $\nabla(\mathbf m_i\cdot\mathbf H)$ is
-//! $\frac{1}{4\pi}\left[B_2\big((\mathbf m_i\cdot\mathbf m_j)\mathbf r + (\mathbf m_i\cdot\mathbf r)\mathbf m_j
-//! + (\mathbf m_j\cdot\mathbf r)\mathbf m_i\big) - B_3(\mathbf m_i\cdot\mathbf r)(\mathbf m_j\cdot\mathbf r)\mathbf r\right]$
+//! $\frac{1}{4\pi}\left[B_2\big((\mathbf m_i\cdot\mathbf m_j)\mathbf r + (\mathbf m_i\cdot\mathbf r)\mathbf m_j +
+//! (\mathbf m_j\cdot\mathbf r)\mathbf m_i\big) - B_3(\mathbf m_i\cdot\mathbf r)(\mathbf m_j\cdot\mathbf r)\mathbf r\right]$
 //! (Wang and Holm, J. Chem. Phys. 115, 6351, 2001). As $\alpha\to0$ these are the bare
 //! dipole terms of Eqs. 3 and 8.
 

@@ -36,10 +36,10 @@
 //! boundary), with field $\mathbf H_i = \mathbf H_i^{\mathrm{real}} + \mathbf H_i^{\mathrm{rec}} +
 //! \frac{\alpha^3}{3\pi^{3/2}}\mathbf m_{i}$ (the last term removes the particle's own
 //! screened field from the wave-vector sum):
-//! $$ \mathbf H^\mathrm{real}_i = \frac{1}{4\pi}\sum_{\mathbf n}\sum_j{}^{\prime}
-//!    \Big[B_2(r)(\mathbf m_j\cdot\mathbf r)\mathbf r - B_1(r)\mathbf m_j\Big]_{\mathbf r = \mathbf r_i-\mathbf r_j-\mathbf n},
+//! $$ \mathbf H_i^{\mathrm{real}} = \frac{1}{4\pi}\sum_{\mathbf n}\sum_j{}^{\prime}
+//!    \Big[B_2(r)(\mathbf m_j\cdot\mathbf r)\mathbf r - B_1(r)\mathbf m_j\Big]\_{\mathbf r = \mathbf r_i-\mathbf r_j-\mathbf n},
 //!    \qquad
-//!    \mathbf H^\mathrm{rec}_i = -\frac{1}{V}\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{k^2}
+//!    \mathbf H_i^{\mathrm{rec}} = -\frac{1}{V}\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{k^2}
 //!    \mathbf k\\,\operatorname{Re}\big[(\mathbf k\cdot\mathbf S(\mathbf k))e^{i\mathbf k\cdot\mathbf r_i}\big], $$
 //! with $\mathbf S(\mathbf k) = \sum_j\mathbf m_je^{-i\mathbf k\cdot\mathbf r_j}$,
 //! $B_1 = [\operatorname{erfc}(\alpha r) + \frac{2\alpha r}{\sqrt\pi}e^{-\alpha^2r^2}]/r^3$ and $B_2$

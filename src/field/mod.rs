@@ -15,6 +15,7 @@ use glam::DVec3;
 
 use crate::dipole::{dipole_field, dipole_force};
 
+pub mod periodic;
 pub mod simd;
 pub mod tree;
 

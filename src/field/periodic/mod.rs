@@ -1,0 +1,3 @@
+//! Fully periodic (3D Ewald) dipole sums.
+
+pub(crate) mod pme;

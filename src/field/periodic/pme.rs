@@ -1,0 +1,1695 @@
+//! Smooth particle-mesh Ewald (SPME) for the reciprocal-space part of the 3D-periodic
+//! dipolar Ewald sum with tinfoil (metallic) boundaries.
+//!
+//! # What is computed
+//!
+//! For moments $\mathbf m_j$ \[A m²\] at positions $\mathbf r_j$ in a box of edges
+//! $L_x, L_y, L_z$ (volume $V$), periodic in all three directions, and Ewald splitting
+//! parameter $\alpha$ \[1/m\], the reciprocal part of the field \[A/m\] is
+//!
+//! $$
+//! \mathbf H_{\mathrm{rec}}(\mathbf r) = \frac{-1}{V} \sum_{\mathbf k \ne 0}
+//! \frac{e^{-k^2/(4\alpha^2)}}{k^2} \mathbf k \left(\mathbf k \cdot S(\mathbf k)\right)
+//! e^{i \mathbf k \cdot \mathbf r},
+//! \qquad S(\mathbf k) = \sum_j \mathbf m_j e^{-i \mathbf k \cdot \mathbf r_j},
+//! $$
+//!
+//! real part, with $\mathbf k = 2\pi (n_1/L_x, n_2/L_y, n_3/L_z)$. It *includes* the term
+//! $j = i$: the caller subtracts the self field $\alpha^3 \mathbf m_i / (3 \pi^{3/2})$.
+//! There is no $\mathbf k = 0$ term (tinfoil boundary). Optionally the force quantity
+//! $\mathbf G_i = \nabla_{\mathbf r_i} (\mathbf m_i \cdot \mathbf H_{\mathrm{rec}})(\mathbf r_i)$
+//! \[N/μ0\] is returned (with the sources held fixed); the force is $\mu_0 \mathbf G_i$.
+//!
+//! # Method (Essmann et al., J. Chem. Phys. 103, 8577, 1995)
+//!
+//! With scaled coordinates $u = K (r - r_{\mathrm{lo}}) / L$ per axis ($K$ mesh points),
+//! the Euler exponential spline
+//! $e^{2 \pi i m u / K} \approx b(m) \sum_{g} M_p(u - g) e^{2 \pi i m g / K}$
+//! with cardinal B-splines $M_p$ of order $p$ turns $S$ into the discrete Fourier
+//! transform of the moment density $Q$ spread onto the mesh, and the field into the
+//! interpolation of a mesh field $\Phi$:
+//!
+//! $$
+//! \Phi = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
+//! \left| b_1 b_2 b_3 \right|^2 \mathbf k \left(\mathbf k \cdot \hat Q\right) \right],
+//! \qquad \mathbf H_i = \sum_g W_i(g) \Phi(g),
+//! $$
+//!
+//! where $W_i(g)$ is the product of the three B-spline weights of particle $i$. The
+//! gradient $\mathbf G_i = \sum_g \nabla W_i(g) (\mathbf m_i \cdot \Phi(g))$ uses the
+//! analytic derivative of the B-splines, so only the three field meshes are needed.
+//!
+//! Modes at the Nyquist index of an even mesh are dropped (the operator
+//! $\mathbf k \mathbf k^{T}$ is not Hermitian-consistent there, and for odd $p$ the spline
+//! modulus $b$ has a pole there); the mesh is chosen so that those modes carry a
+//! negligible weight anyway.
+//!
+//! The three moment components are spread onto real meshes, transformed with a real-to-
+//! complex FFT along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence
+//! function, transformed back and interpolated.
+//!
+//! # Determinism
+//!
+//! Spreading runs plane by plane in $z$: every plane sums the contributions of the particles
+//! whose support covers it in a fixed order (particles bucketed by their first $z$ plane,
+//! buckets visited in a fixed order, particles in a bucket by index). The FFT lines and the
+//! per-particle interpolation are independent. So results are bitwise identical for every
+//! thread count.
+
+// The crate-internal API is used by the periodic field operator (merged separately).
+#![allow(dead_code)]
+
+use std::fmt;
+use std::sync::Arc;
+
+use glam::DVec3;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
+use rustfft::num_complex::Complex64;
+use rustfft::{Fft, FftPlanner};
+
+/// Largest supported B-spline order.
+pub(crate) const MAX_ORDER: usize = 12;
+
+/// Smallest supported B-spline order.
+pub(crate) const MIN_ORDER: usize = 2;
+
+/// Per-thread scratch space (one per part of the parallel split).
+#[derive(Clone)]
+struct Scratch {
+    /// FFT scratch (large enough for every plan).
+    fft: Vec<Complex64>,
+    /// One transposed complex plane, $K_y (K_x/2+1)$ values.
+    plane: Vec<Complex64>,
+}
+
+/// Smooth particle-mesh Ewald solver for the reciprocal part of the dipolar Ewald sum.
+///
+/// Holds the meshes, FFT plans, the influence function and a per-particle cache of the
+/// B-spline weights (reused while the positions are bitwise unchanged). After the first
+/// call at a given particle count and thread setting, nothing is allocated per call.
+pub(crate) struct Pme {
+    /// Box corner \[m\].
+    lo: DVec3,
+    /// Box edge lengths \[m\].
+    lengths: DVec3,
+    /// Ewald splitting parameter \[1/m\].
+    alpha: f64,
+    /// Mesh points per axis $(K_x, K_y, K_z)$.
+    mesh: [usize; 3],
+    /// B-spline order $p$.
+    order: usize,
+    /// Thread setting: `1` serial, `0` one part per pool thread, otherwise parts.
+    threads: usize,
+    /// Complex length of the real-to-complex transform along $x$, $K_x/2+1$.
+    kh: usize,
+    /// Real-to-complex plan along $x$.
+    r2c: Arc<dyn RealToComplex<f64>>,
+    /// Complex-to-real plan along $x$.
+    c2r: Arc<dyn ComplexToReal<f64>>,
+    /// Forward and inverse plans along $y$.
+    fft_y: [Arc<dyn Fft<f64>>; 2],
+    /// Forward and inverse plans along $z$.
+    fft_z: [Arc<dyn Fft<f64>>; 2],
+    /// Scratch length needed by the plans.
+    fft_scratch_len: usize,
+    /// Wave-vector components \[1/m\] per mesh index: $x$ (length `kh`), $y$, $z$.
+    kx: Vec<f64>,
+    /// See `kx`.
+    ky: Vec<f64>,
+    /// See `kx`.
+    kz: Vec<f64>,
+    /// Scalar influence function in layout `[kx][y][z]`, zero for excluded modes.
+    influence: Vec<f64>,
+    /// Real meshes, layout `[z][component][y][x]`: moment density, then field $\Phi$.
+    real: Vec<f64>,
+    /// Complex half meshes, layout `[z][component][kx][y]`.
+    half_a: Vec<Complex64>,
+    /// Complex half meshes, layout `[kx][component][y][z]`.
+    half_b: Vec<Complex64>,
+    /// Per-part scratch.
+    scratch: Vec<Scratch>,
+    /// Positions the particle cache was computed for.
+    cached_positions: Vec<DVec3>,
+    /// Whether the cache matches `cached_positions`.
+    cache_valid: bool,
+    /// First mesh index of each particle's support per axis.
+    base: Vec<[u32; 3]>,
+    /// B-spline weights, index `(j * 3 + axis) * p + t`.
+    weights: Vec<f64>,
+    /// Derivatives of the weights with respect to the scaled coordinate $u$, same layout.
+    dweights: Vec<f64>,
+    /// Particle indices sorted (stably) by their first $z$ plane.
+    z_order: Vec<u32>,
+    /// Bucket starts into `z_order`, length $K_z + 1$.
+    z_start: Vec<u32>,
+}
+
+impl fmt::Debug for Pme {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Pme")
+            .field("lo", &self.lo)
+            .field("lengths", &self.lengths)
+            .field("alpha", &self.alpha)
+            .field("mesh", &self.mesh)
+            .field("order", &self.order)
+            .field("threads", &self.threads)
+            .finish_non_exhaustive()
+    }
+}
+
+/// B-spline weights of order `p` at fractional offset `w` in $[0, 1)$.
+///
+/// Writes `wt[t]` $= M_p(w + p - 1 - t)$ and `dwt[t]` $= M_p^{\prime}(w + p - 1 - t)$ for
+/// `t` in `0..p`: the weights of mesh points `floor(u) - p + 1 + t` for $u = $ `floor(u)`
+/// $+ w$.
+fn bspline(w: f64, p: usize, wt: &mut [f64], dwt: &mut [f64]) {
+    debug_assert!((MIN_ORDER..=MAX_ORDER).contains(&p));
+    // c[j] = M_n(w + j), j = 0..n, built up from M_1 (the indicator of [0, 1)).
+    let mut c = [0.0; MAX_ORDER];
+    c[0] = 1.0;
+    let mut d = [0.0; MAX_ORDER];
+    for n in 2..=p {
+        if n == p {
+            // M_p'(x) = M_{p-1}(x) - M_{p-1}(x - 1).
+            d[0] = c[0];
+            for j in 1..p {
+                d[j] = c[j] - c[j - 1];
+            }
+        }
+        let inv = 1.0 / (n - 1) as f64;
+        // M_n(x) = (x M_{n-1}(x) + (n - x) M_{n-1}(x - 1)) / (n - 1), in place from the top.
+        c[n - 1] = (1.0 - w) * c[n - 2] * inv;
+        for j in (1..n - 1).rev() {
+            let x = w + j as f64;
+            c[j] = (x * c[j] + (n as f64 - x) * c[j - 1]) * inv;
+        }
+        c[0] *= w * inv;
+    }
+    for t in 0..p {
+        wt[t] = c[p - 1 - t];
+        dwt[t] = d[p - 1 - t];
+    }
+}
+
+/// Squared modulus $|b(m)|^2$ of the Euler exponential spline factor for mesh size `k`,
+/// order `p`, for every index `m` in `0..k`; `None` where it is undefined (a zero of the
+/// denominator, odd $p$ at the Nyquist index) or negligibly conditioned.
+fn bspline_moduli(k: usize, p: usize) -> Vec<Option<f64>> {
+    // Values M_p(j) at the integers j = 1..p-1.
+    let mut wt = [0.0; MAX_ORDER];
+    let mut dwt = [0.0; MAX_ORDER];
+    bspline(0.0, p, &mut wt, &mut dwt);
+    // wt[t] = M_p(p - 1 - t), so M_p(j) = wt[p - 1 - j].
+    (0..k)
+        .map(|m| {
+            let mut re = 0.0;
+            let mut im = 0.0;
+            for j in 0..p - 1 {
+                let mp = wt[p - 2 - j]; // M_p(j + 1)
+                let arg = 2.0 * std::f64::consts::PI * (m * j % k) as f64 / k as f64;
+                re += mp * arg.cos();
+                im += mp * arg.sin();
+            }
+            let den = re * re + im * im;
+            if den > 1e-10 {
+                Some(1.0 / den)
+            } else {
+                None
+            }
+        })
+        .collect()
+}
+
+/// Signed frequency of mesh index `m` for a mesh of `k` points; `None` at an even mesh's
+/// Nyquist index.
+fn frequency(m: usize, k: usize) -> Option<f64> {
+    if 2 * m == k {
+        None
+    } else if 2 * m < k {
+        Some(m as f64)
+    } else {
+        Some(m as f64 - k as f64)
+    }
+}
+
+/// Smallest integer $\ge n$ of the form $2^a 3^b 5^c$.
+pub(crate) fn smooth_size(n: usize) -> usize {
+    let mut m = n.max(1);
+    loop {
+        let mut r = m;
+        for f in [2, 3, 5] {
+            while r.is_multiple_of(f) {
+                r /= f;
+            }
+        }
+        if r == 1 {
+            return m;
+        }
+        m += 1;
+    }
+}
+
+/// B-spline orders of the calibration table rows (even orders only: odd orders need the
+/// Nyquist exclusion of their spline modulus and were erratic on coarse meshes).
+const CAL_ORDERS: [usize; 4] = [4, 6, 8, 10];
+
+/// Target relative RMS errors of $\mathbf H_{\mathrm{rec}}$ of the calibration columns.
+const CAL_TARGETS: [f64; 9] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10];
+
+/// Largest mesh spacing $\alpha h$ per order (rows) and target (columns); `0.0` means not
+/// calibrated (not reached in the sweep down to $\alpha h = 0.091$).
+///
+/// Measured by the ignored test `calibration` (spacings $\alpha h = 0.93^n$, mesh
+/// $K = \lceil \alpha L / (\alpha h) \rceil$ per axis) on both test configurations (400
+/// random spheres and 12 chains along $z$ in a $10 \times 8 \times 14$ μm box, $\alpha$ =
+/// 3.5/(3 μm)): each entry is the largest sampled spacing at which, and at every finer
+/// sampled spacing, the larger of the two relative RMS errors is at most *half* the
+/// target (margin 2). The error behaves like $(c \alpha h)^p$ with $c \approx 0.6$, as the
+/// aliasing of the B-spline interpolation predicts; the chains are the harder case.
+const CAL_ALPHA_H: [[f64; 9]; 4] = [
+    [0.313, 0.203, 0.105, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.419, 0.337, 0.234, 0.163, 0.122, 0.0, 0.0, 0.0, 0.0],
+    [0.450, 0.389, 0.313, 0.252, 0.203, 0.152, 0.122, 0.091, 0.0],
+    [
+        0.484, 0.419, 0.362, 0.313, 0.252, 0.218, 0.175, 0.141, 0.113,
+    ],
+];
+
+impl Pme {
+    /// A solver for the box with corner `lo` \[m\] and edges `lengths` \[m\], splitting
+    /// parameter `alpha` \[1/m\], `mesh` points per axis and B-spline order `order`.
+    ///
+    /// Any mesh size works (rustfft); sizes $2^a 3^b 5^c$ are fastest.
+    ///
+    /// # Panics
+    ///
+    /// If `order` is outside `2..=12`, a mesh size is below `order`, or `lengths` or
+    /// `alpha` are not positive and finite.
+    pub(crate) fn new(
+        lo: DVec3,
+        lengths: DVec3,
+        alpha: f64,
+        mesh: [usize; 3],
+        order: usize,
+    ) -> Self {
+        assert!(
+            (MIN_ORDER..=MAX_ORDER).contains(&order),
+            "Pme: order {order} outside {MIN_ORDER}..={MAX_ORDER}"
+        );
+        assert!(
+            mesh.iter().all(|&k| k >= order),
+            "Pme: mesh {mesh:?} smaller than the order {order}"
+        );
+        assert!(
+            lengths.is_finite() && lengths.min_element() > 0.0 && alpha.is_finite() && alpha > 0.0,
+            "Pme: box lengths and alpha must be positive and finite"
+        );
+        let [k1, k2, k3] = mesh;
+        let kh = k1 / 2 + 1;
+        let mut rplanner = RealFftPlanner::<f64>::new();
+        let r2c = rplanner.plan_fft_forward(k1);
+        let c2r = rplanner.plan_fft_inverse(k1);
+        let mut planner = FftPlanner::<f64>::new();
+        let fft_y = [planner.plan_fft_forward(k2), planner.plan_fft_inverse(k2)];
+        let fft_z = [planner.plan_fft_forward(k3), planner.plan_fft_inverse(k3)];
+        let fft_scratch_len = [
+            r2c.get_scratch_len(),
+            c2r.get_scratch_len(),
+            fft_y[0].get_inplace_scratch_len(),
+            fft_y[1].get_inplace_scratch_len(),
+            fft_z[0].get_inplace_scratch_len(),
+            fft_z[1].get_inplace_scratch_len(),
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0);
+
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let freqs = |k: usize, l: f64| -> Vec<Option<f64>> {
+            (0..k)
+                .map(|m| frequency(m, k).map(|f| two_pi * f / l))
+                .collect()
+        };
+        let fx = freqs(k1, lengths.x);
+        let fy = freqs(k2, lengths.y);
+        let fz = freqs(k3, lengths.z);
+        let bx = bspline_moduli(k1, order);
+        let by = bspline_moduli(k2, order);
+        let bz = bspline_moduli(k3, order);
+        let volume = lengths.x * lengths.y * lengths.z;
+        let four_a2 = 4.0 * alpha * alpha;
+        let mut influence = vec![0.0; kh * k2 * k3];
+        for ix in 0..kh {
+            for iy in 0..k2 {
+                for iz in 0..k3 {
+                    let (Some(kx), Some(ky), Some(kz)) = (fx[ix], fy[iy], fz[iz]) else {
+                        continue;
+                    };
+                    let (Some(b1), Some(b2), Some(b3)) = (bx[ix], by[iy], bz[iz]) else {
+                        continue;
+                    };
+                    let k2n = kx * kx + ky * ky + kz * kz;
+                    if k2n == 0.0 {
+                        continue;
+                    }
+                    influence[(ix * k2 + iy) * k3 + iz] =
+                        -(-k2n / four_a2).exp() / (k2n * volume) * b1 * b2 * b3;
+                }
+            }
+        }
+        let unwrap = |v: Vec<Option<f64>>| v.into_iter().map(|f| f.unwrap_or(0.0)).collect();
+        let mut kxv: Vec<f64> = unwrap(fx);
+        kxv.truncate(kh);
+        let mut pme = Pme {
+            lo,
+            lengths,
+            alpha,
+            mesh,
+            order,
+            threads: 1,
+            kh,
+            r2c,
+            c2r,
+            fft_y,
+            fft_z,
+            fft_scratch_len,
+            kx: kxv,
+            ky: unwrap(fy),
+            kz: unwrap(fz),
+            influence,
+            real: vec![0.0; 3 * k1 * k2 * k3],
+            half_a: vec![Complex64::default(); 3 * kh * k2 * k3],
+            half_b: vec![Complex64::default(); 3 * kh * k2 * k3],
+            scratch: Vec::new(),
+            cached_positions: Vec::new(),
+            cache_valid: false,
+            base: Vec::new(),
+            weights: Vec::new(),
+            dweights: Vec::new(),
+            z_order: Vec::new(),
+            z_start: vec![0; k3 + 1],
+        };
+        pme.ensure_scratch(1);
+        pme
+    }
+
+    /// The mesh points per axis.
+    #[allow(dead_code)]
+    pub(crate) fn mesh(&self) -> [usize; 3] {
+        self.mesh
+    }
+
+    /// The B-spline order.
+    #[allow(dead_code)]
+    pub(crate) fn order(&self) -> usize {
+        self.order
+    }
+
+    /// Calibrated `(mesh, order)` for a relative RMS error of $\mathbf H_{\mathrm{rec}}$ of at
+    /// most `target`, assuming a particle density of $\alpha^3 / 4$ (one particle per four
+    /// volumes $\alpha^{-3}$, the order of the intended use); see
+    /// [`parameters_for_particles`](Self::parameters_for_particles).
+    pub(crate) fn parameters_for(lengths: DVec3, alpha: f64, target: f64) -> ([usize; 3], usize) {
+        let volume = lengths.x * lengths.y * lengths.z;
+        let n = (0.25 * volume * alpha.powi(3)).ceil().max(1.0) as usize;
+        Self::parameters_for_particles(lengths, alpha, target, n)
+    }
+
+    /// Calibrated `(mesh, order)` for a relative RMS error of $\mathbf H_{\mathrm{rec}}$ of at
+    /// most `target` with `n` particles: for each order the coarsest mesh whose spacing
+    /// $\alpha h$ the calibration table allows, then the cheapest by the cost model
+    /// $c_1 N p^3 + c_2 M \log_2 M$ ($M$ mesh points; see `CAL_ALPHA_H` and the tests for
+    /// the measurements). Targets below the calibrated range get the finest setting.
+    pub(crate) fn parameters_for_particles(
+        lengths: DVec3,
+        alpha: f64,
+        target: f64,
+        n: usize,
+    ) -> ([usize; 3], usize) {
+        let mut best: Option<(f64, [usize; 3], usize)> = None;
+        for (row, &p) in CAL_ORDERS.iter().enumerate() {
+            let ah = allowed_alpha_h(row, target);
+            if !(ah > 0.0) {
+                continue;
+            }
+            let mesh = [lengths.x, lengths.y, lengths.z].map(|l| {
+                let k = (alpha * l / ah).ceil();
+                let k = if k.is_finite() {
+                    k.min(1e7) as usize
+                } else {
+                    1
+                };
+                smooth_size(k.max(2 * p))
+            });
+            let m = (mesh[0] * mesh[1] * mesh[2]) as f64;
+            let cost = COST_PARTICLE * n as f64 * (p * p * p) as f64 + COST_MESH * m * m.log2();
+            if best.is_none_or(|b| cost < b.0) {
+                best = Some((cost, mesh, p));
+            }
+        }
+        match best {
+            Some((_, mesh, p)) => (mesh, p),
+            None => {
+                // Below the calibrated range: the finest calibrated setting.
+                let p = CAL_ORDERS[CAL_ORDERS.len() - 1];
+                let ah = CAL_ALPHA_H[CAL_ORDERS.len() - 1][CAL_TARGETS.len() - 1];
+                let mesh = [lengths.x, lengths.y, lengths.z]
+                    .map(|l| smooth_size(((alpha * l / ah).ceil().min(1e7) as usize).max(2 * p)));
+                (mesh, p)
+            }
+        }
+    }
+
+    /// Splits the work into `threads` parts on the current rayon pool (feature `rayon`);
+    /// `1` is serial, `0` one part per pool thread. Results are bitwise identical for
+    /// every value. Without the feature the setting is stored and ignored.
+    pub(crate) fn set_threads(&mut self, threads: usize) {
+        self.threads = threads;
+    }
+
+    /// Number of parts for the parallel split.
+    fn parts(&self) -> usize {
+        #[cfg(feature = "rayon")]
+        let t = if self.threads == 0 {
+            rayon::current_num_threads()
+        } else {
+            self.threads
+        };
+        #[cfg(not(feature = "rayon"))]
+        let t = 1;
+        t.max(1)
+    }
+
+    /// Makes sure there are at least `parts` scratch sets.
+    fn ensure_scratch(&mut self, parts: usize) {
+        let plane = self.kh * self.mesh[1];
+        while self.scratch.len() < parts {
+            self.scratch.push(Scratch {
+                fft: vec![Complex64::default(); self.fft_scratch_len],
+                plane: vec![Complex64::default(); plane],
+            });
+        }
+    }
+
+    /// Heap bytes held (meshes, tables, caches, scratch).
+    pub(crate) fn memory_bytes(&self) -> usize {
+        use std::mem::size_of;
+        let c = size_of::<Complex64>();
+        let f = size_of::<f64>();
+        self.real.capacity() * f
+            + (self.half_a.capacity() + self.half_b.capacity()) * c
+            + (self.influence.capacity() + self.kx.capacity() + self.ky.capacity()) * f
+            + self.kz.capacity() * f
+            + self
+                .scratch
+                .iter()
+                .map(|s| (s.fft.capacity() + s.plane.capacity()) * c)
+                .sum::<usize>()
+            + self.scratch.capacity() * size_of::<Scratch>()
+            + self.cached_positions.capacity() * size_of::<DVec3>()
+            + self.base.capacity() * size_of::<[u32; 3]>()
+            + (self.weights.capacity() + self.dweights.capacity()) * f
+            + (self.z_order.capacity() + self.z_start.capacity()) * size_of::<u32>()
+    }
+
+    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at every particle into `h` (overwritten), including the
+    /// self term; if `g` is given, $\mathbf G_i$ \[N/μ0\] into it.
+    ///
+    /// # Panics
+    ///
+    /// If the slice lengths differ.
+    pub(crate) fn apply(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
+        let n = positions.len();
+        assert_eq!(moments.len(), n, "Pme::apply: moments length");
+        assert_eq!(h.len(), n, "Pme::apply: h length");
+        if let Some(g) = g.as_deref() {
+            assert_eq!(g.len(), n, "Pme::apply: g length");
+        }
+        self.solve_mesh(positions, moments);
+        self.gather_particles(moments, h, g);
+    }
+
+    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] of the sources (`positions`, `moments`) at arbitrary
+    /// `points` into `out` (overwritten).
+    ///
+    /// # Panics
+    ///
+    /// If the slice lengths differ.
+    pub(crate) fn field_at_points(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        points: &[DVec3],
+        out: &mut [DVec3],
+    ) {
+        assert_eq!(
+            moments.len(),
+            positions.len(),
+            "Pme::field_at_points: moments length"
+        );
+        assert_eq!(out.len(), points.len(), "Pme::field_at_points: out length");
+        self.solve_mesh(positions, moments);
+        let parts = self.parts().min(points.len().max(1));
+        let chunk = points.len().div_ceil(parts).max(1);
+        let ctx = self.gather_context();
+        #[cfg(feature = "rayon")]
+        if parts > 1 {
+            use rayon::prelude::*;
+            out.par_chunks_mut(chunk)
+                .zip(points.par_chunks(chunk))
+                .for_each(|(o, p)| ctx.gather_points(p, o));
+            return;
+        }
+        for (o, p) in out.chunks_mut(chunk).zip(points.chunks(chunk)) {
+            ctx.gather_points(p, o);
+        }
+    }
+
+    /// Spreads the moments, transforms, applies the influence function and transforms back:
+    /// afterwards `real` holds the mesh field $\Phi$.
+    fn solve_mesh(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+        let parts = self.parts();
+        self.ensure_scratch(parts);
+        self.update_cache(positions);
+        let [k1, k2, k3] = self.mesh;
+        let kh = self.kh;
+        let real_plane = 3 * k1 * k2;
+        let half_plane = 3 * kh * k2;
+
+        // Pass 1: spread per z plane, real-to-complex along x, FFT along y.
+        let zchunk = k3.div_ceil(parts.min(k3));
+        let forward = Forward {
+            pme_mesh: self.mesh,
+            kh,
+            order: self.order,
+            base: &self.base,
+            weights: &self.weights,
+            moments,
+            z_order: &self.z_order,
+            z_start: &self.z_start,
+            r2c: &*self.r2c,
+            fft_y: &*self.fft_y[0],
+        };
+        run_chunks(
+            &mut self.real,
+            zchunk * real_plane,
+            &mut self.half_a,
+            zchunk * half_plane,
+            &mut self.scratch,
+            parts,
+            |ci, r, a, s| forward.run(ci * zchunk, r, a, s),
+        );
+
+        // Pass 2: per kx, transpose to [kx][c][y][z], FFT along z, multiply, inverse FFT.
+        let xchunk = kh.div_ceil(parts.min(kh));
+        let middle = Middle {
+            mesh: self.mesh,
+            kh,
+            half_a: &self.half_a,
+            influence: &self.influence,
+            kx: &self.kx,
+            ky: &self.ky,
+            kz: &self.kz,
+            fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
+        };
+        run_chunks1(
+            &mut self.half_b,
+            xchunk * 3 * k2 * k3,
+            &mut self.scratch,
+            parts,
+            |ci, b, s| middle.run(ci * xchunk, b, s),
+        );
+
+        // Pass 3: per z plane, transpose back, inverse FFT along y, complex-to-real along x.
+        let backward = Backward {
+            mesh: self.mesh,
+            kh,
+            half_b: &self.half_b,
+            c2r: &*self.c2r,
+            ifft_y: &*self.fft_y[1],
+        };
+        run_chunks(
+            &mut self.real,
+            zchunk * real_plane,
+            &mut self.half_a,
+            zchunk * half_plane,
+            &mut self.scratch,
+            parts,
+            |ci, r, a, s| backward.run(ci * zchunk, r, a, s),
+        );
+    }
+
+    /// Recomputes the per-particle spline cache unless `positions` are bitwise unchanged.
+    fn update_cache(&mut self, positions: &[DVec3]) {
+        let same = self.cache_valid
+            && self.cached_positions.len() == positions.len()
+            && self
+                .cached_positions
+                .iter()
+                .zip(positions)
+                .all(|(a, b)| a.to_array().map(f64::to_bits) == b.to_array().map(f64::to_bits));
+        if same {
+            return;
+        }
+        let n = positions.len();
+        let p = self.order;
+        self.cached_positions.clear();
+        self.cached_positions.extend_from_slice(positions);
+        self.base.resize(n, [0; 3]);
+        self.weights.resize(n * 3 * p, 0.0);
+        self.dweights.resize(n * 3 * p, 0.0);
+        let geometry = Geometry {
+            lo: self.lo,
+            lengths: self.lengths,
+            mesh: self.mesh,
+            order: p,
+        };
+        let parts = self.parts().min(n.max(1));
+        let chunk = n.div_ceil(parts).max(1);
+        #[cfg(feature = "rayon")]
+        if parts > 1 {
+            use rayon::prelude::*;
+            positions
+                .par_chunks(chunk)
+                .zip(self.base.par_chunks_mut(chunk))
+                .zip(self.weights.par_chunks_mut(chunk * 3 * p))
+                .zip(self.dweights.par_chunks_mut(chunk * 3 * p))
+                .for_each(|(((r, b), w), d)| geometry.fill(r, b, w, d));
+        } else {
+            geometry.fill(
+                positions,
+                &mut self.base,
+                &mut self.weights,
+                &mut self.dweights,
+            );
+        }
+        #[cfg(not(feature = "rayon"))]
+        {
+            let _ = chunk;
+            geometry.fill(
+                positions,
+                &mut self.base,
+                &mut self.weights,
+                &mut self.dweights,
+            );
+        }
+        // Stable counting sort by first z plane.
+        let k3 = self.mesh[2];
+        self.z_start.clear();
+        self.z_start.resize(k3 + 1, 0);
+        for b in &self.base {
+            self.z_start[b[2] as usize + 1] += 1;
+        }
+        for z in 0..k3 {
+            self.z_start[z + 1] += self.z_start[z];
+        }
+        self.z_order.resize(n, 0);
+        // Use z_start[z] as a running cursor, then restore.
+        for (j, b) in self.base.iter().enumerate() {
+            let z = b[2] as usize;
+            self.z_order[self.z_start[z] as usize] = j as u32;
+            self.z_start[z] += 1;
+        }
+        for z in (1..=k3).rev() {
+            self.z_start[z] = self.z_start[z - 1];
+        }
+        self.z_start[0] = 0;
+        self.cache_valid = true;
+    }
+
+    /// Read-only view for the interpolation.
+    fn gather_context(&self) -> Gather<'_> {
+        Gather {
+            geometry: Geometry {
+                lo: self.lo,
+                lengths: self.lengths,
+                mesh: self.mesh,
+                order: self.order,
+            },
+            real: &self.real,
+        }
+    }
+
+    /// Interpolates $\Phi$ (and its gradient contracted with the moments) at the cached
+    /// particles.
+    fn gather_particles(&self, moments: &[DVec3], h: &mut [DVec3], g: Option<&mut [DVec3]>) {
+        let n = h.len();
+        let parts = self.parts().min(n.max(1));
+        let chunk = n.div_ceil(parts).max(1);
+        let ctx = self.gather_context();
+        let cache = Cached {
+            base: &self.base,
+            weights: &self.weights,
+            dweights: &self.dweights,
+        };
+        #[cfg(feature = "rayon")]
+        if parts > 1 {
+            use rayon::prelude::*;
+            match g {
+                Some(g) => h
+                    .par_chunks_mut(chunk)
+                    .zip(g.par_chunks_mut(chunk))
+                    .enumerate()
+                    .for_each(|(ci, (h, g))| {
+                        ctx.gather_cached(&cache, moments, ci * chunk, h, Some(g))
+                    }),
+                None => h
+                    .par_chunks_mut(chunk)
+                    .enumerate()
+                    .for_each(|(ci, h)| ctx.gather_cached(&cache, moments, ci * chunk, h, None)),
+            }
+            return;
+        }
+        let _ = chunk;
+        ctx.gather_cached(&cache, moments, 0, h, g);
+    }
+}
+
+/// Cost weight per particle and $p^3$ spline node (spreading plus interpolation with the
+/// gradient), relative to `COST_MESH`.
+const COST_PARTICLE: f64 = 1.0;
+
+/// Cost weight per mesh point and $\log_2$ of the mesh size (six real FFTs, transposes).
+const COST_MESH: f64 = 1.0;
+
+/// Largest $\alpha h$ in calibration row `row` that meets `target` (log-linear
+/// interpolation in the target between columns; `0.0` if not reachable).
+fn allowed_alpha_h(row: usize, target: f64) -> f64 {
+    if !(target > 0.0) {
+        return 0.0;
+    }
+    let lt = target.log10();
+    let cols = CAL_TARGETS.map(f64::log10);
+    let vals = &CAL_ALPHA_H[row];
+    if lt >= cols[0] {
+        return vals[0];
+    }
+    for c in 1..cols.len() {
+        if lt >= cols[c] {
+            let (a, b) = (vals[c - 1], vals[c]);
+            if !(a > 0.0 && b > 0.0) {
+                return 0.0;
+            }
+            // Interpolate log(alpha h) linearly in log(target).
+            let s = (lt - cols[c]) / (cols[c - 1] - cols[c]);
+            return (b.ln() + s * (a.ln() - b.ln())).exp();
+        }
+    }
+    0.0
+}
+
+/// Runs `f(chunk_index, a_chunk, b_chunk, scratch)` over matching chunks of two buffers,
+/// in parallel when `parts > 1` (feature `rayon`).
+fn run_chunks<F>(
+    a: &mut [f64],
+    ca: usize,
+    b: &mut [Complex64],
+    cb: usize,
+    scratch: &mut [Scratch],
+    parts: usize,
+    f: F,
+) where
+    F: Fn(usize, &mut [f64], &mut [Complex64], &mut Scratch) + Sync,
+{
+    #[cfg(feature = "rayon")]
+    if parts > 1 {
+        use rayon::prelude::*;
+        a.par_chunks_mut(ca)
+            .zip(b.par_chunks_mut(cb))
+            .zip(scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(ci, ((a, b), s))| f(ci, a, b, s));
+        return;
+    }
+    let _ = parts;
+    for (ci, (a, b)) in a.chunks_mut(ca).zip(b.chunks_mut(cb)).enumerate() {
+        f(ci, a, b, &mut scratch[0]);
+    }
+}
+
+/// Runs `f(chunk_index, chunk, scratch)` over chunks of one buffer, in parallel when
+/// `parts > 1` (feature `rayon`).
+fn run_chunks1<F>(b: &mut [Complex64], cb: usize, scratch: &mut [Scratch], parts: usize, f: F)
+where
+    F: Fn(usize, &mut [Complex64], &mut Scratch) + Sync,
+{
+    #[cfg(feature = "rayon")]
+    if parts > 1 {
+        use rayon::prelude::*;
+        b.par_chunks_mut(cb)
+            .zip(scratch.par_iter_mut())
+            .enumerate()
+            .for_each(|(ci, (b, s))| f(ci, b, s));
+        return;
+    }
+    let _ = parts;
+    for (ci, b) in b.chunks_mut(cb).enumerate() {
+        f(ci, b, &mut scratch[0]);
+    }
+}
+
+/// Box and mesh geometry for the spline weights.
+#[derive(Clone, Copy)]
+struct Geometry {
+    /// Box corner.
+    lo: DVec3,
+    /// Box edges.
+    lengths: DVec3,
+    /// Mesh points per axis.
+    mesh: [usize; 3],
+    /// B-spline order.
+    order: usize,
+}
+
+impl Geometry {
+    /// First mesh index and weights (and derivatives with respect to $u$) per axis for a
+    /// point `r`, wrapped into the box.
+    #[inline]
+    fn splines(&self, r: DVec3, base: &mut [u32; 3], wt: &mut [f64], dwt: &mut [f64]) {
+        let p = self.order;
+        let s = (r - self.lo) / self.lengths;
+        for axis in 0..3 {
+            let k = self.mesh[axis];
+            let sa = s[axis];
+            let frac = sa - sa.floor();
+            let u = frac * k as f64;
+            let fu = u.floor();
+            let w = u - fu;
+            // `fu` is in 0..=k (k only by rounding); a non-finite input gives 0.
+            let i = (fu.max(0.0) as usize) % k;
+            base[axis] = ((i + k * p - (p - 1)) % k) as u32;
+            bspline(
+                w,
+                p,
+                &mut wt[axis * p..(axis + 1) * p],
+                &mut dwt[axis * p..(axis + 1) * p],
+            );
+        }
+    }
+
+    /// Fills the cache entries for a chunk of positions.
+    fn fill(&self, positions: &[DVec3], base: &mut [[u32; 3]], wts: &mut [f64], dwts: &mut [f64]) {
+        let q = 3 * self.order;
+        for (j, &r) in positions.iter().enumerate() {
+            self.splines(
+                r,
+                &mut base[j],
+                &mut wts[j * q..(j + 1) * q],
+                &mut dwts[j * q..(j + 1) * q],
+            );
+        }
+    }
+}
+
+/// Forward pass: spreading, real-to-complex FFT along $x$, FFT along $y$ per $z$ plane.
+struct Forward<'a> {
+    /// Mesh size.
+    pme_mesh: [usize; 3],
+    /// Half length along $x$.
+    kh: usize,
+    /// B-spline order.
+    order: usize,
+    /// Cached first indices.
+    base: &'a [[u32; 3]],
+    /// Cached weights.
+    weights: &'a [f64],
+    /// Moments of the sources.
+    moments: &'a [DVec3],
+    /// Particles sorted by first $z$ plane.
+    z_order: &'a [u32],
+    /// Bucket starts.
+    z_start: &'a [u32],
+    /// Plan along $x$.
+    r2c: &'a dyn RealToComplex<f64>,
+    /// Plan along $y$.
+    fft_y: &'a dyn Fft<f64>,
+}
+
+impl Forward<'_> {
+    /// Processes the planes from `z0` held in `real` and `half`.
+    fn run(&self, z0: usize, real: &mut [f64], half: &mut [Complex64], s: &mut Scratch) {
+        let [k1, k2, k3] = self.pme_mesh;
+        let kh = self.kh;
+        let p = self.order;
+        let comp = k1 * k2;
+        let hcomp = kh * k2;
+        for (dz, (rp, hp)) in real
+            .chunks_mut(3 * comp)
+            .zip(half.chunks_mut(3 * hcomp))
+            .enumerate()
+        {
+            let z = z0 + dz;
+            rp.fill(0.0);
+            // Spread: every particle whose support covers plane z, in a fixed order.
+            for t in 0..p {
+                let bucket = (z + k3 * p - t) % k3;
+                let range = self.z_start[bucket] as usize..self.z_start[bucket + 1] as usize;
+                for &j in &self.z_order[range] {
+                    let j = j as usize;
+                    let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
+                    let b = self.base[j];
+                    let mz = self.moments[j] * w[2 * p + t];
+                    let (bx, by) = (b[0] as usize, b[1] as usize);
+                    for ty in 0..p {
+                        let mut y = by + ty;
+                        if y >= k2 {
+                            y -= k2;
+                        }
+                        let my = mz * w[p + ty];
+                        let row = y * k1;
+                        for tx in 0..p {
+                            let mut x = bx + tx;
+                            if x >= k1 {
+                                x -= k1;
+                            }
+                            let v = my * w[tx];
+                            rp[row + x] += v.x;
+                            rp[comp + row + x] += v.y;
+                            rp[2 * comp + row + x] += v.z;
+                        }
+                    }
+                }
+            }
+            for c in 0..3 {
+                let rc = &mut rp[c * comp..(c + 1) * comp];
+                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
+                for (rrow, hrow) in rc.chunks_mut(k1).zip(hc.chunks_mut(kh)) {
+                    let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
+                    assert!(res.is_ok(), "Pme: r2c lengths");
+                }
+                // (y, kx) -> (kx, y), FFT along y.
+                for y in 0..k2 {
+                    for x in 0..kh {
+                        s.plane[x * k2 + y] = hc[y * kh + x];
+                    }
+                }
+                self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
+                hc.copy_from_slice(&s.plane);
+            }
+        }
+    }
+}
+
+/// Middle pass: per $k_x$, transpose, FFT along $z$, influence function, inverse FFT.
+struct Middle<'a> {
+    /// Mesh size.
+    mesh: [usize; 3],
+    /// Half length along $x$.
+    kh: usize,
+    /// Spectrum after pass 1, layout `[z][c][kx][y]`.
+    half_a: &'a [Complex64],
+    /// Scalar influence function, layout `[kx][y][z]`.
+    influence: &'a [f64],
+    /// Wave-vector tables.
+    kx: &'a [f64],
+    /// See `kx`.
+    ky: &'a [f64],
+    /// See `kx`.
+    kz: &'a [f64],
+    /// Forward and inverse plans along $z$.
+    fft_z: [&'a dyn Fft<f64>; 2],
+}
+
+impl Middle<'_> {
+    /// Processes the $k_x$ indices from `x0` held in `half_b`.
+    fn run(&self, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
+        let [_, k2, k3] = self.mesh;
+        let kh = self.kh;
+        let comp = k2 * k3;
+        for (dx, bp) in half_b.chunks_mut(3 * comp).enumerate() {
+            let ix = x0 + dx;
+            for c in 0..3 {
+                let bc = &mut bp[c * comp..(c + 1) * comp];
+                for z in 0..k3 {
+                    let src = &self.half_a[((z * 3 + c) * kh + ix) * k2..][..k2];
+                    for (y, &v) in src.iter().enumerate() {
+                        bc[y * k3 + z] = v;
+                    }
+                }
+                self.fft_z[0].process_with_scratch(bc, &mut s.fft);
+            }
+            let kx = self.kx[ix];
+            let infl = &self.influence[ix * comp..(ix + 1) * comp];
+            let (b0, rest) = bp.split_at_mut(comp);
+            let (b1, b2) = rest.split_at_mut(comp);
+            for y in 0..k2 {
+                let ky = self.ky[y];
+                for z in 0..k3 {
+                    let i = y * k3 + z;
+                    let kz = self.kz[z];
+                    let ks = (b0[i] * kx + b1[i] * ky + b2[i] * kz) * infl[i];
+                    b0[i] = ks * kx;
+                    b1[i] = ks * ky;
+                    b2[i] = ks * kz;
+                }
+            }
+            for c in 0..3 {
+                self.fft_z[1].process_with_scratch(&mut bp[c * comp..(c + 1) * comp], &mut s.fft);
+            }
+        }
+    }
+}
+
+/// Backward pass: transpose back, inverse FFT along $y$, complex-to-real along $x$.
+struct Backward<'a> {
+    /// Mesh size.
+    mesh: [usize; 3],
+    /// Half length along $x$.
+    kh: usize,
+    /// Spectrum after pass 2, layout `[kx][c][y][z]`.
+    half_b: &'a [Complex64],
+    /// Plan along $x$.
+    c2r: &'a dyn ComplexToReal<f64>,
+    /// Inverse plan along $y$.
+    ifft_y: &'a dyn Fft<f64>,
+}
+
+impl Backward<'_> {
+    /// Processes the planes from `z0`, writing $\Phi$ into `real`.
+    fn run(&self, z0: usize, real: &mut [f64], half: &mut [Complex64], s: &mut Scratch) {
+        let [k1, k2, k3] = self.mesh;
+        let kh = self.kh;
+        let comp = k1 * k2;
+        let hcomp = kh * k2;
+        let bcomp = k2 * k3;
+        for (dz, (rp, hp)) in real
+            .chunks_mut(3 * comp)
+            .zip(half.chunks_mut(3 * hcomp))
+            .enumerate()
+        {
+            let z = z0 + dz;
+            for c in 0..3 {
+                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
+                for ix in 0..kh {
+                    let src = &self.half_b[(ix * 3 + c) * bcomp..][..bcomp];
+                    for y in 0..k2 {
+                        hc[ix * k2 + y] = src[y * k3 + z];
+                    }
+                }
+                self.ifft_y.process_with_scratch(hc, &mut s.fft);
+                for y in 0..k2 {
+                    for x in 0..kh {
+                        s.plane[y * kh + x] = hc[x * k2 + y];
+                    }
+                    // Exactly real by symmetry (up to rounding): the DC (and Nyquist) bins.
+                    s.plane[y * kh].im = 0.0;
+                    if k1.is_multiple_of(2) {
+                        s.plane[y * kh + kh - 1].im = 0.0;
+                    }
+                }
+                let rc = &mut rp[c * comp..(c + 1) * comp];
+                for (hrow, rrow) in s.plane.chunks_mut(kh).zip(rc.chunks_mut(k1)) {
+                    let res = self.c2r.process_with_scratch(hrow, rrow, &mut s.fft);
+                    assert!(res.is_ok(), "Pme: c2r lengths");
+                }
+            }
+        }
+    }
+}
+
+/// Cached per-particle spline data.
+struct Cached<'a> {
+    /// First indices.
+    base: &'a [[u32; 3]],
+    /// Weights.
+    weights: &'a [f64],
+    /// Derivatives of the weights.
+    dweights: &'a [f64],
+}
+
+/// Interpolation of the mesh field.
+struct Gather<'a> {
+    /// Geometry.
+    geometry: Geometry,
+    /// Mesh field $\Phi$, layout `[z][c][y][x]`.
+    real: &'a [f64],
+}
+
+impl Gather<'_> {
+    /// Field and optionally the moment-contracted gradient at one point from its spline
+    /// data.
+    #[inline]
+    fn interpolate(&self, b: [u32; 3], w: &[f64], dw: &[f64], m: Option<DVec3>) -> (DVec3, DVec3) {
+        let [k1, k2, k3] = self.geometry.mesh;
+        let p = self.geometry.order;
+        let comp = k1 * k2;
+        let mut xs = [0usize; MAX_ORDER];
+        let mut ys = [0usize; MAX_ORDER];
+        for t in 0..p {
+            xs[t] = (b[0] as usize + t) % k1;
+            ys[t] = (b[1] as usize + t) % k2;
+        }
+        let (wx, wy, wz) = (&w[..p], &w[p..2 * p], &w[2 * p..3 * p]);
+        let mut h = DVec3::ZERO;
+        let mut grad = DVec3::ZERO;
+        match m {
+            None => {
+                for tz in 0..p {
+                    let z = (b[2] as usize + tz) % k3;
+                    let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
+                    let mut hz = DVec3::ZERO;
+                    for ty in 0..p {
+                        let row = ys[ty] * k1;
+                        let mut hy = DVec3::ZERO;
+                        for tx in 0..p {
+                            let i = row + xs[tx];
+                            let phi = DVec3::new(plane[i], plane[comp + i], plane[2 * comp + i]);
+                            hy += phi * wx[tx];
+                        }
+                        hz += hy * wy[ty];
+                    }
+                    h += hz * wz[tz];
+                }
+            }
+            Some(m) => {
+                let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
+                for tz in 0..p {
+                    let z = (b[2] as usize + tz) % k3;
+                    let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
+                    let mut hz = DVec3::ZERO;
+                    // Sums over (x, y) of s = m . phi weighted by (dx wy, wx dy, wx wy).
+                    let (mut sz_x, mut sz_y, mut sz) = (0.0, 0.0, 0.0);
+                    for ty in 0..p {
+                        let row = ys[ty] * k1;
+                        let mut hy = DVec3::ZERO;
+                        let (mut sy, mut dsy) = (0.0, 0.0);
+                        for tx in 0..p {
+                            let i = row + xs[tx];
+                            let phi = DVec3::new(plane[i], plane[comp + i], plane[2 * comp + i]);
+                            hy += phi * wx[tx];
+                            let sm = m.dot(phi);
+                            sy += sm * wx[tx];
+                            dsy += sm * dx[tx];
+                        }
+                        hz += hy * wy[ty];
+                        sz_x += dsy * wy[ty];
+                        sz_y += sy * dy[ty];
+                        sz += sy * wy[ty];
+                    }
+                    h += hz * wz[tz];
+                    grad += DVec3::new(sz_x * wz[tz], sz_y * wz[tz], sz * dz[tz]);
+                }
+                let g = &self.geometry;
+                grad *= DVec3::new(k1 as f64, k2 as f64, k3 as f64) / g.lengths;
+            }
+        }
+        (h, grad)
+    }
+
+    /// Field at cached particles `start..start + h.len()`.
+    fn gather_cached(
+        &self,
+        cache: &Cached<'_>,
+        moments: &[DVec3],
+        start: usize,
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
+        let q = 3 * self.geometry.order;
+        match g {
+            Some(g) => {
+                for (k, (hi, gi)) in h.iter_mut().zip(g.iter_mut()).enumerate() {
+                    let j = start + k;
+                    let w = &cache.weights[j * q..(j + 1) * q];
+                    let dw = &cache.dweights[j * q..(j + 1) * q];
+                    (*hi, *gi) = self.interpolate(cache.base[j], w, dw, Some(moments[j]));
+                }
+            }
+            None => {
+                for (k, hi) in h.iter_mut().enumerate() {
+                    let j = start + k;
+                    let w = &cache.weights[j * q..(j + 1) * q];
+                    let dw = &cache.dweights[j * q..(j + 1) * q];
+                    *hi = self.interpolate(cache.base[j], w, dw, None).0;
+                }
+            }
+        }
+    }
+
+    /// Field at arbitrary points (weights computed on the fly).
+    fn gather_points(&self, points: &[DVec3], out: &mut [DVec3]) {
+        let mut w = [0.0; 3 * MAX_ORDER];
+        let mut dw = [0.0; 3 * MAX_ORDER];
+        let mut b = [0u32; 3];
+        let q = 3 * self.geometry.order;
+        for (o, &r) in out.iter_mut().zip(points) {
+            self.geometry.splines(r, &mut b, &mut w[..q], &mut dw[..q]);
+            *o = self.interpolate(b, &w[..q], &dw[..q], None).0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use std::sync::OnceLock;
+
+    const UM: f64 = 1e-6;
+
+    /// A test configuration with its exact reciprocal sums.
+    struct Case {
+        lo: DVec3,
+        lengths: DVec3,
+        alpha: f64,
+        positions: Vec<DVec3>,
+        moments: Vec<DVec3>,
+        h: Vec<DVec3>,
+        g: Vec<DVec3>,
+    }
+
+    /// Independent direct k-space sum (plain loops over all $n$ with
+    /// $e^{-k^2/(4\alpha^2)} \ge 10^{-17}$).
+    fn direct(
+        lengths: DVec3,
+        alpha: f64,
+        pos: &[DVec3],
+        mom: &[DVec3],
+    ) -> (Vec<DVec3>, Vec<DVec3>) {
+        let two_pi = 2.0 * std::f64::consts::PI;
+        let kmax2 = 4.0 * alpha * alpha * 17.0 * std::f64::consts::LN_10;
+        let kmax = kmax2.sqrt();
+        let nmax = [lengths.x, lengths.y, lengths.z].map(|l| (kmax * l / two_pi).ceil() as i64);
+        let v = lengths.x * lengths.y * lengths.z;
+        let n = pos.len();
+        // Phase tables e^{-i k_a r_a} per axis, particle, n.
+        let table = |axis: usize| -> Vec<Vec<Complex64>> {
+            let l = lengths[axis];
+            (0..n)
+                .map(|j| {
+                    (-nmax[axis]..=nmax[axis])
+                        .map(|m| {
+                            let arg = -two_pi * m as f64 / l * pos[j][axis];
+                            Complex64::new(arg.cos(), arg.sin())
+                        })
+                        .collect()
+                })
+                .collect()
+        };
+        let (ex, ey, ez) = (table(0), table(1), table(2));
+        let mut h = vec![DVec3::ZERO; n];
+        let mut g = vec![DVec3::ZERO; n];
+        let mut ph = vec![Complex64::default(); n];
+        for n1 in -nmax[0]..=nmax[0] {
+            for n2 in -nmax[1]..=nmax[1] {
+                for n3 in -nmax[2]..=nmax[2] {
+                    if n1 == 0 && n2 == 0 && n3 == 0 {
+                        continue;
+                    }
+                    let k = DVec3::new(
+                        two_pi * n1 as f64 / lengths.x,
+                        two_pi * n2 as f64 / lengths.y,
+                        two_pi * n3 as f64 / lengths.z,
+                    );
+                    let k2 = k.length_squared();
+                    if k2 > kmax2 {
+                        continue;
+                    }
+                    let f = (-k2 / (4.0 * alpha * alpha)).exp() / k2 / v;
+                    let (i1, i2, i3) = (
+                        (n1 + nmax[0]) as usize,
+                        (n2 + nmax[1]) as usize,
+                        (n3 + nmax[2]) as usize,
+                    );
+                    // k . S(k)
+                    let mut ks = Complex64::default();
+                    for j in 0..n {
+                        ph[j] = ex[j][i1] * ey[j][i2] * ez[j][i3];
+                        ks += ph[j] * k.dot(mom[j]);
+                    }
+                    for i in 0..n {
+                        let z = ks * ph[i].conj();
+                        h[i] -= k * (f * z.re);
+                        g[i] += k * (f * mom[i].dot(k) * z.im);
+                    }
+                }
+            }
+        }
+        (h, g)
+    }
+
+    /// Relative RMS difference.
+    fn rel(a: &[DVec3], b: &[DVec3]) -> f64 {
+        let num: f64 = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (*x - *y).length_squared())
+            .sum();
+        let den: f64 = b.iter().map(|y| y.length_squared()).sum();
+        (num / den).sqrt()
+    }
+
+    /// Minimum-image distance.
+    fn min_image(d: DVec3, l: DVec3) -> DVec3 {
+        d - l * (d / l).round()
+    }
+
+    /// Non-cubic box $10 \times 8 \times 14$ μm with a corner off the origin.
+    fn geometry() -> (DVec3, DVec3, f64) {
+        let lo = DVec3::new(-3.0, 1.5, 2.0) * UM;
+        let lengths = DVec3::new(10.0, 8.0, 14.0) * UM;
+        // alpha = 3.5 / r_c with r_c = 3 um.
+        (lo, lengths, 3.5 / (3.0 * UM))
+    }
+
+    /// 400 non-overlapping spheres of radius 0.5 μm (volume fraction 0.187) at random,
+    /// moments along z plus a random part, some particles displaced by whole periods.
+    fn random_case() -> &'static Case {
+        static CASE: OnceLock<Case> = OnceLock::new();
+        CASE.get_or_init(|| {
+            let (lo, lengths, alpha) = geometry();
+            let mut rng = Rng::new(7);
+            let mut pos: Vec<DVec3> = Vec::new();
+            while pos.len() < 400 {
+                let r = lo + DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) * lengths;
+                if pos
+                    .iter()
+                    .all(|q| min_image(r - *q, lengths).length() >= 1.0 * UM)
+                {
+                    pos.push(r);
+                }
+            }
+            for (j, r) in pos.iter_mut().enumerate() {
+                if j % 7 == 0 {
+                    *r += DVec3::new(1.0, -2.0, 3.0) * lengths;
+                }
+            }
+            let mom: Vec<DVec3> = (0..pos.len())
+                .map(|_| (DVec3::Z + rng.unit_vector() * 0.7) * 1e-13)
+                .collect();
+            let (h, g) = direct(lengths, alpha, &pos, &mom);
+            Case {
+                lo,
+                lengths,
+                alpha,
+                positions: pos,
+                moments: mom,
+                h,
+                g,
+            }
+        })
+    }
+
+    /// 12 chains of touching spheres (radius 0.5 μm) along z through the box (14 each),
+    /// moments along z with a 10 % random part.
+    fn chain_case() -> &'static Case {
+        static CASE: OnceLock<Case> = OnceLock::new();
+        CASE.get_or_init(|| {
+            let (lo, lengths, alpha) = geometry();
+            let mut rng = Rng::new(11);
+            let mut xy: Vec<DVec3> = Vec::new();
+            while xy.len() < 12 {
+                let r = DVec3::new(rng.uniform() * lengths.x, rng.uniform() * lengths.y, 0.0);
+                if xy
+                    .iter()
+                    .all(|q| min_image(r - *q, lengths).length() >= 1.5 * UM)
+                {
+                    xy.push(r);
+                }
+            }
+            let mut pos = Vec::new();
+            for c in &xy {
+                let z0 = rng.uniform();
+                for s in 0..14 {
+                    pos.push(lo + *c + DVec3::new(0.0, 0.0, (z0 + s as f64) * UM));
+                }
+            }
+            let mom: Vec<DVec3> = (0..pos.len())
+                .map(|_| (DVec3::Z + rng.unit_vector() * 0.1) * 1e-13)
+                .collect();
+            let (h, g) = direct(lengths, alpha, &pos, &mom);
+            Case {
+                lo,
+                lengths,
+                alpha,
+                positions: pos,
+                moments: mom,
+                h,
+                g,
+            }
+        })
+    }
+
+    /// SPME errors (H, G) for a case at a mesh and order.
+    fn errors(case: &Case, mesh: [usize; 3], order: usize) -> (f64, f64) {
+        let mut pme = Pme::new(case.lo, case.lengths, case.alpha, mesh, order);
+        let n = case.positions.len();
+        let mut h = vec![DVec3::ZERO; n];
+        let mut g = vec![DVec3::ZERO; n];
+        pme.apply(&case.positions, &case.moments, &mut h, Some(&mut g));
+        (rel(&h, &case.h), rel(&g, &case.g))
+    }
+
+    /// Mesh with spacing at most `ah / alpha` per axis.
+    fn mesh_for(case: &Case, ah: f64) -> [usize; 3] {
+        [0, 1, 2].map(|a| ((case.alpha * case.lengths[a] / ah).ceil() as usize).max(12))
+    }
+
+    #[test]
+    fn bspline_partition_of_unity_and_derivative() {
+        for p in MIN_ORDER..=MAX_ORDER {
+            for &w in &[0.0, 0.1, 0.5, 0.93] {
+                let mut wt = [0.0; MAX_ORDER];
+                let mut dw = [0.0; MAX_ORDER];
+                bspline(w, p, &mut wt, &mut dw);
+                let s: f64 = wt[..p].iter().sum();
+                let ds: f64 = dw[..p].iter().sum();
+                // Partition of unity and zero total derivative, to rounding.
+                assert!((s - 1.0).abs() < 1e-14, "p {p} w {w} sum {s}");
+                assert!(ds.abs() < 1e-13, "p {p} w {w} dsum {ds}");
+                // Derivative by central differences (step 1e-6: error ~1e-11).
+                let e = 1e-6;
+                let (mut a, mut b, mut tmp) =
+                    ([0.0; MAX_ORDER], [0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+                bspline(w + e, p, &mut a, &mut tmp);
+                if w >= e {
+                    bspline(w - e, p, &mut b, &mut tmp);
+                    for t in 0..p {
+                        let fd = (a[t] - b[t]) / (2.0 * e);
+                        assert!((fd - dw[t]).abs() < 1e-8, "p {p} t {t}: {fd} vs {}", dw[t]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn periodic_pme_converges_to_direct_sum() {
+        for (name, case) in [("random", random_case()), ("chains", chain_case())] {
+            // The error must shrink with the mesh at fixed order: each step of the spacing
+            // by a factor ~1.4 must at least halve it (p = 8 converges like h^8).
+            let mut last = f64::INFINITY;
+            for ah in [0.8, 0.56, 0.4, 0.28] {
+                let (eh, eg) = errors(case, mesh_for(case, ah), 8);
+                eprintln!("{name}: p 8 alpha h {ah}: H {eh:.2e} G {eg:.2e}");
+                assert!(eh < 0.5 * last, "{name}: no convergence with the mesh");
+                last = eh;
+            }
+            // And with the order at a mesh fine enough that the Nyquist truncation
+            // ($e^{-\pi^2/(4 (\alpha h)^2)}$ = 1e-12 at alpha h = 0.3) does not mask it.
+            let mut last = f64::INFINITY;
+            for p in [4, 6, 8, 10] {
+                let (eh, eg) = errors(case, mesh_for(case, 0.3), p);
+                eprintln!("{name}: p {p} alpha h 0.3: H {eh:.2e} G {eg:.2e}");
+                assert!(eh < 0.5 * last, "{name}: no convergence with the order");
+                last = eh;
+            }
+            // Fine mesh, order 8: below 1e-9 relative for H and G (the direct sum is
+            // converged to ~1e-16 by its cut-off; rounding in both is ~1e-14).
+            let (eh, eg) = errors(case, mesh_for(case, FINE_ALPHA_H), 8);
+            eprintln!("{name}: p 8 alpha h {FINE_ALPHA_H}: H {eh:.2e} G {eg:.2e}");
+            assert!(
+                eh < 1e-9 && eg < 1e-9,
+                "{name}: fine mesh H {eh:e} G {eg:e}"
+            );
+        }
+    }
+
+    /// Spacing of the fine-mesh convergence check at order 8.
+    const FINE_ALPHA_H: f64 = 0.06;
+
+    #[test]
+    fn periodic_pme_parameters_meet_their_targets() {
+        for target in [1e-3, 1e-5, 1e-7] {
+            for (name, case) in [("random", random_case()), ("chains", chain_case())] {
+                let (mesh, p) = Pme::parameters_for(case.lengths, case.alpha, target);
+                let (eh, eg) = errors(case, mesh, p);
+                eprintln!(
+                    "{name}: target {target:e}: mesh {mesh:?} (alpha h {:.3}) p {p}: H {eh:.2e} (ratio {:.2}) G {eg:.2e}",
+                    case.alpha * case.lengths.x / mesh[0] as f64,
+                    eh / target
+                );
+                // The calibration promises the target itself (it keeps a margin of 2).
+                assert!(eh <= target, "{name}: target {target:e} missed: {eh:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn periodic_pme_period_shift_invariance_and_net_force() {
+        let case = random_case();
+        let n = case.positions.len();
+        let mut pme = Pme::new(case.lo, case.lengths, case.alpha, mesh_for(case, 0.35), 6);
+        let (mut h0, mut g0) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        pme.apply(&case.positions, &case.moments, &mut h0, Some(&mut g0));
+        let shifted: Vec<DVec3> = case
+            .positions
+            .iter()
+            .map(|r| *r + DVec3::new(case.lengths.x, 0.0, 0.0))
+            .collect();
+        let (mut h1, mut g1) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        pme.apply(&shifted, &case.moments, &mut h1, Some(&mut g1));
+        // Only the wrapping of the coordinates rounds differently (~1e-16 relative in u).
+        assert!(rel(&h1, &h0) < 1e-12 && rel(&g1, &g0) < 1e-12);
+        // Exact Ewald: the reciprocal forces sum to zero. SPME breaks this at the level of
+        // its error; report it relative to the RMS force and to the direct sum's value.
+        let sum: DVec3 = g0.iter().copied().sum();
+        let exact: DVec3 = case.g.iter().copied().sum();
+        let rms = (case.g.iter().map(|v| v.length_squared()).sum::<f64>() / n as f64).sqrt();
+        eprintln!(
+            "sum G: SPME {:.2e}, direct {:.2e} (relative to the RMS G per particle)",
+            sum.length() / rms,
+            exact.length() / rms
+        );
+        assert!(exact.length() < 1e-10 * rms * n as f64);
+    }
+
+    #[test]
+    fn periodic_pme_field_at_points_and_cache() {
+        let case = chain_case();
+        let n = case.positions.len();
+        let mut pme = Pme::new(case.lo, case.lengths, case.alpha, [24, 20, 30], 6);
+        let mut h = vec![DVec3::ZERO; n];
+        pme.apply(&case.positions, &case.moments, &mut h, None);
+        // Same sources, evaluated at the particle positions: the same interpolation.
+        let mut at = vec![DVec3::ZERO; n];
+        pme.field_at_points(&case.positions, &case.moments, &case.positions, &mut at);
+        assert!(rel(&at, &h) < 1e-15);
+        // Cached weights reused with new moments give what a fresh solver gives.
+        let m2: Vec<DVec3> = case
+            .moments
+            .iter()
+            .map(|m| DVec3::new(m.y, m.z, m.x))
+            .collect();
+        let mut h2 = vec![DVec3::ZERO; n];
+        pme.apply(&case.positions, &m2, &mut h2, None);
+        let mut fresh = Pme::new(case.lo, case.lengths, case.alpha, [24, 20, 30], 6);
+        let mut h3 = vec![DVec3::ZERO; n];
+        fresh.apply(&case.positions, &m2, &mut h3, None);
+        assert_eq!(h2, h3);
+        // Moved positions are noticed.
+        let moved: Vec<DVec3> = case
+            .positions
+            .iter()
+            .map(|r| *r + DVec3::X * 1e-7)
+            .collect();
+        pme.apply(&moved, &m2, &mut h2, None);
+        fresh.apply(&moved, &m2, &mut h3, None);
+        let mut fresh2 = Pme::new(case.lo, case.lengths, case.alpha, [24, 20, 30], 6);
+        let mut h4 = vec![DVec3::ZERO; n];
+        fresh2.apply(&moved, &m2, &mut h4, None);
+        assert_eq!(h2, h4);
+        assert!(pme.memory_bytes() > 3 * 24 * 20 * 30 * 8);
+    }
+
+    #[cfg(feature = "rayon")]
+    #[test]
+    fn periodic_pme_bitwise_identical_for_thread_counts() {
+        let case = random_case();
+        let n = case.positions.len();
+        let mut reference: Option<(Vec<DVec3>, Vec<DVec3>, Vec<DVec3>)> = None;
+        for threads in [1, 2, 3, 0] {
+            let mut pme = Pme::new(case.lo, case.lengths, case.alpha, [25, 18, 32], 7);
+            pme.set_threads(threads);
+            let (mut h, mut g, mut at) = (
+                vec![DVec3::ZERO; n],
+                vec![DVec3::ZERO; n],
+                vec![DVec3::ZERO; 50],
+            );
+            pme.apply(&case.positions, &case.moments, &mut h, Some(&mut g));
+            pme.field_at_points(
+                &case.positions,
+                &case.moments,
+                &case.positions[..50],
+                &mut at,
+            );
+            match &reference {
+                None => reference = Some((h, g, at)),
+                Some((h0, g0, a0)) => {
+                    assert_eq!(&h, h0, "threads {threads}");
+                    assert_eq!(&g, g0, "threads {threads}");
+                    assert_eq!(&at, a0, "threads {threads}");
+                }
+            }
+        }
+    }
+
+    /// Timing at 1e5 particles in 100 x 100 x 40 um: run with
+    /// `cargo test --release --all-features --lib periodic::pme::tests::timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn timing() {
+        let lengths = DVec3::new(100.0, 100.0, 40.0) * UM;
+        let alpha = 3.5 / (3.0 * UM);
+        let mut rng = Rng::new(3);
+        let pos: Vec<DVec3> = (0..100_000)
+            .map(|_| DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) * lengths)
+            .collect();
+        let mom: Vec<DVec3> = (0..pos.len()).map(|_| rng.unit_vector() * 1e-13).collect();
+        let mut h = vec![DVec3::ZERO; pos.len()];
+        let mut g = vec![DVec3::ZERO; pos.len()];
+        let mut settings = vec![([100, 100, 40], 6)];
+        for target in [1e-3, 1e-5] {
+            settings.push(Pme::parameters_for_particles(
+                lengths,
+                alpha,
+                target,
+                pos.len(),
+            ));
+        }
+        for (mesh, p) in settings {
+            let mut pme = Pme::new(DVec3::ZERO, lengths, alpha, mesh, p);
+            pme.apply(&pos, &mom, &mut h, Some(&mut g));
+            let t = std::time::Instant::now();
+            let reps = 3;
+            for _ in 0..reps {
+                pme.apply(&pos, &mom, &mut h, None);
+            }
+            let th = t.elapsed().as_secs_f64() / reps as f64;
+            let t = std::time::Instant::now();
+            for _ in 0..reps {
+                pme.apply(&pos, &mom, &mut h, Some(&mut g));
+            }
+            let tg = t.elapsed().as_secs_f64() / reps as f64;
+            eprintln!(
+                "mesh {mesh:?} p {p}: apply H {th:.3} s, H+G {tg:.3} s, memory {:.0} MB",
+                pme.memory_bytes() as f64 / 1e6
+            );
+        }
+    }
+
+    /// Calibration sweep behind `CAL_ALPHA_H`: run with
+    /// `cargo test --release --all-features --lib periodic::pme::tests::calibration -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn calibration() {
+        for p in 4..=10 {
+            let mut ah = 1.0;
+            while ah > 0.09 {
+                let (r, _) = errors(random_case(), mesh_for(random_case(), ah), p);
+                let (c, _) = errors(chain_case(), mesh_for(chain_case(), ah), p);
+                eprintln!("p {p} ah {ah:.3} random {r:.3e} chains {c:.3e}");
+                if r.max(c) < 1e-12 {
+                    break;
+                }
+                ah *= 0.93;
+            }
+        }
+    }
+}

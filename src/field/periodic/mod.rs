@@ -252,14 +252,14 @@ pub struct EwaldParameters {
     pub layer_wave_vectors: usize,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 enum Recip {
     Exact(KSpace),
     Mesh(Box<pme::Pme>),
 }
 
 /// Prepared state for one particle count and cell.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 struct Prepared {
     n: usize,
     params: EwaldParameters,
@@ -304,7 +304,7 @@ struct Prepared {
 /// assert!((b[0].z / expected - 1.0).abs() < 1e-6);
 /// # Ok::<(), mrfluid::ParameterError>(())
 /// ```
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct PeriodicSum {
     geometry: Periodicity,
     accuracy: f64,
@@ -318,6 +318,24 @@ pub struct PeriodicSum {
     /// Per-source reciprocal field and gradient scratch (mesh method).
     rec_h: Vec<DVec3>,
     rec_g: Vec<DVec3>,
+}
+
+/// A clone has the same settings and no prepared state (it prepares on its first call).
+impl Clone for PeriodicSum {
+    fn clone(&self) -> Self {
+        Self {
+            geometry: self.geometry,
+            accuracy: self.accuracy,
+            reciprocal: self.reciprocal,
+            threads: self.threads,
+            cutoff_override: self.cutoff_override,
+            prepared: None,
+            src_pos: Vec::new(),
+            src_mom: Vec::new(),
+            rec_h: Vec::new(),
+            rec_g: Vec::new(),
+        }
+    }
 }
 
 /// Smallest accuracy accepted by [`PeriodicSum::new`].
@@ -496,7 +514,13 @@ impl PeriodicSum {
             let nk = k.len();
             (Recip::Exact(k), [0; 3], 0, nk)
         } else {
-            let (mesh, order) = pme::Pme::parameters_for(lengths, alpha, 0.5 * eps);
+            let n_src = if matches!(self.geometry, Periodicity::Poles { .. }) {
+                2 * n
+            } else {
+                n
+            };
+            let (mesh, order) =
+                pme::Pme::parameters_for_particles(lengths, alpha, 0.5 * eps, n_src.max(1));
             let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
             p.set_threads(self.threads);
             (Recip::Mesh(Box::new(p)), mesh, order, 0)

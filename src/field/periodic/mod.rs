@@ -318,6 +318,19 @@ pub struct PeriodicSum {
     /// Per-source reciprocal field and gradient scratch (mesh method).
     rec_h: Vec<DVec3>,
     rec_g: Vec<DVec3>,
+    times: EvaluationTimes,
+}
+
+/// Wall-clock split of the last evaluation of a [`PeriodicSum`] \[s\].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EvaluationTimes {
+    /// Sorting the sources into cells and the whole mesh (or plain wave-vector) sum.
+    pub reciprocal: f64,
+    /// The source sums of the slab's layer correction.
+    pub layer_sums: f64,
+    /// The per-target loop: real-space pairs, layer correction at the targets, and for the
+    /// plain wave-vector sum its evaluation.
+    pub per_target: f64,
 }
 
 /// A clone has the same settings and no prepared state (it prepares on its first call).
@@ -334,9 +347,14 @@ impl Clone for PeriodicSum {
             src_mom: Vec::new(),
             rec_h: Vec::new(),
             rec_g: Vec::new(),
+            times: EvaluationTimes::default(),
         }
     }
 }
+
+/// The mesh sum is asked for this multiple of the requested accuracy, relative to its own RMS
+/// field: the wave-vector part is a fraction of the total field (measured in the tests).
+const PME_TARGET_FACTOR: f64 = 4.0;
 
 /// Smallest accuracy accepted by [`PeriodicSum::new`].
 pub const MIN_ACCURACY: f64 = 1e-12;
@@ -368,6 +386,7 @@ impl PeriodicSum {
             src_mom: Vec::new(),
             rec_h: Vec::new(),
             rec_g: Vec::new(),
+            times: EvaluationTimes::default(),
         })
     }
 
@@ -430,6 +449,11 @@ impl PeriodicSum {
     /// call).
     pub fn parameters(&self) -> Option<EwaldParameters> {
         self.prepared.as_ref().map(|p| p.params)
+    }
+
+    /// Where the time of the last evaluation went.
+    pub fn last_times(&self) -> EvaluationTimes {
+        self.times
     }
 
     /// Bytes of scratch held.
@@ -500,7 +524,7 @@ impl PeriodicSum {
         let x = if exact {
             6.2
         } else {
-            ((1.0 / eps).ln()).sqrt() + 0.4
+            ((1.0 / eps).ln()).sqrt() + 0.2
         };
         let cell_volume = self.geometry.cell_volume();
         let density = n.max(1) as f64 / cell_volume;
@@ -519,8 +543,12 @@ impl PeriodicSum {
             } else {
                 n
             };
-            let (mesh, order) =
-                pme::Pme::parameters_for_particles(lengths, alpha, 0.5 * eps, n_src.max(1));
+            let (mesh, order) = pme::Pme::parameters_for_particles(
+                lengths,
+                alpha,
+                PME_TARGET_FACTOR * eps,
+                n_src.max(1),
+            );
             let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
             p.set_threads(self.threads);
             (Recip::Mesh(Box::new(p)), mesh, order, 0)
@@ -564,6 +592,7 @@ impl PeriodicSum {
         self.prepare(n);
         let grad = g_out.is_some();
         let p = self.prepared.as_mut().expect("prepared above");
+        let t0 = std::time::Instant::now();
         p.real.load(&self.src_pos, &self.src_mom);
         let n_src = self.src_pos.len();
         match &mut p.recip {
@@ -588,9 +617,11 @@ impl PeriodicSum {
                 }
             }
         }
+        let t1 = std::time::Instant::now();
         if let Some(l) = &mut p.layer {
             l.load(&self.src_pos, &self.src_mom);
         }
+        let t2 = std::time::Instant::now();
         let alpha = p.params.alpha;
         let self_coeff = alpha * alpha * alpha / (3.0 * PI * PI.sqrt());
         // Uniform field of the metallic boundary that a slab must lose.
@@ -637,6 +668,12 @@ impl PeriodicSum {
         let m_targets = h_out.len();
         let threads = self.threads;
         run_targets(threads, m_targets, h_out, g_out.as_deref_mut(), &one);
+        let t3 = std::time::Instant::now();
+        self.times = EvaluationTimes {
+            reciprocal: (t1 - t0).as_secs_f64(),
+            layer_sums: (t2 - t1).as_secs_f64(),
+            per_target: (t3 - t2).as_secs_f64(),
+        };
         for h in h_out.iter_mut() {
             *h *= MU0;
         }

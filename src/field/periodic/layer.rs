@@ -56,6 +56,12 @@ fn re_q_times(g: DVec3, sigma: f64, c: C) -> DVec3 {
 pub(crate) struct LayerCorrection {
     /// $(G_x, G_y, |G|)$ of one half plane, with the weight $w(G)/(A G)$.
     gs: Vec<(DVec3, f64)>,
+    /// The integer indices $(n_1, n_2)$ of each wave vector.
+    index: Vec<(usize, i64)>,
+    n1max: usize,
+    n2max: i64,
+    lx: f64,
+    ly: f64,
     /// $S_\pm(\mathbf G)$ per wave vector.
     s_plus: Vec<C>,
     s_minus: Vec<C>,
@@ -87,6 +93,7 @@ impl LayerCorrection {
         let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
         let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
         let mut gs = Vec::new();
+        let mut index = Vec::new();
         for n1 in 0..=n1max {
             for n2 in -n2max..=n2max {
                 if n1 == 0 && n2 <= 0 {
@@ -101,10 +108,16 @@ impl LayerCorrection {
                 let w = 1.0 / (g * lz).exp_m1();
                 // Factor 2 for the -G partner, 1/(2A) of the layer sum.
                 gs.push((DVec3::new(gx, gy, g), w / (a * g)));
+                index.push((n1 as usize, n2));
             }
         }
         Self {
             gs,
+            index,
+            n1max: n1max as usize,
+            n2max,
+            lx,
+            ly,
             z_centre,
             ..Self::default()
         }
@@ -115,23 +128,55 @@ impl LayerCorrection {
         self.gs.len()
     }
 
+    /// Phase tables $e^{i2\pi n_1x/L_x}$ ($n_1 = 0..n_1^{\max}$) and $e^{i2\pi n_2y/L_y}$
+    /// ($n_2 = -n_2^{\max}..n_2^{\max}$) at `p`, by direct evaluation every 8 steps and
+    /// products in between (relative error about $10^{-15}$).
+    fn phases(&self, p: DVec3, ex: &mut Vec<C>, ey: &mut Vec<C>) {
+        let table = |t: f64, n: usize, out: &mut Vec<C>| {
+            out.clear();
+            let (s1, c1) = t.sin_cos();
+            let base = C(c1, s1);
+            let mut cur = C(1.0, 0.0);
+            for k in 0..=n {
+                if k % 8 == 0 {
+                    let (s, c) = (k as f64 * t).sin_cos();
+                    cur = C(c, s);
+                }
+                out.push(cur);
+                cur = cur.mul(base);
+            }
+        };
+        let tx = 2.0 * PI * p.x / self.lx;
+        let ty = 2.0 * PI * p.y / self.ly;
+        table(tx, self.n1max, ex);
+        let m = self.n2max.max(0) as usize;
+        let mut pos = Vec::with_capacity(m + 1);
+        table(ty, m, &mut pos);
+        ey.clear();
+        for k in (1..=m).rev() {
+            ey.push(C(pos[k].0, -pos[k].1));
+        }
+        ey.extend_from_slice(&pos);
+    }
+
     /// The source sums $S_\pm(\mathbf G) = \sum_j(\mathbf q_\pm\cdot\mathbf m_j)
     /// e^{-i\mathbf G\cdot\boldsymbol\rho_j\pm Gz_j}$.
     pub(crate) fn load(&mut self, positions: &[DVec3], moments: &[DVec3]) {
         self.s_plus.clear();
         self.s_minus.clear();
-        for &(g, _) in &self.gs {
-            let mut sp = C::default();
-            let mut sm = C::default();
-            for (&r, &m) in positions.iter().zip(moments) {
-                let (s, c) = (g.x * r.x + g.y * r.y).sin_cos();
-                let phase = C(c, -s);
+        self.s_plus.resize(self.gs.len(), C::default());
+        self.s_minus.resize(self.gs.len(), C::default());
+        let (mut ex, mut ey) = (Vec::new(), Vec::new());
+        let off = self.n2max.max(0);
+        for (&r, &m) in positions.iter().zip(moments) {
+            self.phases(r, &mut ex, &mut ey);
+            for (k, (&(g, _), &(n1, n2))) in self.gs.iter().zip(&self.index).enumerate() {
+                let e = ex[n1].mul(ey[(n2 + off) as usize]);
+                let phase = C(e.0, -e.1);
                 let ez = (g.z * (r.z - self.z_centre)).exp();
-                sp = sp.add(q_dot(g, -1.0, m).mul(phase).scale(ez));
-                sm = sm.add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
+                self.s_plus[k] = self.s_plus[k].add(q_dot(g, -1.0, m).mul(phase).scale(ez));
+                self.s_minus[k] = self.s_minus[k].add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
             }
-            self.s_plus.push(sp);
-            self.s_minus.push(sm);
         }
     }
 
@@ -140,10 +185,18 @@ impl LayerCorrection {
     pub(crate) fn at(&self, p: DVec3, m: DVec3, grad: bool) -> (DVec3, DVec3) {
         let mut h = DVec3::ZERO;
         let mut gr = DVec3::ZERO;
-        for ((&(g, w), &sp), &sm) in self.gs.iter().zip(&self.s_plus).zip(&self.s_minus) {
-            let (s, c) = (g.x * p.x + g.y * p.y).sin_cos();
+        let (mut ex, mut ey) = (Vec::new(), Vec::new());
+        self.phases(p, &mut ex, &mut ey);
+        let off = self.n2max.max(0);
+        for (((&(g, w), &sp), &sm), &(n1, n2)) in self
+            .gs
+            .iter()
+            .zip(&self.s_plus)
+            .zip(&self.s_minus)
+            .zip(&self.index)
+        {
             let ez = (g.z * (p.z - self.z_centre)).exp();
-            let phase = C(c, s);
+            let phase = ex[n1].mul(ey[(n2 + off) as usize]);
             // Images below (q+, e^{-G z}) and above (q-, e^{+G z}).
             let tp = phase.mul(sp).scale(w / ez);
             let tm = phase.mul(sm).scale(w * ez);

@@ -319,6 +319,7 @@ pub struct PeriodicSum {
     rec_h: Vec<DVec3>,
     rec_g: Vec<DVec3>,
     times: EvaluationTimes,
+    pair_cache_budget: usize,
 }
 
 /// Wall-clock split of the last evaluation of a [`PeriodicSum`] \[s\].
@@ -348,9 +349,14 @@ impl Clone for PeriodicSum {
             rec_h: Vec::new(),
             rec_g: Vec::new(),
             times: EvaluationTimes::default(),
+            pair_cache_budget: self.pair_cache_budget,
         }
     }
 }
+
+/// Default memory for the real-space pair cache \[bytes\]: 1 GiB (about 60 neighbours of
+/// $3\cdot10^5$ particles).
+pub const DEFAULT_PAIR_CACHE: usize = 1 << 30;
 
 /// The mesh sum is asked for this multiple of the requested accuracy, relative to its own RMS
 /// field: the wave-vector part is a fraction of the total field (measured in the tests).
@@ -387,6 +393,7 @@ impl PeriodicSum {
             rec_h: Vec::new(),
             rec_g: Vec::new(),
             times: EvaluationTimes::default(),
+            pair_cache_budget: DEFAULT_PAIR_CACHE,
         })
     }
 
@@ -449,6 +456,16 @@ impl PeriodicSum {
     /// call).
     pub fn parameters(&self) -> Option<EwaldParameters> {
         self.prepared.as_ref().map(|p| p.params)
+    }
+
+    /// Memory the real-space pair cache may use \[bytes\] (default [`DEFAULT_PAIR_CACHE`]; 0
+    /// turns it off). While the positions stay fixed, as within a self-consistent solve,
+    /// the cache holds each pair's separation and screened radial functions, so that a
+    /// field evaluation only multiplies and adds; about 40 bytes per neighbour. Results
+    /// with and without the cache agree to rounding.
+    pub fn with_pair_cache(mut self, bytes: usize) -> Self {
+        self.pair_cache_budget = bytes;
+        self
     }
 
     /// Where the time of the last evaluation went.
@@ -621,6 +638,12 @@ impl PeriodicSum {
         if let Some(l) = &mut p.layer {
             l.load(&self.src_pos, &self.src_mom);
         }
+        // The real-space pair cache serves field-only calls at the particles (the
+        // iterations of a solve); forces and probe points are computed on the fly.
+        if points.is_none() && !grad && self.pair_cache_budget > 0 {
+            p.real.build_cache(n, self.pair_cache_budget, self.threads);
+        }
+        let use_cache = points.is_none() && !grad && p.real.has_cache();
         let t2 = std::time::Instant::now();
         let alpha = p.params.alpha;
         let self_coeff = alpha * alpha * alpha / (3.0 * PI * PI.sqrt());
@@ -640,7 +663,11 @@ impl PeriodicSum {
                 Some(pts) => (pts[i], DVec3::ZERO, None),
                 None => (src_pos[i], src_mom[i], Some(i)),
             };
-            let (mut h, mut g) = p.real.at(pt, m, skip, grad);
+            let (mut h, mut g) = if use_cache {
+                (p.real.cached_field(i, src_mom), DVec3::ZERO)
+            } else {
+                p.real.at(pt, m, skip, grad)
+            };
             match &p.recip {
                 Recip::Exact(k) => {
                     let (hr, gr) = k.at(pt, m, grad);

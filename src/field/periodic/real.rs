@@ -50,6 +50,20 @@ pub(crate) struct RealSpace {
     cell_of: Vec<usize>,
     /// Positions the grid was built for (bitwise), to skip rebuilding.
     built_for: Vec<DVec3>,
+    /// Pair terms per target while the geometry is unchanged (CSR by target).
+    cache: Vec<CachedPair>,
+    cache_start: Vec<usize>,
+    cache_valid: bool,
+}
+
+/// One cached real-space pair term: source index, separation \[m\] and the screened
+/// radial functions divided by $4\pi$.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CachedPair {
+    source: u32,
+    r: [f64; 3],
+    b1: f64,
+    b2: f64,
 }
 
 impl RealSpace {
@@ -124,28 +138,21 @@ impl RealSpace {
             self.sorted_pos = sorted;
             self.built_for.clear();
             self.built_for.extend_from_slice(positions);
+            self.cache_valid = false;
         }
         self.sorted_mom.clear();
         self.sorted_mom
             .extend(self.order.iter().map(|&i| moments[i]));
     }
 
-    /// Adds the real-space $\mathbf H$ [A/m] (and, with `grad`, $\nabla(\mathbf m\cdot\mathbf H)$)
-    /// at the point `p` with moment `m_target`, excluding the source `skip` at zero shift.
+    /// Calls `visit(s, r)` for every source image within the cut-off of `p` (`s` the
+    /// position in the sorted arrays, `r` the separation from the image to `p`), skipping the
+    /// source `skip` at zero shift and coincident points.
     #[inline]
-    pub(crate) fn at(
-        &self,
-        p: DVec3,
-        m_target: DVec3,
-        skip: Option<usize>,
-        grad: bool,
-    ) -> (DVec3, DVec3) {
+    fn for_each_neighbour(&self, p: DVec3, skip: Option<usize>, mut visit: impl FnMut(usize, DVec3, f64)) {
         let pw = self.wrap(p);
         let c = self.cell_coords(pw);
         let rc2 = self.cutoff * self.cutoff;
-        let alpha = self.alpha;
-        let mut h = DVec3::ZERO;
-        let mut g = DVec3::ZERO;
         let [nx, ny, nz] = self.cells;
         let [kx, ky, kz] = self.reach;
         for oz in -kz..=kz {
@@ -161,33 +168,147 @@ impl RealSpace {
                     );
                     let k = (cz * ny + cy) * nx + cx;
                     let zero_shift = sx == 0 && sy == 0 && sz == 0;
+                    let origin = pw - shift;
                     for s in self.start[k]..self.start[k + 1] {
                         if zero_shift && skip == Some(self.order[s]) {
                             continue;
                         }
-                        let r = pw - (self.sorted_pos[s] + shift);
+                        let r = origin - self.sorted_pos[s];
                         let r2 = r.length_squared();
                         if !(r2 < rc2) || r2 == 0.0 {
                             continue;
                         }
-                        let mj = self.sorted_mom[s];
-                        let (b1, b2, b3) = screened(alpha, r2);
-                        let mj_r = mj.dot(r);
-                        h += b2 * mj_r * r - b1 * mj;
-                        if grad {
-                            let mi_r = m_target.dot(r);
-                            g += b2 * (m_target.dot(mj) * r + mi_r * mj + mj_r * m_target)
-                                - b3 * mi_r * mj_r * r;
-                        }
+                        visit(s, r, r2);
                     }
                 }
             }
         }
+    }
+
+    /// Adds the real-space $\mathbf H$ [A/m] (and, with `grad`, $\nabla(\mathbf m\cdot\mathbf H)$)
+    /// at the point `p` with moment `m_target`, excluding the source `skip` at zero shift.
+    #[inline]
+    pub(crate) fn at(
+        &self,
+        p: DVec3,
+        m_target: DVec3,
+        skip: Option<usize>,
+        grad: bool,
+    ) -> (DVec3, DVec3) {
+        let alpha = self.alpha;
+        let mut h = DVec3::ZERO;
+        let mut g = DVec3::ZERO;
+        self.for_each_neighbour(p, skip, |s, r, r2| {
+            let mj = self.sorted_mom[s];
+            let (b1, b2, b3) = screened(alpha, r2);
+            let mj_r = mj.dot(r);
+            h += b2 * mj_r * r - b1 * mj;
+            if grad {
+                let mi_r = m_target.dot(r);
+                g += b2 * (m_target.dot(mj) * r + mi_r * mj + mj_r * m_target)
+                    - b3 * mi_r * mj_r * r;
+            }
+        });
         (h / (4.0 * PI), g / (4.0 * PI))
     }
 
+    /// The pair terms of target `i` (a source, self excluded) for the cache: source index
+    /// and $(\mathbf r, B_1, B_2)$, appended to `out`.
+    fn cache_target(&self, p: DVec3, i: usize, out: &mut Vec<CachedPair>) {
+        let alpha = self.alpha;
+        self.for_each_neighbour(p, Some(i), |s, r, r2| {
+            let (b1, b2, _) = screened(alpha, r2);
+            out.push(CachedPair {
+                source: self.order[s] as u32,
+                r: [r.x, r.y, r.z],
+                b1: b1 / (4.0 * PI),
+                b2: b2 / (4.0 * PI),
+            });
+        });
+    }
+
+    /// Builds (or keeps, if the sources are unchanged) the pair cache of the first
+    /// `n_targets` sources as targets, if it fits in `budget` bytes. Parallel over `threads`
+    /// contiguous parts; the cache is the same for every thread count.
+    pub(crate) fn build_cache(&mut self, n_targets: usize, budget: usize, threads: usize) {
+        if self.cache_valid && self.cache_start.len() == n_targets + 1 {
+            return;
+        }
+        self.cache_valid = false;
+        self.cache.clear();
+        self.cache_start.clear();
+        // Expected pairs: density times the cut-off sphere.
+        let n_src = self.sorted_pos.len();
+        let volume = self.lengths.x * self.lengths.y * self.lengths.z;
+        let expected = n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI
+            * self.cutoff.powi(3);
+        if expected * std::mem::size_of::<CachedPair>() as f64 > budget as f64 {
+            return;
+        }
+        let targets: Vec<(usize, DVec3)> = (0..n_targets).map(|i| (i, self.built_for[i])).collect();
+        let build = |part: &[(usize, DVec3)]| {
+            let mut pairs = Vec::new();
+            let mut counts = Vec::with_capacity(part.len());
+            for &(i, p) in part {
+                let before = pairs.len();
+                self.cache_target(p, i, &mut pairs);
+                counts.push(pairs.len() - before);
+            }
+            (pairs, counts)
+        };
+        let parts: Vec<(Vec<CachedPair>, Vec<usize>)> = {
+            #[cfg(feature = "rayon")]
+            {
+                use rayon::prelude::*;
+                if threads > 1 && n_targets > 64 {
+                    let chunk = n_targets.div_ceil(threads);
+                    targets.par_chunks(chunk).map(build).collect()
+                } else {
+                    vec![build(&targets)]
+                }
+            }
+            #[cfg(not(feature = "rayon"))]
+            {
+                let _ = threads;
+                vec![build(&targets)]
+            }
+        };
+        self.cache_start.push(0);
+        for (pairs, counts) in parts {
+            for c in counts {
+                let last = *self.cache_start.last().expect("non-empty");
+                self.cache_start.push(last + c);
+            }
+            self.cache.extend_from_slice(&pairs);
+        }
+        self.cache_valid = true;
+    }
+
+    /// Whether the pair cache holds the current geometry.
+    pub(crate) fn has_cache(&self) -> bool {
+        self.cache_valid
+    }
+
+    /// Real-space $\mathbf H$ at target `i` from the cache, with the sources' `moments`
+    /// (original order).
+    #[inline]
+    pub(crate) fn cached_field(&self, i: usize, moments: &[DVec3]) -> DVec3 {
+        let mut h = DVec3::ZERO;
+        for c in &self.cache[self.cache_start[i]..self.cache_start[i + 1]] {
+            let r = DVec3::from_array(c.r);
+            let mj = moments[c.source as usize];
+            h += c.b2 * mj.dot(r) * r - c.b1 * mj;
+        }
+        h
+    }
+
     pub(crate) fn memory_bytes(&self) -> usize {
-        (self.start.capacity() + self.order.capacity() + self.cell_of.capacity()) * 8
+        (self.start.capacity()
+            + self.order.capacity()
+            + self.cell_of.capacity()
+            + self.cache_start.capacity())
+            * 8
+            + self.cache.capacity() * std::mem::size_of::<CachedPair>()
             + (self.sorted_pos.capacity() + self.sorted_mom.capacity() + self.built_for.capacity())
                 * 24
     }

@@ -26,10 +26,10 @@ pub const MU0_CODATA2018: f64 = 1.256_637_062_12e-6;
 /// $\mu_0 / 4\pi = 10^{-7}$ [T m/A], the prefactor of the dipole kernels (Eqs. 2, 3, 8).
 pub const MU0_OVER_4PI: f64 = 1e-7;
 
-/// Density of iron [kg/m^3], for particle masses in Newtonian dynamics (Eq. 1).
+/// Density of iron [kg/m³], for particle masses in Newtonian dynamics (Eq. 1).
 pub const IRON_DENSITY: f64 = 7874.0;
 
-/// Volume of a sphere of radius `radius` \[m\], in [m^3]: $V = \tfrac{4}{3}\pi R^3$.
+/// Volume of a sphere of radius `radius` \[m\], in \[m³\]: $V = \tfrac{4}{3}\pi R^3$.
 ///
 /// ```
 /// let v = mrfluid::consts::sphere_volume(0.5e-6);

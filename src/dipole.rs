@@ -1,7 +1,7 @@
 //! Pure point-dipole kernels (paper Eqs. 2, 3, 8).
 //!
 //! Conventions as in the paper: $\mathbf r_{ij} = \mathbf r_i - \mathbf r_j$ points from
-//! $j$ to $i$; moments in [A m^2]; fields in \[T\]; energies in \[J\]; forces in \[N\].
+//! $j$ to $i$; moments in [A m²]; fields in \[T\]; energies in \[J\]; forces in \[N\].
 //! The kernels are not defined at $\mathbf r_{ij} = 0$ (they return non-finite values);
 //! callers exclude self-pairs, and the system builder rejects coincident particles.
 

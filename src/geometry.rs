@@ -135,7 +135,7 @@ impl SimBox {
         self.hi.z - self.lo.z
     }
 
-    /// Area of one wall, $A = l_x l_y$ [m^2], or `None` for an open box.
+    /// Area of one wall, $A = l_x l_y$ \[m²\], or `None` for an open box.
     ///
     /// ```
     /// use mrfluid::SimBox;
@@ -148,7 +148,7 @@ impl SimBox {
         self.periodic_lengths().map(|(lx, ly)| lx * ly)
     }
 
-    /// Volume between the walls, $V = l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})$ [m^3], or
+    /// Volume between the walls, $V = l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})$ \[m³\], or
     /// `None` for an open box. The volume fraction of $N$ spheres of radius $R$ is
     /// $\phi = N\\,\tfrac43\pi R^3 / V$.
     pub fn volume(&self) -> Option<f64> {

@@ -15,7 +15,7 @@
 //!
 //! $$ \tau = \frac{m}{6\pi\eta R} = \frac{2\rho R^2}{9\eta}. $$
 //!
-//! For the paper's particles (iron, $\rho = 7874$ kg/m^3, diameter 1 um, $R = 0.5$ um) in
+//! For the paper's particles (iron, $\rho = 7874$ kg/m³, diameter 1 µm, $R = 0.5$ µm) in
 //! an oil of $\eta = 0.1$ Pa s, $\tau = 4.4$ ns ([`stokes_relaxation_time`]): inertia is
 //! forgotten after a few nanoseconds, while chains form over micro- to milliseconds, so
 //! the overdamped scheme with $\Delta t \gg \tau$ is the natural choice for MR fluids;
@@ -246,7 +246,7 @@ pub fn check_finite(positions: &[DVec3], velocities: &[DVec3], step: u64) -> Res
 }
 
 /// Stokes relaxation time $\tau = m/(6\pi\eta R) = 2\rho R^2/(9\eta)$ \[s\] of a sphere of
-/// radius `radius` \[m\] and density `density` [kg/m^3] in a fluid of viscosity
+/// radius `radius` \[m\] and density `density` [kg/m³] in a fluid of viscosity
 /// `viscosity` \[Pa s\]: the time over which its velocity relaxes to the fluid's.
 ///
 /// ```
@@ -341,7 +341,7 @@ fn positive(name: &'static str, value: f64) -> Result<f64, ParameterError> {
 
 impl TimeStepScales {
     /// Scales for particles of radius `radius` \[m\] (the smallest mobile one) and density
-    /// `density` [kg/m^3].
+    /// `density` [kg/m³].
     ///
     /// # Errors
     /// [`ParameterError::NotPositive`] for a non-positive or non-finite value.
@@ -382,7 +382,7 @@ impl TimeStepScales {
     }
 
     /// The force \[N\] that loads the contacts (for MR fluids the dipole attraction of
-    /// touching particles, e.g. 3e-7 N for saturated 1 um iron spheres): the contacts are
+    /// touching particles, e.g. 3e-7 N for saturated 1 µm iron spheres): the contacts are
     /// linearised at the overlap where the Hertz force equals it.
     ///
     /// # Errors

@@ -4,7 +4,7 @@
 //! The writers take any [`std::io::Write`] (wrap files in a [`std::io::BufWriter`]) and a
 //! [`Frame`] of borrowed slices, so writing allocates nothing per particle. Numbers are
 //! written in Rust's shortest round-trip form (`1.5e-6`): reading a file back gives the
-//! same `f64` values bit for bit. Lengths are in \[m\], moments in [A m^2], velocities in
+//! same `f64` values bit for bit. Lengths are in \[m\], moments in [A m²], velocities in
 //! [m/s], forces in \[N\], time in \[s\]. Errors are [`std::io::Error`]s; inconsistent
 //! input (slice lengths, labels with white space) is [`std::io::ErrorKind::InvalidInput`].
 
@@ -69,7 +69,7 @@ impl<'a> Frame<'a> {
         }
     }
 
-    /// Moments [A m^2] of the first `moments.len()` (magnetic) particles.
+    /// Moments [A m²] of the first `moments.len()` (magnetic) particles.
     pub fn with_moments(mut self, moments: &'a [DVec3]) -> Self {
         self.moments = moments;
         self
@@ -235,7 +235,7 @@ pub fn write_xyz(mut out: impl Write, frame: &Frame<'_>) -> io::Result<()> {
 /// Writes a legacy VTK polydata file (ASCII, format version 3.0; ParaView and VisIt read
 /// it): the particles as `POINTS` with one vertex cell each, the time as field data
 /// `TIME`, and point data `radius` \[m\], `kind` (0 magnetic, 1 non-magnetic mobile,
-/// 2 fixed), `moment` [A m^2], `velocity` [m/s] and `force` \[N\]. Species labels are not
+/// 2 fixed), `moment` [A m²], `velocity` [m/s] and `force` \[N\]. Species labels are not
 /// written (VTK has no string point data in this format); use `kind`. Render with the
 /// Glyph filter, sphere glyphs scaled by `radius`. One file per frame.
 ///

@@ -34,7 +34,7 @@
 //!
 //! ## Units and conventions
 //! SI throughout, plain `f64` and [`glam::DVec3`] (re-exported as [`mrfluid::glam`](glam)):
-//! fields $H$, $M$ in [A/m], induction $B$ in \[T\], lengths in \[m\], moments in [A m^2],
+//! fields $H$, $M$ in [A/m], induction $B$ in \[T\], lengths in \[m\], moments in [A m²],
 //! forces in \[N\], energies in \[J\]. $\mu_0 = 4\pi\cdot 10^{-7}$ T m/A as in the paper
 //! ([`MU0`]). Pair vectors follow the paper: $\mathbf r_{ij} = \mathbf r_i - \mathbf r_j$.
 //!

@@ -68,7 +68,7 @@ use super::Kernel;
 /// Padding granule of the source arrays (the widest vector: eight `f64` in AVX-512).
 pub(crate) const LANES: usize = 8;
 
-/// Sources (positions \[m\], moments [A m^2]) as six zero-padded coordinate arrays.
+/// Sources (positions \[m\], moments [A m²]) as six zero-padded coordinate arrays.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Sources {
     /// `x, y, z, mx, my, mz`, each `stride` long, back to back.

@@ -86,7 +86,7 @@ impl<'a> ForceContext<'a> {
         }
     }
 
-    /// Sets the moments \[A m^2\] of the first `moments.len()` (magnetic) particles and the
+    /// Sets the moments \[A m²\] of the first `moments.len()` (magnetic) particles and the
     /// field operator that sums their interactions.
     pub fn with_moments(mut self, moments: &'a [DVec3], field: &'a mut dyn FieldOperator) -> Self {
         self.moments = moments;
@@ -139,7 +139,7 @@ impl<'a> ForceContext<'a> {
     pub fn n_mobile(&self) -> usize {
         self.n_mobile
     }
-    /// Moments \[A m^2\] of the magnetic particles.
+    /// Moments \[A m²\] of the magnetic particles.
     pub fn moments(&self) -> &'a [DVec3] {
         self.moments
     }

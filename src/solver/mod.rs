@@ -313,7 +313,7 @@ impl MagneticProblem<'_> {
         }
     }
 
-    /// Per-particle Jacobian $\partial \mathbf m_i/\partial \mathbf B_i$ [A m^2/T] at the local
+    /// Per-particle Jacobian $\partial \mathbf m_i/\partial \mathbf B_i$ [A m²/T] at the local
     /// fields `applied + fields`, as (parallel gain, perpendicular gain, unit field direction).
     pub fn jacobians(&self, fields: &[DVec3], out: &mut Vec<Jacobian>) {
         out.clear();

@@ -197,7 +197,7 @@ impl SystemBuilder {
         self
     }
 
-    /// The fluid volume $V_\mathrm{MRF}$ [m^3] that Eq. 25 divides by. Default: the volume
+    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] that Eq. 25 divides by. Default: the volume
     /// between the walls for a slab box, otherwise the bounding box of the magnetic
     /// spheres (set it for a meaningful $M_\mathrm{MRF}$ of an isolated cluster).
     pub fn fluid_volume(mut self, volume: f64) -> Self {
@@ -245,7 +245,7 @@ impl SystemBuilder {
         self
     }
 
-    /// Particle density [kg/m^3] for the masses of Eq. 1 (default iron, 7874).
+    /// Particle density [kg/m³] for the masses of Eq. 1 (default iron, 7874).
     pub fn density(mut self, density: f64) -> Self {
         self.density = density;
         self

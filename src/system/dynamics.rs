@@ -549,7 +549,7 @@ pub(crate) struct DynState {
     pub check_time_step: bool,
     /// The applied field \[T\] that `time_step` was estimated for.
     pub time_step_field: DVec3,
-    /// Particle density [kg/m^3] and contact law, to re-estimate `time_step`.
+    /// Particle density [kg/m³] and contact law, to re-estimate `time_step`.
     pub density: f64,
     pub hertz: Option<crate::force::Hertz>,
     pub snapshot: Snapshot,

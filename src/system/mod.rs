@@ -85,9 +85,9 @@ const TANGENT_TOLERANCE: f64 = 1e-11;
 /// c/z^3$ along a line (Eq. 19) and the moment $m = 2\pi c/\mu_0$ it implies (Eq. 21).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FarFieldFit {
-    /// Fitted $c$ [T m^3].
+    /// Fitted $c$ [T m³].
     pub c: f64,
-    /// $m_\mathrm{MRF} = 2\pi c/\mu_0$ [A m^2] (Eq. 21).
+    /// $m_\mathrm{MRF} = 2\pi c/\mu_0$ [A m²] (Eq. 21).
     pub moment: f64,
     /// RMS relative deviation of the samples from $c/z^3$.
     pub rms_relative_deviation: f64,
@@ -191,7 +191,7 @@ impl System {
         self.solver = solver.into();
     }
 
-    /// The fluid volume $V_\mathrm{MRF}$ [m^3] used by [`magnetization`](Self::magnetization).
+    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] used by [`magnetization`](Self::magnetization).
     pub fn fluid_volume(&self) -> f64 {
         self.fluid_volume
     }
@@ -282,7 +282,7 @@ impl System {
         Ok(())
     }
 
-    /// Moments $\mathbf m_i$ [A m^2] of the magnetic particles (indices `0..n_magnetic()`).
+    /// Moments $\mathbf m_i$ [A m²] of the magnetic particles (indices `0..n_magnetic()`).
     pub fn moments(&self) -> &[DVec3] {
         &self.moments
     }
@@ -304,7 +304,7 @@ impl System {
         self.b_applied + self.dipolar_fields[i]
     }
 
-    /// $\mathbf m_\mathrm{MRF} = \sum_i \mathbf m_i$ [A m^2] (Eq. 24).
+    /// $\mathbf m_\mathrm{MRF} = \sum_i \mathbf m_i$ [A m²] (Eq. 24).
     pub fn total_moment(&self) -> DVec3 {
         self.moments.iter().copied().sum()
     }
@@ -314,7 +314,7 @@ impl System {
         self.total_moment() / self.fluid_volume
     }
 
-    /// The saturation moment $\sum_i V_i M_{S,i}$ [A m^2].
+    /// The saturation moment $\sum_i V_i M_{S,i}$ [A m²].
     pub fn saturation_moment(&self) -> f64 {
         self.volumes
             .iter()

@@ -328,7 +328,7 @@ impl Operators {
     }
 
     #[cfg(test)]
-    /// Adds the multipole expansion of a dipole `moment` [A m^2] at offset `a` from the
+    /// Adds the multipole expansion of a dipole `moment` [A m²] at offset `a` from the
     /// expansion centre (P2M). `scratch` holds at least $2n_c$ numbers.
     #[inline(always)]
     pub(super) fn p2m(&self, a: DVec3, moment: DVec3, out: &mut [f64], scratch: &mut [f64]) {
@@ -837,7 +837,7 @@ impl Operators {
         }
     }
 
-    /// P2M of `LANES` dipoles at offsets `a` with moments `mom` [A m^2] (lanes with zero
+    /// P2M of `LANES` dipoles at offsets `a` with moments `mom` [A m²] (lanes with zero
     /// moment contribute nothing), accumulated lane-wise into `acc` ($2n_c$ rows; the caller
     /// sums the lanes). `scratch` holds $2n_c$ rows.
     #[inline(always)]
@@ -1397,7 +1397,7 @@ mod tests {
         s
     }
 
-    /// General O(p^4) M2L: L_k^l = sum (-1)^(k+l) M_n^m I_{n+k}^{m-l}(D).
+    /// General $O(p^4)$ M2L: $L_k^l = \sum (-1)^{k+l} M_n^m I_{n+k}^{m-l}(D)$.
     fn m2l_general(p: usize, mult: &[f64], d: DVec3) -> Vec<f64> {
         let nc = ncoef(p);
         let (ire, iim) = irregular(2 * p, d);

@@ -691,8 +691,28 @@ pub fn text_width(text: &str, px: f64) -> f64 {
         .sum()
 }
 
-/// `text` cut at spaces into lines no wider than `width` pixels (a single word may be wider).
+/// `text` cut at spaces into as few lines no wider than `width` pixels as greedy filling
+/// gives (a single word may be wider), then evened out: the narrowest width that still
+/// needs no more lines.
 pub fn wrap(text: &str, width: f64, px: f64) -> Vec<String> {
+    let lines = wrap_greedy(text, width, px);
+    if lines.len() < 2 {
+        return lines;
+    }
+    let mut best = lines.clone();
+    let mut w = width;
+    while w > 0.3 * width {
+        w -= 0.02 * width;
+        let l = wrap_greedy(text, w, px);
+        if l.len() > lines.len() {
+            break;
+        }
+        best = l;
+    }
+    best
+}
+
+fn wrap_greedy(text: &str, width: f64, px: f64) -> Vec<String> {
     let mut lines: Vec<String> = Vec::new();
     let mut cur = String::new();
     for word in text.split(' ') {

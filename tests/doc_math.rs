@@ -79,7 +79,10 @@ fn blank_code(text: &str) -> Vec<char> {
     for line in text.split_inclusive('\n') {
         let t = line.trim_start();
         let marker: String = t.chars().take_while(|&c| c == '`' || c == '~').collect();
-        let is_fence = marker.len() >= 3 && marker.chars().all(|c| c == marker.chars().next().unwrap_or('`'));
+        let is_fence = marker.len() >= 3
+            && marker
+                .chars()
+                .all(|c| c == marker.chars().next().unwrap_or('`'));
         let blank = |out: &mut Vec<char>| {
             out.extend(line.chars().map(|c| if c == '\n' { '\n' } else { ' ' }));
         };
@@ -234,9 +237,7 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
             match next {
                 Some(c) if run % 2 == 1 && is_ascii_punct(c) && c != '_' && c != '*' => push(
                     k,
-                    format!(
-                        "`\\{c}` in `{show}`: markdown drops the backslash; write `\\\\{c}`"
-                    ),
+                    format!("`\\{c}` in `{show}`: markdown drops the backslash; write `\\\\{c}`"),
                 ),
                 Some(c) if run == 2 && c.is_whitespace() => push(
                     k,
@@ -258,7 +259,10 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
         for (pat, fix) in [
             ("'", "write `^\\prime` (`f^{\\prime\\prime}` for f'')"),
             ("\"", "write `\\text{...}` without quotes"),
-            ("--", "markdown makes a dash of it; put a space or braces between"),
+            (
+                "--",
+                "markdown makes a dash of it; put a space or braces between",
+            ),
             ("...", "markdown makes an ellipsis of it; write `\\dots`"),
         ] {
             if let Some(off) = math.find(pat) {
@@ -281,7 +285,10 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
             let digits = t.chars().take_while(char::is_ascii_digit).count();
             let ordered = digits > 0
                 && matches!(t[digits..].chars().next(), Some('.' | ')'))
-                && t[digits + 1..].chars().next().is_none_or(char::is_whitespace);
+                && t[digits + 1..]
+                    .chars()
+                    .next()
+                    .is_none_or(char::is_whitespace);
             let bad = if t.is_empty() {
                 Some("a blank line ends the paragraph")
             } else if t.starts_with(['-', '+', '*']) {
@@ -298,7 +305,11 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
                 None
             };
             if let Some(why) = bad {
-                let kind = if display { "display formula" } else { "formula" };
+                let kind = if display {
+                    "display formula"
+                } else {
+                    "formula"
+                };
                 push(
                     start,
                     format!("{kind} `{show}`: {why}; end the line before with the operator"),
@@ -325,7 +336,8 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
                     || t.starts_with("+ ")
                     || t.starts_with('#')
                     || t.starts_with('>')
-                    || (digits > 0 && (t[digits..].starts_with(". ") || t[digits..].starts_with(") ")))
+                    || (digits > 0
+                        && (t[digits..].starts_with(". ") || t[digits..].starts_with(") ")))
             });
         if blank_line {
             bounds.push((para_start, k));
@@ -416,14 +428,22 @@ fn doc_comment_math_survives_markdown() {
         }
         for finding in check_rust(&src) {
             let rel = f.strip_prefix(root).unwrap_or(f);
-            report.push(format!("{}:{}: {}", rel.display(), finding.line, finding.message));
+            report.push(format!(
+                "{}:{}: {}",
+                rel.display(),
+                finding.line,
+                finding.message
+            ));
         }
     }
     let readme = fs::read_to_string(root.join("README.md")).unwrap();
     for finding in check_text(&readme, 1) {
         report.push(format!("README.md:{}: {}", finding.line, finding.message));
     }
-    assert!(spans > 100, "found only {spans} math spans in src/: is the scan broken?");
+    assert!(
+        spans > 100,
+        "found only {spans} math spans in src/: is the scan broken?"
+    );
     assert!(
         report.is_empty(),
         "{} doc-comment formulas break in markdown (see docs/design.md, \"Writing math in doc comments\"):\n{}",

@@ -27,8 +27,8 @@ use std::path::Path;
 use plotters::coord::cartesian::Cartesian2d;
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::element::DashedPathElement;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// Errors of [`Plot::save_svg`] / [`Plot::to_svg`].
 #[derive(Debug)]
@@ -336,11 +336,7 @@ impl Plot {
             .map(|s| text_width(&s.name, LEGEND_FONT_PX))
             .fold(0.0f64, f64::max);
         let n = self.entries().count() as i32;
-        (
-            LEGEND_SAMPLE + 10 + text.ceil() as i32 + 12,
-            LEGEND_ROW,
-            n,
-        )
+        (LEGEND_SAMPLE + 10 + text.ceil() as i32 + 12, LEGEND_ROW, n)
     }
 
     /// Columns of the legend below the chart.
@@ -439,8 +435,17 @@ impl Plot {
         self.series.iter().flat_map(move |s| {
             s.points.iter().enumerate().flat_map(move |(i, &(x, y))| {
                 let ok = fits(self.x.scale, x) && fits(self.y.scale, y);
-                let e = s.yerr.get(i).copied().filter(|e| e.is_finite()).unwrap_or(0.0);
-                let vals = if ok { vec![y, y - e, y + e] } else { Vec::new() };
+                let e = s
+                    .yerr
+                    .get(i)
+                    .copied()
+                    .filter(|e| e.is_finite())
+                    .unwrap_or(0.0);
+                let vals = if ok {
+                    vec![y, y - e, y + e]
+                } else {
+                    Vec::new()
+                };
                 vals.into_iter()
             })
         })
@@ -635,7 +640,9 @@ impl Plot {
                 let pts = run.iter().copied();
                 match s.style {
                     LineStyle::Solid => {
-                        chart.draw_series(LineSeries::new(pts, line)).map_err(draw_err)?;
+                        chart
+                            .draw_series(LineSeries::new(pts, line))
+                            .map_err(draw_err)?;
                     }
                     LineStyle::Dashed => {
                         chart
@@ -871,8 +878,11 @@ fn draw_sample(
         root.draw(&PathElement::new(vec![(mid.0, y - 8), (mid.0, y + 8)], bar))
             .map_err(draw_err)?;
         for yy in [y - 8, y + 8] {
-            root.draw(&PathElement::new(vec![(mid.0 - 4, yy), (mid.0 + 4, yy)], bar))
-                .map_err(draw_err)?;
+            root.draw(&PathElement::new(
+                vec![(mid.0 - 4, yy), (mid.0 + 4, yy)],
+                bar,
+            ))
+            .map_err(draw_err)?;
         }
     }
     let fill = ShapeStyle::from(color).filled();

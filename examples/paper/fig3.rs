@@ -93,7 +93,11 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         );
         plot.push(
             Series::line(
-                format!("c/z³, c = {} T m³", pow10_label(f.fit.c)),
+                format!(
+                    "c/z³, c = {} T m³",
+                    // Four significant digits, as a power of ten.
+                    pow10_label(format!("{:.3e}", f.fit.c).parse().unwrap_or(f.fit.c))
+                ),
                 z.iter().map(|a| (a * 1e6, f.fit.c / a.powi(3))).collect(),
             )
             .color(k)

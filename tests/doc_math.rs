@@ -225,7 +225,9 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
             math.clone()
         };
         let show = show.replace('\n', " ");
-        // Backslashes: markdown turns `\\` into `\` and `\<punct>` into `<punct>`.
+        // Backslashes: markdown turns `\\` into `\` and `\<punct>` into `<punct>`; one
+        // finding per formula and character.
+        let mut seen: Vec<char> = Vec::new();
         let mut k = a;
         while k < b {
             if chars[k] != '\\' {
@@ -235,10 +237,21 @@ fn check_text(text: &str, first_line: usize) -> Vec<Finding> {
             let run = chars[k..b].iter().take_while(|&&c| c == '\\').count();
             let next = chars.get(k + run).copied().filter(|_| k + run < b);
             match next {
-                Some(c) if run % 2 == 1 && is_ascii_punct(c) && c != '_' && c != '*' => push(
-                    k,
-                    format!("`\\{c}` in `{show}`: markdown drops the backslash; write `\\\\{c}`"),
-                ),
+                Some(c)
+                    if run % 2 == 1
+                        && is_ascii_punct(c)
+                        && c != '_'
+                        && c != '*'
+                        && !seen.contains(&c) =>
+                {
+                    seen.push(c);
+                    push(
+                        k,
+                        format!(
+                            "`\\{c}` in `{show}`: markdown drops the backslash; write `\\\\{c}`"
+                        ),
+                    );
+                }
                 Some(c) if run == 2 && c.is_whitespace() => push(
                     k,
                     format!(

@@ -719,10 +719,35 @@ pub fn wrap(text: &str, width: f64, px: f64) -> Vec<String> {
     best
 }
 
+/// The words of `text` for wrapping: "= 5.7", "Eq. 28" and "3 seeds" stay together.
+fn wrap_words(text: &str) -> Vec<String> {
+    let mut words: Vec<String> = Vec::new();
+    let mut glue_next = false;
+    for w in text.split(' ') {
+        let glue = glue_next
+            || w == "="
+            || words.last().is_some_and(|p| {
+                p.ends_with(|c: char| c.is_ascii_digit())
+                    && w.chars().next().is_some_and(char::is_alphabetic)
+                    && w.chars().count() <= 6
+            });
+        match words.last_mut() {
+            Some(last) if glue => {
+                last.push(' ');
+                last.push_str(w);
+            }
+            _ => words.push(w.to_string()),
+        }
+        glue_next = w == "=" || w.ends_with("Eq.") || w.ends_with("Eqs.");
+    }
+    words
+}
+
 fn wrap_greedy(text: &str, width: f64, px: f64) -> Vec<String> {
     let mut lines: Vec<String> = Vec::new();
     let mut cur = String::new();
-    for word in text.split(' ') {
+    for word in wrap_words(text) {
+        let word = word.as_str();
         let candidate = if cur.is_empty() {
             word.to_string()
         } else {

@@ -209,21 +209,60 @@ fn fig1_stage_writes_curves_plot_and_summary() {
         "Fig. 1",
         "μ₀M [T]",
         "μ₀H [T]",
-        "tanh (Eq. 12), law M(H_in)",
-        "modified Langevin (Eq. 13), sphere M(H_ext)",
-        "Fröhlich-Kennelly (Eq. 14), sphere M(H_ext)",
         "\n0.0\n",
         "\n1.5\n",
         "\n2.0\n",
     ] {
         assert!(svg.contains(needle), "SVG lacks {needle:?}");
     }
+    // Legend entries as read (subscripts are smaller, lowered tspans: `H_in` draws "in"
+    // below the line).
+    let texts = svg_texts(&svg);
+    for entry in [
+        "tanh (Eq. 12), law M(Hin)",
+        "modified Langevin (Eq. 13), sphere M(Hext)",
+        "Fröhlich-Kennelly (Eq. 14), sphere M(Hext)",
+    ] {
+        assert!(
+            texts.iter().any(|t| t == entry),
+            "SVG lacks {entry:?}: {texts:?}"
+        );
+    }
+    assert!(
+        svg.contains("font-size=\"12.2\">in</tspan>"),
+        "H_in as a subscript"
+    );
+    assert!(
+        !texts.iter().any(|t| t.contains('_')),
+        "no raw underscores: {texts:?}"
+    );
     assert!(
         svg.matches("<polyline").count() >= 6,
         "one path per curve at least"
     );
     let summary_md = std::fs::read_to_string(tmp.0.join("summary.md")).expect("summary.md");
     assert!(summary_md.contains("| fig1 |"));
+}
+
+/// The text of every `<text>` element of `svg`, tags removed and trimmed.
+fn svg_texts(svg: &str) -> Vec<String> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| t.split_once('>').and_then(|(_, r)| r.split_once("</text>")))
+        .map(|(body, _)| {
+            let mut plain = String::new();
+            let mut in_tag = false;
+            for c in body.chars() {
+                match c {
+                    '<' => in_tag = true,
+                    '>' => in_tag = false,
+                    c if !in_tag => plain.push(c),
+                    _ => {}
+                }
+            }
+            plain.trim().to_string()
+        })
+        .collect()
 }
 
 #[test]
@@ -325,7 +364,7 @@ fn tick_labels_are_short() {
     assert_eq!(pow10_label(1e-6), "10⁻⁶");
     assert_eq!(pow10_label(1e12), "10¹²");
     assert_eq!(pow10_label(2e-6), "2×10⁻⁶");
-    assert_eq!(pow10_label(-5e7), "-5×10⁷");
+    assert_eq!(pow10_label(-5e7), "−5×10⁷");
     assert_eq!(pow10_label(0.999_999_999_9e3), "10³");
 }
 
@@ -364,4 +403,59 @@ fn csv_round_trips_numbers_and_quotes_text() {
         std::fs::read_to_string(&path).expect("read"),
         "x,y\ntext,more\n"
     );
+}
+
+#[test]
+fn plot_legend_hides_no_data_and_text_is_typeset() {
+    let height = |svg: &str| -> u32 {
+        let h = svg.split("height=\"").nth(1).expect("height");
+        h[..h.find('"').expect("quote")].parse().expect("number")
+    };
+    // Data along the top edge: the legend leaves the upper corners for a lower one.
+    let top: Vec<(f64, f64)> = (0..=50).map(|i| (f64::from(i), 1.0)).collect();
+    let plot = Plot::new("t", Axis::linear("x"), Axis::linear("y").range(0.0, 1.05))
+        .series(Series::line("top", top))
+        .legend(Legend::UpperLeft)
+        .size(800, 560);
+    let svg = plot.to_svg().expect("svg");
+    assert_eq!(height(&svg), 560, "a free corner exists");
+    let legend_y: i32 = svg_texts(&svg)
+        .iter()
+        .position(|t| t == "top")
+        .and_then(|_| {
+            let at = svg.find(">top<").or_else(|| svg.find(">\ntop\n<"))?;
+            let tag = &svg[svg[..at].rfind("<text")?..at];
+            let y = tag.split(" y=\"").nth(1)?;
+            y[..y.find('"')?].parse().ok()
+        })
+        .expect("legend text");
+    assert!(
+        legend_y > 280,
+        "legend in a lower corner, at y = {legend_y}"
+    );
+
+    // Data everywhere: the legend goes below the chart, which keeps its size.
+    let zigzag: Vec<(f64, f64)> = (0..=400)
+        .map(|i| (f64::from(i), f64::from(i % 2)))
+        .collect();
+    let full = Plot::new("t", Axis::linear("x"), Axis::linear("y"))
+        .series(Series::line("zigzag", zigzag))
+        .size(800, 560);
+    let svg = full.to_svg().expect("svg");
+    assert!(height(&svg) > 560, "legend below: {}", height(&svg));
+
+    // Error bars widen the automatic range; minus signs and subscripts are typeset.
+    let bars = Plot::new("χ_{MRF} vs φ", Axis::linear("x"), Axis::linear("y"))
+        .series(
+            Series::scatter("mean ± std", vec![(0.0, 0.0), (1.0, 1.0)]).y_errors(vec![2.0, 0.1]),
+        )
+        .legend(Legend::Hidden);
+    let svg = bars.to_svg().expect("svg");
+    assert!(
+        svg.contains("\n−2\n"),
+        "range down to -2, with a real minus sign"
+    );
+    assert!(!svg.contains("\n-2\n"));
+    assert!(svg_texts(&svg).iter().any(|t| t == "χMRF vs φ"));
+    assert!(svg.contains(">MRF</tspan>"));
 }

@@ -49,6 +49,7 @@
 
 pub use glam;
 
+pub mod analysis;
 pub mod consts;
 pub mod dipole;
 pub mod error;
@@ -65,6 +66,10 @@ pub mod scene;
 pub mod solver;
 pub mod system;
 
+pub use analysis::{
+    AlignedContacts, AnalysisError, AngularDistribution, Chain, Cluster, ClusterReport, Contact,
+    ContactKind, ContactRule, Contacts, Linkage, Members, Rdf, Snapshot, StructureSummary,
+};
 pub use consts::MU0;
 pub use error::{BuildError, ParameterError, SceneError, SolveError, StepError};
 pub use field::tree::{FastMultipole, TreeStats};

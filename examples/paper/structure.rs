@@ -32,13 +32,14 @@
 //! the field as in the paper's DEM simulations (Sec. 5). [`Sample::aligned_fraction`]
 //! measures how far the chaining went.
 
-use std::collections::HashMap;
 use std::error::Error;
 use std::f64::consts::PI;
 use std::fmt;
 
+use mrfluid::analysis::{contacts, AlignedContacts, ContactRule, Snapshot};
 use mrfluid::consts::sphere_volume;
 use mrfluid::glam::DVec3;
+use mrfluid::SimBox;
 
 /// The lattice is taken as melted when the RMS displacement from the starting sites
 /// exceeds this many lattice spacings.
@@ -154,41 +155,19 @@ impl Sample {
     /// axis z: the measure of chaining. A random hard-sphere fluid at $\phi = 0.15$ has
     /// about 0.04, a sample of straight chains 1.
     ///
-    /// Uses a hashed cell grid of cells one contact distance wide, so it is $O(N)$.
+    /// The library's [`mrfluid::analysis`] measure [`AlignedContacts::particle_fraction`]
+    /// (contact tolerance `CONTACT_RADII / 2 - 1`, open box), through the cell list, so it
+    /// is $O(N)$.
     pub fn aligned_fraction(&self) -> f64 {
-        let n = self.positions.len();
-        if n == 0 {
-            return 0.0;
-        }
-        let reach = CONTACT_RADII * self.radius;
-        let cos_min = ALIGNED_DEG.to_radians().cos();
-        let cell = |p: DVec3| (p / reach).floor().to_array().map(|c| c as i64);
-        let mut cells: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
-        for (i, p) in self.positions.iter().enumerate() {
-            cells.entry(cell(*p)).or_default().push(i);
-        }
-        let mut hit = vec![false; n];
-        for (i, p) in self.positions.iter().enumerate() {
-            let c = cell(*p);
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let Some(near) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                            continue;
-                        };
-                        for &j in near {
-                            let b = self.positions[j] - *p;
-                            let len = b.length();
-                            if j > i && len < reach && b.z.abs() > cos_min * len {
-                                hit[i] = true;
-                                hit[j] = true;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        hit.iter().filter(|h| **h).count() as f64 / n as f64
+        let radii = vec![self.radius; self.positions.len()];
+        let aligned = ContactRule::new(0.5 * CONTACT_RADII - 1.0)
+            .and_then(|rule| {
+                let snapshot = Snapshot::new(&self.positions, &radii, SimBox::open())?;
+                contacts(&snapshot, rule).aligned(DVec3::Z, ALIGNED_DEG)
+            })
+            .map(|a: AlignedContacts| a.particle_fraction);
+        // The inputs are a sample's finite centres and positive radius, and the constants.
+        aligned.unwrap_or(f64::NAN)
     }
 
     /// Smallest centre distance over all pairs, in diameters (`>= 1` means no overlap).

@@ -132,16 +132,24 @@ pub(crate) struct Pme {
     cached_positions: Vec<DVec3>,
     /// Whether the cache matches `cached_positions`.
     cache_valid: bool,
-    /// First mesh index of each particle's support per axis.
+    /// Sort key (first $(z, y)$ cell) per particle.
+    keys: Vec<u32>,
+    /// First mesh index of the support per axis, per sorted slot.
     base: Vec<[u32; 3]>,
-    /// B-spline weights, index `(j * 3 + axis) * p + t`.
+    /// B-spline weights per sorted slot `k`, index `(k * 3 + axis) * p + t`.
     weights: Vec<f64>,
     /// Derivatives of the weights with respect to the scaled coordinate $u$, same layout.
     dweights: Vec<f64>,
-    /// Particle indices sorted (stably) by their first $z$ plane.
+    /// Particle indices sorted (stably) by their first $z$ plane, then first $y$ row.
     z_order: Vec<u32>,
-    /// Bucket starts into `z_order`, length $K_z + 1$.
+    /// Bucket starts into `z_order` per cell `z * K_y + y`, length $K_z K_y + 1$.
     z_start: Vec<u32>,
+    /// Moments in `z_order` (spread and gathered in sorted order for locality).
+    sorted_m: Vec<DVec3>,
+    /// Interpolated fields in `z_order`.
+    sorted_h: Vec<DVec3>,
+    /// Interpolated force quantities in `z_order`.
+    sorted_g: Vec<DVec3>,
 }
 
 impl fmt::Debug for Pme {
@@ -387,7 +395,11 @@ impl Pme {
             weights: Vec::new(),
             dweights: Vec::new(),
             z_order: Vec::new(),
-            z_start: vec![0; k3 + 1],
+            z_start: vec![0; k3 * k2 + 1],
+            keys: Vec::new(),
+            sorted_m: Vec::new(),
+            sorted_h: Vec::new(),
+            sorted_g: Vec::new(),
         };
         pme.ensure_scratch(1);
         pme
@@ -510,6 +522,9 @@ impl Pme {
             + self.base.capacity() * size_of::<[u32; 3]>()
             + (self.weights.capacity() + self.dweights.capacity()) * f
             + (self.z_order.capacity() + self.z_start.capacity()) * size_of::<u32>()
+            + (self.sorted_h.capacity() + self.sorted_g.capacity()) * size_of::<DVec3>()
+            + (self.sorted_m.capacity() * size_of::<DVec3>())
+            + self.keys.capacity() * size_of::<u32>()
     }
 
     /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at every particle into `h` (overwritten), including the
@@ -532,7 +547,7 @@ impl Pme {
             assert_eq!(g.len(), n, "Pme::apply: g length");
         }
         self.solve_mesh(positions, moments);
-        self.gather_particles(moments, h, g);
+        self.gather_particles(h, g);
     }
 
     /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] of the sources (`positions`, `moments`) at arbitrary
@@ -577,6 +592,9 @@ impl Pme {
         let parts = self.parts();
         self.ensure_scratch(parts);
         self.update_cache(positions);
+        self.sorted_m.clear();
+        self.sorted_m
+            .extend(self.z_order.iter().map(|&j| moments[j as usize]));
         let [k1, k2, k3] = self.mesh;
         let kh = self.kh;
         let real_plane = 3 * k1 * k2;
@@ -590,8 +608,7 @@ impl Pme {
             order: self.order,
             base: &self.base,
             weights: &self.weights,
-            moments,
-            z_order: &self.z_order,
+            moments: &self.sorted_m,
             z_start: &self.z_start,
             r2c: &*self.r2c,
             fft_y: &*self.fft_y[0],
@@ -661,29 +678,59 @@ impl Pme {
         let p = self.order;
         self.cached_positions.clear();
         self.cached_positions.extend_from_slice(positions);
-        self.base.resize(n, [0; 3]);
-        self.weights.resize(n * 3 * p, 0.0);
-        self.dweights.resize(n * 3 * p, 0.0);
         let geometry = Geometry {
             lo: self.lo,
             lengths: self.lengths,
             mesh: self.mesh,
             order: p,
         };
+        // Stable counting sort by first (z, y) cell.
+        let k2 = self.mesh[1];
+        let cells = self.mesh[2] * k2;
+        self.keys.clear();
+        self.keys.extend(positions.iter().map(|&r| {
+            let b = geometry.base_of(r);
+            (b[2] as usize * k2 + b[1] as usize) as u32
+        }));
+        self.z_start.clear();
+        self.z_start.resize(cells + 1, 0);
+        for &c in &self.keys {
+            self.z_start[c as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            self.z_start[c + 1] += self.z_start[c];
+        }
+        self.z_order.resize(n, 0);
+        // Use z_start[c] as a running cursor, then shift back.
+        for (j, &c) in self.keys.iter().enumerate() {
+            let c = c as usize;
+            self.z_order[self.z_start[c] as usize] = j as u32;
+            self.z_start[c] += 1;
+        }
+        for c in (1..=cells).rev() {
+            self.z_start[c] = self.z_start[c - 1];
+        }
+        self.z_start[0] = 0;
+        // Spline data per sorted slot.
+        self.base.resize(n, [0; 3]);
+        self.weights.resize(n * 3 * p, 0.0);
+        self.dweights.resize(n * 3 * p, 0.0);
         let parts = self.parts().min(n.max(1));
         let chunk = n.div_ceil(parts).max(1);
+        let order = &self.z_order;
         #[cfg(feature = "rayon")]
         if parts > 1 {
             use rayon::prelude::*;
-            positions
+            order
                 .par_chunks(chunk)
                 .zip(self.base.par_chunks_mut(chunk))
                 .zip(self.weights.par_chunks_mut(chunk * 3 * p))
                 .zip(self.dweights.par_chunks_mut(chunk * 3 * p))
-                .for_each(|(((r, b), w), d)| geometry.fill(r, b, w, d));
+                .for_each(|(((o, b), w), d)| geometry.fill(positions, o, b, w, d));
         } else {
             geometry.fill(
                 positions,
+                order,
                 &mut self.base,
                 &mut self.weights,
                 &mut self.dweights,
@@ -694,32 +741,12 @@ impl Pme {
             let _ = chunk;
             geometry.fill(
                 positions,
+                order,
                 &mut self.base,
                 &mut self.weights,
                 &mut self.dweights,
             );
         }
-        // Stable counting sort by first z plane.
-        let k3 = self.mesh[2];
-        self.z_start.clear();
-        self.z_start.resize(k3 + 1, 0);
-        for b in &self.base {
-            self.z_start[b[2] as usize + 1] += 1;
-        }
-        for z in 0..k3 {
-            self.z_start[z + 1] += self.z_start[z];
-        }
-        self.z_order.resize(n, 0);
-        // Use z_start[z] as a running cursor, then restore.
-        for (j, b) in self.base.iter().enumerate() {
-            let z = b[2] as usize;
-            self.z_order[self.z_start[z] as usize] = j as u32;
-            self.z_start[z] += 1;
-        }
-        for z in (1..=k3).rev() {
-            self.z_start[z] = self.z_start[z - 1];
-        }
-        self.z_start[0] = 0;
         self.cache_valid = true;
     }
 
@@ -737,37 +764,59 @@ impl Pme {
     }
 
     /// Interpolates $\Phi$ (and its gradient contracted with the moments) at the cached
-    /// particles.
-    fn gather_particles(&self, moments: &[DVec3], h: &mut [DVec3], g: Option<&mut [DVec3]>) {
+    /// particles, in the sorted order (for locality in the mesh), then scatters.
+    fn gather_particles(&mut self, h: &mut [DVec3], g: Option<&mut [DVec3]>) {
         let n = h.len();
+        let want_g = g.is_some();
+        self.sorted_h.resize(n, DVec3::ZERO);
+        self.sorted_g
+            .resize(if want_g { n } else { 0 }, DVec3::ZERO);
         let parts = self.parts().min(n.max(1));
         let chunk = n.div_ceil(parts).max(1);
-        let ctx = self.gather_context();
+        let ctx = Gather {
+            geometry: Geometry {
+                lo: self.lo,
+                lengths: self.lengths,
+                mesh: self.mesh,
+                order: self.order,
+            },
+            real: &self.real,
+        };
         let cache = Cached {
             base: &self.base,
             weights: &self.weights,
             dweights: &self.dweights,
+            moments: &self.sorted_m,
         };
+        let (sh, sg) = (&mut self.sorted_h, &mut self.sorted_g);
+        let mut done = false;
         #[cfg(feature = "rayon")]
         if parts > 1 {
             use rayon::prelude::*;
-            match g {
-                Some(g) => h
-                    .par_chunks_mut(chunk)
-                    .zip(g.par_chunks_mut(chunk))
+            if want_g {
+                sh.par_chunks_mut(chunk)
+                    .zip(sg.par_chunks_mut(chunk))
                     .enumerate()
-                    .for_each(|(ci, (h, g))| {
-                        ctx.gather_cached(&cache, moments, ci * chunk, h, Some(g))
-                    }),
-                None => h
-                    .par_chunks_mut(chunk)
+                    .for_each(|(ci, (h, g))| ctx.gather_cached(&cache, ci * chunk, h, Some(g)));
+            } else {
+                sh.par_chunks_mut(chunk)
                     .enumerate()
-                    .for_each(|(ci, h)| ctx.gather_cached(&cache, moments, ci * chunk, h, None)),
+                    .for_each(|(ci, h)| ctx.gather_cached(&cache, ci * chunk, h, None));
             }
-            return;
+            done = true;
         }
-        let _ = chunk;
-        ctx.gather_cached(&cache, moments, 0, h, g);
+        if !done {
+            let _ = chunk;
+            ctx.gather_cached(&cache, 0, sh, want_g.then_some(&mut sg[..]));
+        }
+        for (k, &j) in self.z_order.iter().enumerate() {
+            h[j as usize] = sh[k];
+        }
+        if let Some(g) = g {
+            for (k, &j) in self.z_order.iter().enumerate() {
+                g[j as usize] = sg[k];
+            }
+        }
     }
 }
 
@@ -868,6 +917,28 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// First mesh index of the support and fractional offset along `axis` for scaled
+    /// coordinate `s` (box units).
+    #[inline]
+    fn axis(&self, s: f64, axis: usize) -> (u32, f64) {
+        let p = self.order;
+        let k = self.mesh[axis];
+        let frac = s - s.floor();
+        let u = frac * k as f64;
+        let fu = u.floor();
+        let w = u - fu;
+        // `fu` is in 0..=k (k only by rounding); a non-finite input gives 0.
+        let i = (fu.max(0.0) as usize) % k;
+        (((i + k * p - (p - 1)) % k) as u32, w)
+    }
+
+    /// First mesh index of the support per axis of a point `r`.
+    #[inline]
+    fn base_of(&self, r: DVec3) -> [u32; 3] {
+        let s = (r - self.lo) / self.lengths;
+        [0, 1, 2].map(|a| self.axis(s[a], a).0)
+    }
+
     /// First mesh index and weights (and derivatives with respect to $u$) per axis for a
     /// point `r`, wrapped into the box.
     #[inline]
@@ -875,15 +946,8 @@ impl Geometry {
         let p = self.order;
         let s = (r - self.lo) / self.lengths;
         for axis in 0..3 {
-            let k = self.mesh[axis];
-            let sa = s[axis];
-            let frac = sa - sa.floor();
-            let u = frac * k as f64;
-            let fu = u.floor();
-            let w = u - fu;
-            // `fu` is in 0..=k (k only by rounding); a non-finite input gives 0.
-            let i = (fu.max(0.0) as usize) % k;
-            base[axis] = ((i + k * p - (p - 1)) % k) as u32;
+            let (b, w) = self.axis(s[axis], axis);
+            base[axis] = b;
             bspline(
                 w,
                 p,
@@ -893,15 +957,22 @@ impl Geometry {
         }
     }
 
-    /// Fills the cache entries for a chunk of positions.
-    fn fill(&self, positions: &[DVec3], base: &mut [[u32; 3]], wts: &mut [f64], dwts: &mut [f64]) {
+    /// Fills the cache entries of the sorted slots whose particles are `order`.
+    fn fill(
+        &self,
+        positions: &[DVec3],
+        order: &[u32],
+        base: &mut [[u32; 3]],
+        wts: &mut [f64],
+        dwts: &mut [f64],
+    ) {
         let q = 3 * self.order;
-        for (j, &r) in positions.iter().enumerate() {
+        for (k, &j) in order.iter().enumerate() {
             self.splines(
-                r,
-                &mut base[j],
-                &mut wts[j * q..(j + 1) * q],
-                &mut dwts[j * q..(j + 1) * q],
+                positions[j as usize],
+                &mut base[k],
+                &mut wts[k * q..(k + 1) * q],
+                &mut dwts[k * q..(k + 1) * q],
             );
         }
     }
@@ -919,10 +990,8 @@ struct Forward<'a> {
     base: &'a [[u32; 3]],
     /// Cached weights.
     weights: &'a [f64],
-    /// Moments of the sources.
+    /// Moments of the sources per sorted slot.
     moments: &'a [DVec3],
-    /// Particles sorted by first $z$ plane.
-    z_order: &'a [u32],
     /// Bucket starts.
     z_start: &'a [u32],
     /// Plan along $x$.
@@ -949,9 +1018,9 @@ impl Forward<'_> {
             // Spread: every particle whose support covers plane z, in a fixed order.
             for t in 0..p {
                 let bucket = (z + k3 * p - t) % k3;
-                let range = self.z_start[bucket] as usize..self.z_start[bucket + 1] as usize;
-                for &j in &self.z_order[range] {
-                    let j = j as usize;
+                let range =
+                    self.z_start[bucket * k2] as usize..self.z_start[(bucket + 1) * k2] as usize;
+                for j in range {
                     let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
                     let b = self.base[j];
                     let mz = self.moments[j] * w[2 * p + t];
@@ -963,15 +1032,38 @@ impl Forward<'_> {
                         }
                         let my = mz * w[p + ty];
                         let row = y * k1;
-                        for tx in 0..p {
-                            let mut x = bx + tx;
-                            if x >= k1 {
-                                x -= k1;
+                        let (r0, rest) = rp.split_at_mut(comp);
+                        let (r1, r2) = rest.split_at_mut(comp);
+                        let (r0, r1, r2) = (
+                            &mut r0[row..row + k1],
+                            &mut r1[row..row + k1],
+                            &mut r2[row..row + k1],
+                        );
+                        if bx + p <= k1 {
+                            // No wrap along x: straight runs, no index checks in the loop.
+                            let run = bx..bx + p;
+                            for (((a, b), c), &wx) in r0[run.clone()]
+                                .iter_mut()
+                                .zip(&mut r1[run.clone()])
+                                .zip(&mut r2[run])
+                                .zip(&w[..p])
+                            {
+                                let v = my * wx;
+                                *a += v.x;
+                                *b += v.y;
+                                *c += v.z;
                             }
-                            let v = my * w[tx];
-                            rp[row + x] += v.x;
-                            rp[comp + row + x] += v.y;
-                            rp[2 * comp + row + x] += v.z;
+                        } else {
+                            for tx in 0..p {
+                                let mut x = bx + tx;
+                                if x >= k1 {
+                                    x -= k1;
+                                }
+                                let v = my * w[tx];
+                                r0[x] += v.x;
+                                r1[x] += v.y;
+                                r2[x] += v.z;
+                            }
                         }
                     }
                 }
@@ -1078,20 +1170,23 @@ impl Backward<'_> {
         let comp = k1 * k2;
         let hcomp = kh * k2;
         let bcomp = k2 * k3;
-        for (dz, (rp, hp)) in real
-            .chunks_mut(3 * comp)
-            .zip(half.chunks_mut(3 * hcomp))
-            .enumerate()
-        {
-            let z = z0 + dz;
-            for c in 0..3 {
-                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
-                for ix in 0..kh {
-                    let src = &self.half_b[(ix * 3 + c) * bcomp..][..bcomp];
-                    for y in 0..k2 {
-                        hc[ix * k2 + y] = src[y * k3 + z];
+        // Transpose back for all planes of the chunk at once: contiguous runs in z.
+        let nz = real.len() / (3 * comp);
+        debug_assert!(z0 + nz <= k3);
+        for c in 0..3 {
+            for ix in 0..kh {
+                let src = &self.half_b[(ix * 3 + c) * bcomp..][..bcomp];
+                for y in 0..k2 {
+                    let run = &src[y * k3 + z0..y * k3 + z0 + nz];
+                    for (dz, &v) in run.iter().enumerate() {
+                        half[(dz * 3 + c) * hcomp + ix * k2 + y] = v;
                     }
                 }
+            }
+        }
+        for (rp, hp) in real.chunks_mut(3 * comp).zip(half.chunks_mut(3 * hcomp)) {
+            for c in 0..3 {
+                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
                 self.ifft_y.process_with_scratch(hc, &mut s.fft);
                 for y in 0..k2 {
                     for x in 0..kh {
@@ -1121,6 +1216,8 @@ struct Cached<'a> {
     weights: &'a [f64],
     /// Derivatives of the weights.
     dweights: &'a [f64],
+    /// Moments per sorted slot.
+    moments: &'a [DVec3],
 }
 
 /// Interpolation of the mesh field.
@@ -1202,11 +1299,10 @@ impl Gather<'_> {
         (h, grad)
     }
 
-    /// Field at cached particles `start..start + h.len()`.
+    /// Field at the cached particles of sorted slots `start..start + h.len()`.
     fn gather_cached(
         &self,
         cache: &Cached<'_>,
-        moments: &[DVec3],
         start: usize,
         h: &mut [DVec3],
         g: Option<&mut [DVec3]>,
@@ -1218,7 +1314,7 @@ impl Gather<'_> {
                     let j = start + k;
                     let w = &cache.weights[j * q..(j + 1) * q];
                     let dw = &cache.dweights[j * q..(j + 1) * q];
-                    (*hi, *gi) = self.interpolate(cache.base[j], w, dw, Some(moments[j]));
+                    (*hi, *gi) = self.interpolate(cache.base[j], w, dw, Some(cache.moments[j]));
                 }
             }
             None => {

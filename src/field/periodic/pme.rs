@@ -789,9 +789,12 @@ impl Pme {
             moments: &self.sorted_m,
         };
         let (sh, sg) = (&mut self.sorted_h, &mut self.sorted_g);
-        let mut done = false;
         #[cfg(feature = "rayon")]
-        if parts > 1 {
+        let done = parts > 1;
+        #[cfg(not(feature = "rayon"))]
+        let done = false;
+        #[cfg(feature = "rayon")]
+        if done {
             use rayon::prelude::*;
             if want_g {
                 sh.par_chunks_mut(chunk)
@@ -803,7 +806,6 @@ impl Pme {
                     .enumerate()
                     .for_each(|(ci, h)| ctx.gather_cached(&cache, ci * chunk, h, None));
             }
-            done = true;
         }
         if !done {
             let _ = chunk;
@@ -1243,58 +1245,67 @@ impl Gather<'_> {
             ys[t] = (b[1] as usize + t) % k2;
         }
         let (wx, wy, wz) = (&w[..p], &w[p..2 * p], &w[2 * p..3 * p]);
+        let bx = b[0] as usize;
+        let wrap = bx + p > k1;
+        let mut buf = [[0.0f64; MAX_ORDER]; 3];
         let mut h = DVec3::ZERO;
         let mut grad = DVec3::ZERO;
-        match m {
-            None => {
-                for tz in 0..p {
-                    let z = (b[2] as usize + tz) % k3;
-                    let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
-                    let mut hz = DVec3::ZERO;
-                    for ty in 0..p {
-                        let row = ys[ty] * k1;
-                        let mut hy = DVec3::ZERO;
-                        for tx in 0..p {
-                            let i = row + xs[tx];
-                            let phi = DVec3::new(plane[i], plane[comp + i], plane[2 * comp + i]);
-                            hy += phi * wx[tx];
-                        }
-                        hz += hy * wy[ty];
+        let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
+        for tz in 0..p {
+            let z = (b[2] as usize + tz) % k3;
+            let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
+            let mut hz = DVec3::ZERO;
+            // Sums over (x, y) of s = m . phi weighted by (dx wy, wx dy, wx wy).
+            let (mut sz_x, mut sz_y, mut sz) = (0.0, 0.0, 0.0);
+            for ty in 0..p {
+                let row = ys[ty] * k1;
+                // The p values along x of the three components (copied when they wrap).
+                let (r0, r1, r2): (&[f64], &[f64], &[f64]) = if wrap {
+                    for tx in 0..p {
+                        let i = row + xs[tx];
+                        buf[0][tx] = plane[i];
+                        buf[1][tx] = plane[comp + i];
+                        buf[2][tx] = plane[2 * comp + i];
                     }
-                    h += hz * wz[tz];
-                }
-            }
-            Some(m) => {
-                let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
-                for tz in 0..p {
-                    let z = (b[2] as usize + tz) % k3;
-                    let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
-                    let mut hz = DVec3::ZERO;
-                    // Sums over (x, y) of s = m . phi weighted by (dx wy, wx dy, wx wy).
-                    let (mut sz_x, mut sz_y, mut sz) = (0.0, 0.0, 0.0);
-                    for ty in 0..p {
-                        let row = ys[ty] * k1;
-                        let mut hy = DVec3::ZERO;
-                        let (mut sy, mut dsy) = (0.0, 0.0);
-                        for tx in 0..p {
-                            let i = row + xs[tx];
-                            let phi = DVec3::new(plane[i], plane[comp + i], plane[2 * comp + i]);
-                            hy += phi * wx[tx];
-                            let sm = m.dot(phi);
-                            sy += sm * wx[tx];
-                            dsy += sm * dx[tx];
+                    (&buf[0][..p], &buf[1][..p], &buf[2][..p])
+                } else {
+                    let i = row + bx;
+                    (
+                        &plane[i..i + p],
+                        &plane[comp + i..comp + i + p],
+                        &plane[2 * comp + i..2 * comp + i + p],
+                    )
+                };
+                let mut hy = DVec3::ZERO;
+                match m {
+                    None => {
+                        for (((&a, &b), &c), &w) in r0.iter().zip(r1).zip(r2).zip(wx) {
+                            hy += DVec3::new(a, b, c) * w;
                         }
-                        hz += hy * wy[ty];
+                    }
+                    Some(m) => {
+                        let (mut sy, mut dsy) = (0.0, 0.0);
+                        for ((((&a, &b), &c), &w), &d) in r0.iter().zip(r1).zip(r2).zip(wx).zip(dx)
+                        {
+                            let phi = DVec3::new(a, b, c);
+                            hy += phi * w;
+                            let sm = m.dot(phi);
+                            sy += sm * w;
+                            dsy += sm * d;
+                        }
                         sz_x += dsy * wy[ty];
                         sz_y += sy * dy[ty];
                         sz += sy * wy[ty];
                     }
-                    h += hz * wz[tz];
-                    grad += DVec3::new(sz_x * wz[tz], sz_y * wz[tz], sz * dz[tz]);
                 }
-                let g = &self.geometry;
-                grad *= DVec3::new(k1 as f64, k2 as f64, k3 as f64) / g.lengths;
+                hz += hy * wy[ty];
             }
+            h += hz * wz[tz];
+            grad += DVec3::new(sz_x * wz[tz], sz_y * wz[tz], sz * dz[tz]);
+        }
+        if m.is_some() {
+            let g = &self.geometry;
+            grad *= DVec3::new(k1 as f64, k2 as f64, k3 as f64) / g.lengths;
         }
         (h, grad)
     }
@@ -1749,22 +1760,47 @@ mod tests {
                 pos.len(),
             ));
         }
-        for (mesh, p) in settings {
+        // CPU time of this thread [s] (robust on a loaded machine), else wall time.
+        let cpu = || -> Option<f64> {
+            let t = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+            Some(t.split_whitespace().next()?.parse::<f64>().ok()? * 1e-9)
+        };
+        let only_first = std::env::var("PME_TIMING_FIRST").is_ok();
+        for (mesh, p) in settings.into_iter().take(if only_first { 1 } else { 3 }) {
             let mut pme = Pme::new(DVec3::ZERO, lengths, alpha, mesh, p);
+            let (c0, t0) = (cpu(), std::time::Instant::now());
             pme.apply(&pos, &mom, &mut h, Some(&mut g));
-            let t = std::time::Instant::now();
+            let first = (
+                t0.elapsed().as_secs_f64(),
+                cpu().zip(c0).map(|(a, b)| a - b),
+            );
             let reps = 3;
+            let (c0, t0) = (cpu(), std::time::Instant::now());
             for _ in 0..reps {
                 pme.apply(&pos, &mom, &mut h, None);
             }
-            let th = t.elapsed().as_secs_f64() / reps as f64;
-            let t = std::time::Instant::now();
+            let th = (
+                t0.elapsed().as_secs_f64(),
+                cpu().zip(c0).map(|(a, b)| a - b),
+            );
+            let (c0, t0) = (cpu(), std::time::Instant::now());
             for _ in 0..reps {
                 pme.apply(&pos, &mom, &mut h, Some(&mut g));
             }
-            let tg = t.elapsed().as_secs_f64() / reps as f64;
+            let tg = (
+                t0.elapsed().as_secs_f64(),
+                cpu().zip(c0).map(|(a, b)| a - b),
+            );
+            let r = reps as f64;
             eprintln!(
-                "mesh {mesh:?} p {p}: apply H {th:.3} s, H+G {tg:.3} s, memory {:.0} MB",
+                "mesh {mesh:?} p {p}: first call (new positions, H+G) wall {:.3} s cpu {:.3} s; \
+                 apply H wall {:.3} s cpu {:.3} s; H+G wall {:.3} s cpu {:.3} s; memory {:.0} MB",
+                first.0,
+                first.1.unwrap_or(f64::NAN),
+                th.0 / r,
+                th.1.unwrap_or(f64::NAN) / r,
+                tg.0 / r,
+                tg.1.unwrap_or(f64::NAN) / r,
                 pme.memory_bytes() as f64 / 1e6
             );
         }

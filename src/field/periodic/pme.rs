@@ -823,7 +823,10 @@ impl Pme {
 }
 
 /// Cost weight per particle and $p^3$ spline node (spreading plus interpolation with the
-/// gradient), relative to `COST_MESH`.
+/// gradient), relative to `COST_MESH`. Measured (ignored test `timing`, one core): about
+/// 4 ns per node, and 2 to 3.5 ns per mesh point and $\log_2 M$ (the larger value for
+/// meshes of $10^7$ points, which no longer fit in cache), so the two weights are taken
+/// equal.
 const COST_PARTICLE: f64 = 1.0;
 
 /// Cost weight per mesh point and $\log_2$ of the mesh size (six real FFTs, transposes).

@@ -406,13 +406,11 @@ impl Pme {
     }
 
     /// The mesh points per axis.
-    #[allow(dead_code)]
     pub(crate) fn mesh(&self) -> [usize; 3] {
         self.mesh
     }
 
     /// The B-spline order.
-    #[allow(dead_code)]
     pub(crate) fn order(&self) -> usize {
         self.order
     }
@@ -1706,6 +1704,25 @@ mod tests {
         fresh2.apply(&moved, &m2, &mut h4, None);
         assert_eq!(h2, h4);
         assert!(pme.memory_bytes() > 3 * 24 * 20 * 30 * 8);
+    }
+
+    #[test]
+    fn periodic_pme_edge_cases() {
+        let (lo, lengths, alpha) = geometry();
+        // No particles, no points: no panic, nothing written.
+        let mut pme = Pme::new(lo, lengths, alpha, [8, 8, 8], 8);
+        pme.set_threads(2);
+        pme.apply(&[], &[], &mut [], Some(&mut []));
+        pme.field_at_points(&[], &[], &[], &mut []);
+        // A particle on the box faces (and one rounding to the upper face): finite, and the
+        // same as the image on the lower face to rounding.
+        let pos = [lo, lo + lengths, lo - DVec3::splat(1e-30)];
+        let mom = [DVec3::Z * 1e-13; 3];
+        let mut h = [DVec3::ZERO; 3];
+        pme.apply(&pos, &mom, &mut h, None);
+        assert!(h.iter().all(|v| v.is_finite()));
+        assert!((h[0] - h[1]).length() <= 1e-12 * h[0].length());
+        assert!((h[0] - h[2]).length() <= 1e-12 * h[0].length());
     }
 
     #[cfg(feature = "rayon")]

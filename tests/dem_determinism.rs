@@ -120,8 +120,9 @@ fn run_start(seed: u64) -> Vec<DVec3> {
 #[cfg(feature = "rayon")]
 #[test]
 fn serial_and_parallel_field_sums_give_the_same_trajectory() {
-    let serial = run_with(11, None);
-    for threads in [1, 2, 3] {
+    // DirectSum (open boundary) serial against 2 and 3 threads.
+    let serial = run_with(11, Some(1));
+    for threads in [2, 3] {
         let par = run_with(11, Some(threads));
         assert!(
             same_bits(&serial.positions, &par.positions),
@@ -136,5 +137,44 @@ fn serial_and_parallel_field_sums_give_the_same_trajectory() {
             "{threads} threads: forces differ"
         );
         assert_eq!(serial.evaluations, par.evaluations);
+    }
+}
+
+/// The laterally periodic sums (slab and ideal poles, particle-mesh Ewald) give
+/// bit-identical trajectories for 1, 2 and 4 threads (`SystemBuilder::threads`).
+#[cfg(feature = "rayon")]
+#[test]
+fn periodic_sums_give_the_same_trajectory_on_any_thread_count() {
+    use mrfluid::MagneticBoundary;
+    let run_periodic = |boundary: MagneticBoundary, threads: usize| {
+        let (lx, ly, gap, r_wall) = (6e-6, 6e-6, 5e-6, 0.5e-6);
+        let pos = mrfluid::scene::random_suspension(0.2, R, lx, ly, r_wall, gap - r_wall, 5)
+            .expect("valid scene");
+        let mut sys = System::builder()
+            .magnetic_particles(&pos, R, iron())
+            .applied_field(DVec3::new(0.0, 0.0, 0.42))
+            .sim_box(SimBox::slab(lx, ly, 0.0, gap).unwrap())
+            .magnetic_boundary(boundary)
+            .walls(2.0 * r_wall, r_wall)
+            .force(DipoleForce::new())
+            .force(Hertz::new(Y_SOFT, NU).unwrap())
+            .force(Stokes::new(ETA).unwrap())
+            .integrator(Overdamped::new())
+            .threads(threads)
+            .build()
+            .expect("valid system");
+        for _ in 0..5 {
+            sys.step(1e-8).expect("stable step");
+        }
+        (sys.positions().to_vec(), sys.moments().to_vec(), sys.forces().to_vec())
+    };
+    for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
+        let (p1, m1, f1) = run_periodic(boundary, 1);
+        for threads in [2, 4] {
+            let (p, m, f) = run_periodic(boundary, threads);
+            assert!(same_bits(&p1, &p), "{boundary}, {threads} threads: positions differ");
+            assert!(same_bits(&m1, &m), "{boundary}, {threads} threads: moments differ");
+            assert!(same_bits(&f1, &f), "{boundary}, {threads} threads: forces differ");
+        }
     }
 }

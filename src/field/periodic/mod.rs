@@ -568,6 +568,7 @@ impl PeriodicSum {
             );
             let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
             p.set_threads(self.threads);
+            let (mesh, order) = (p.mesh(), p.order());
             (Recip::Mesh(Box::new(p)), mesh, order, 0)
         };
         let layer = matches!(self.geometry, Periodicity::Slab { .. }).then(|| {

@@ -7,12 +7,10 @@
 //! $L_x, L_y, L_z$ (volume $V$), periodic in all three directions, and Ewald splitting
 //! parameter $\alpha$ \[1/m\], the reciprocal part of the field \[A/m\] is
 //!
-//! $$
-//! \mathbf H_{\mathrm{rec}}(\mathbf r) = \frac{-1}{V} \sum_{\mathbf k \ne 0}
+//! $$ \mathbf H_{\mathrm{rec}}(\mathbf r) = \frac{-1}{V} \sum_{\mathbf k \ne 0}
 //! \frac{e^{-k^2/(4\alpha^2)}}{k^2} \mathbf k \left(\mathbf k \cdot S(\mathbf k)\right)
 //! e^{i \mathbf k \cdot \mathbf r},
-//! \qquad S(\mathbf k) = \sum_j \mathbf m_j e^{-i \mathbf k \cdot \mathbf r_j},
-//! $$
+//! \qquad S(\mathbf k) = \sum_j \mathbf m_j e^{-i \mathbf k \cdot \mathbf r_j}, $$
 //!
 //! real part, with $\mathbf k = 2\pi (n_1/L_x, n_2/L_y, n_3/L_z)$. It *includes* the term
 //! $j = i$: the caller subtracts the self field $\alpha^3 \mathbf m_i / (3 \pi^{3/2})$.
@@ -29,11 +27,9 @@
 //! transform of the moment density $Q$ spread onto the mesh, and the field into the
 //! interpolation of a mesh field $\Phi$:
 //!
-//! $$
-//! \Phi = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
+//! $$ \Phi = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
 //! \left| b_1 b_2 b_3 \right|^2 \mathbf k \left(\mathbf k \cdot \hat Q\right) \right],
-//! \qquad \mathbf H_i = \sum_g W_i(g) \Phi(g),
-//! $$
+//! \qquad \mathbf H_i = \sum_g W_i(g) \Phi(g), $$
 //!
 //! where $W_i(g)$ is the product of the three B-spline weights of particle $i$. The
 //! gradient $\mathbf G_i = \sum_g \nabla W_i(g) (\mathbf m_i \cdot \Phi(g))$ uses the
@@ -57,7 +53,7 @@
 //! thread count.
 
 // The crate-internal API is used by the periodic field operator (merged separately).
-#![allow(dead_code)]
+
 
 use std::fmt;
 use std::sync::Arc;
@@ -415,6 +411,7 @@ impl Pme {
         self.order
     }
 
+    #[cfg(test)]
     /// Calibrated `(mesh, order)` for a relative RMS error of $\mathbf H_{\mathrm{rec}}$ of at
     /// most `target`, assuming a particle density of $\alpha^3 / 4$ (one particle per four
     /// volumes $\alpha^{-3}$, the order of the intended use); see

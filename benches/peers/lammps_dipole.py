@@ -1,0 +1,402 @@
+#!/usr/bin/env python3
+"""Peer benchmark: LAMMPS pppm/dipole on a laterally periodic (slab) or fully
+periodic suspension of point dipoles, for comparison with mrfluid's periodic sums.
+
+Configuration file (text, SI):
+    first line : lx ly z_lo z_hi                      (metres)
+    then       : x y z mx my mz   one line per particle (metres, A m^2)
+
+Modes
+    lammps_dipole.py CONFIG [--acc 1e-3 1e-4 1e-5] [--geometry slab periodic]
+                     [--cutoff 3e-6] [--timeout 600] [--reps 5] [--out PREFIX]
+    lammps_dipole.py --generate N PHI THICKNESS SEED OUT
+    lammps_dipole.py --compare FORCES_A FORCES_B
+    lammps_dipole.py --check            (only the 2-particle convention check)
+
+Units. LAMMPS runs in `units si` (lengths in m, forces in N). LAMMPS's dipole
+interaction is E = qqr2e * (mu1.mu2 / r^3 - 3 (mu1.r)(mu2.r) / r^5) with
+qqr2e = 1/(4 pi eps0) (8.9876e9 in `units si`), mu in C m. The magnetic point
+dipole energy in SI is mu0/(4 pi) * (same bracket) with m in A m^2, so each
+moment is passed to LAMMPS as mu = m * sqrt(1e-7 / qqr2e) (mu0/(4 pi) = 1e-7
+exactly as mrfluid uses it). Forces and torques then come out in N and N m of
+the magnetic problem, with no further factor (checked on two particles below).
+
+Accuracy. LAMMPS reads `kspace_style pppm/dipole ACC` as a force accuracy
+relative to the force between two elementary charges 1 Angstrom apart
+(2.3e-8 N in `units si`), i.e. an absolute accuracy that depends on the unit
+system and has nothing to do with this problem's forces. This script
+therefore passes the accuracy as an absolute force with
+`kspace_modify force ACC*F0`, F0 = mu0/(4 pi) m0^2 / d^4 = 1e-9 N
+(m0 = 1e-13 A m^2, d = 1e-6 m the diameter), the natural force unit of the
+suspension. `--acc-mode lammps` passes ACC to LAMMPS unchanged instead.
+The errors actually reached are measured with --compare against a tighter run.
+
+Outputs per accuracy: PREFIX_ACC.txt with, per particle in input order,
+fx fy fz (N) tx ty tz (N m, torque m x B). LAMMPS exposes no per-atom dipolar
+field for this pair style; the field component perpendicular to m follows from
+the torque, B_perp = -(m x T)/|m|^2 (not written).
+"""
+import argparse
+import json
+import math
+import os
+import queue
+import random
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+RADIUS = 0.5e-6
+MU0_4PI = 1e-7
+M0 = 1e-13
+F0 = MU0_4PI * M0 ** 2 / (2 * RADIUS) ** 4  # 1e-9 N
+
+
+# --------------------------------------------------------------------------
+# configuration files
+# --------------------------------------------------------------------------
+def read_config(path):
+    with open(path) as f:
+        lx, ly, zlo, zhi = map(float, f.readline().split())
+        rows = [list(map(float, line.split())) for line in f if line.strip()]
+    return (lx, ly, zlo, zhi), rows
+
+
+def generate(n, phi, thickness, seed, out):
+    """Random sequential addition of non-overlapping spheres, laterally periodic
+    square cell, centres at least one radius from the walls z=0 and z=thickness."""
+    rng = random.Random(seed)
+    a = RADIUS
+    vol = n * (4.0 / 3.0) * math.pi * a ** 3 / phi
+    lx = math.sqrt(vol / thickness)
+    ly = lx
+    d2 = (2 * a) ** 2
+    nc = max(1, int(lx / (2 * a)))
+    ncz = max(1, int(thickness / (2 * a)))
+    cx, cz = lx / nc, thickness / ncz
+    cells = {}
+    pos = []
+    attempts = 0
+    t0 = time.time()
+    while len(pos) < n:
+        attempts += 1
+        if attempts > 200 * n:
+            sys.exit(f"generate: gave up after {attempts} attempts at {len(pos)} particles "
+                     f"(phi {phi} too dense for random sequential addition?)")
+        x = rng.random() * lx
+        y = rng.random() * ly
+        z = a + rng.random() * (thickness - 2 * a)
+        i, j, k = int(x / cx) % nc, int(y / cx) % nc, min(int(z / cz), ncz - 1)
+        ok = True
+        for di in (-1, 0, 1):
+            ii = (i + di) % nc
+            for dj in (-1, 0, 1):
+                jj = (j + dj) % nc
+                for dk in (-1, 0, 1):
+                    kk = k + dk
+                    if kk < 0 or kk >= ncz:
+                        continue
+                    for (px, py, pz) in cells.get((ii, jj, kk), ()):
+                        dx = x - px
+                        dx -= lx * round(dx / lx)
+                        dy = y - py
+                        dy -= ly * round(dy / ly)
+                        dz = z - pz
+                        if dx * dx + dy * dy + dz * dz < d2:
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            cells.setdefault((i, j, k), []).append((x, y, z))
+            pos.append((x, y, z))
+    with open(out, "w") as f:
+        f.write(f"{lx:.17g} {ly:.17g} 0 {thickness:.17g}\n")
+        for (x, y, z) in pos:
+            phi_t = rng.random() * 2 * math.pi
+            mx, my, mz = 0.3 * M0 * math.cos(phi_t), 0.3 * M0 * math.sin(phi_t), M0
+            f.write(f"{x:.17g} {y:.17g} {z:.17g} {mx:.17g} {my:.17g} {mz:.17g}\n")
+    print(f"wrote {out}: N={n} phi={phi} thickness={thickness} lx=ly={lx:.6g} m "
+          f"({attempts} attempts, {time.time() - t0:.1f} s)")
+
+
+# --------------------------------------------------------------------------
+# LAMMPS worker (runs in its own process so it can be killed)
+# --------------------------------------------------------------------------
+def worker(spec):
+    import numpy as np
+    from lammps import lammps
+
+    cfg, acc, geom, cutoff = spec["config"], spec["acc"], spec["geometry"], spec["cutoff"]
+    (lx, ly, zlo, zhi), rows = read_config(cfg)
+    logfile = spec["log"]
+    lmp = lammps(cmdargs=["-log", logfile, "-screen", "none", "-nocite"])
+    lmp.command("units si")
+    qqr2e = lmp.extract_global("qqr2e")  # only set by the units command
+    scale = math.sqrt(MU0_4PI / qqr2e)
+
+    tmp = tempfile.NamedTemporaryFile("w", suffix=".data", delete=False)
+    with tmp as f:
+        f.write("mrfluid peer configuration\n\n")
+        f.write(f"{len(rows)} atoms\n1 atom types\n\n")
+        f.write(f"0 {lx:.17g} xlo xhi\n0 {ly:.17g} ylo yhi\n{zlo:.17g} {zhi:.17g} zlo zhi\n\n")
+        f.write("Atoms # hybrid\n\n")
+        # hybrid sphere dipole: id type x y z diameter density q mux muy muz
+        for i, (x, y, z, mx, my, mz) in enumerate(rows, 1):
+            f.write(f"{i} 1 {x:.17g} {y:.17g} {z:.17g} {2 * RADIUS:.17g} 1000 0 "
+                    f"{mx * scale:.17g} {my * scale:.17g} {mz * scale:.17g}\n")
+    boundary = "p p f" if geom == "slab" else "p p p"
+    cmds = [
+        "atom_style hybrid sphere dipole",
+        "atom_modify map array",
+        f"boundary {boundary}",
+        f"read_data {tmp.name}",
+        # units si defaults to a 1 mm skin: everything would be a neighbour
+        f"neighbor {0.1 * cutoff:.17g} bin",
+        "neigh_modify every 1 delay 0 check yes",
+        # LJ part switched off (epsilon 0); the second cut-off is the Coulomb/dipole one
+        f"pair_style lj/cut/dipole/long {cutoff:.17g} {cutoff:.17g}",
+        f"pair_coeff * * 0.0 {2 * RADIUS:.17g}",
+    ]
+    if spec.get("kspace", "pppm") == "pppm":
+        cmds.append(f"kspace_style pppm/dipole {acc:.6g}")
+        if spec.get("acc_mode", "f0") == "f0":
+            cmds.append(f"kspace_modify force {acc * F0:.6g}")
+        if geom == "slab":
+            cmds.append("kspace_modify slab 3.0")
+        if spec.get("gewald"):  # fixed Ewald parameter and mesh (skips LAMMPS's grid search)
+            cmds.append(f"kspace_modify gewald {spec['gewald']:.17g} mesh {spec['mesh']}")
+    else:  # direct, cut-off pair sum only (for the convention check)
+        cmds[-2] = f"pair_style lj/cut/dipole/cut {cutoff:.17g} {cutoff:.17g}"
+    for c in cmds:
+        lmp.command(c)
+    os.unlink(tmp.name)
+
+    t0 = time.perf_counter()
+    lmp.command("run 0")
+    t_setup = time.perf_counter() - t0
+    print(f"SETUP {t_setup}", flush=True)
+
+    times = []
+    for _ in range(spec.get("reps", 5)):
+        t0 = time.perf_counter()
+        lmp.command("run 1 pre no post no")  # no integrator fix: atoms stay put
+        times.append(time.perf_counter() - t0)
+
+    n = lmp.get_natoms()
+    ids = np.array(lmp.numpy.extract_atom("id")[:n])
+    order = np.argsort(ids)
+    f = np.array(lmp.numpy.extract_atom("f")[:n])[order]
+    t = np.array(lmp.numpy.extract_atom("torque")[:n])[order]
+    res = {"setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n}
+    if spec.get("out"):
+        header = (f"# LAMMPS pppm/dipole {geom} acc={acc:g} ({spec.get('acc_mode', 'f0')}) "
+                  f"cutoff={cutoff:g} m; columns fx fy fz [N] tx ty tz [N m]")
+        np.savetxt(spec["out"], np.hstack([f, t]), fmt="%.10e", header=header, comments="")
+    else:
+        res["forces"] = f.tolist()
+    lmp.close()
+    print("RESULT " + json.dumps(res), flush=True)
+
+
+def worker_env():
+    env = dict(os.environ)
+    link = os.path.join(sys.prefix, "lib", "mpilink")
+    if os.path.isdir(link):
+        env["LD_LIBRARY_PATH"] = link + (":" + env["LD_LIBRARY_PATH"] if env.get("LD_LIBRARY_PATH") else "")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
+def run_worker(spec, timeout):
+    """Returns (result dict | None, status string)."""
+    p = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--worker", json.dumps(spec)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=worker_env(), start_new_session=True)
+    q = queue.Queue()
+
+    def reader():
+        for line in p.stdout:
+            q.put(line)
+        q.put(None)
+
+    threading.Thread(target=reader, daemon=True).start()
+    deadline = time.time() + timeout
+    setup_done = False
+    while True:
+        try:
+            line = q.get(timeout=max(0.0, deadline - time.time()))
+        except queue.Empty:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+            return None, ("gave up: set-up > %g s" % timeout) if not setup_done \
+                else ("gave up: evaluations > %g s" % timeout)
+        if line is None:
+            p.wait()
+            err = p.stderr.read().strip().splitlines()
+            return None, "failed: " + (err[-1] if err else f"exit {p.returncode}")
+        if line.startswith("SETUP"):
+            setup_done = True
+            deadline = time.time() + timeout  # evaluations get their own budget
+        elif line.startswith("RESULT"):
+            p.wait()
+            return json.loads(line[7:]), "ok"
+
+
+def parse_log(path):
+    info = {}
+    try:
+        with open(path) as f:
+            for line in f:
+                s = line.strip()
+                if s.startswith("G vector"):
+                    info["g_ewald"] = s.split("=")[1].strip()
+                elif s.startswith("grid ="):
+                    info["grid"] = s.split("=")[1].strip()
+                elif "estimated absolute RMS force accuracy" in s:
+                    info["est_abs"] = s.split("=")[1].strip()
+                elif "estimated relative force accuracy" in s:
+                    info["est_rel"] = s.split("=")[1].strip()
+    except OSError:
+        pass
+    return info
+
+
+# --------------------------------------------------------------------------
+# 2-particle convention check
+# --------------------------------------------------------------------------
+def check(timeout, workdir):
+    r = 2e-6
+    box = 40e-6
+    cfg = os.path.join(workdir, "pair_check.cfg")
+    with open(cfg, "w") as f:
+        f.write(f"{box} {box} 0 {box}\n")
+        c = box / 2
+        f.write(f"{c} {c} {c - r / 2} 0 0 {M0}\n{c} {c} {c + r / 2} 0 0 {M0}\n")
+    exact = 3 * (4 * math.pi * 1e-7) * M0 ** 2 / (2 * math.pi * r ** 4)
+    print(f"2-particle check: two m = {M0:g} A m^2 along z, {r:g} m apart along z; "
+          f"3 mu0 m^2/(2 pi r^4) = {exact:.6e} N (attractive)")
+    ok = True
+    # PPPM with a fixed g_ewald (alpha r_c = 3.5) and mesh: LAMMPS's own grid search
+    # takes minutes for two particles in a large box (its error estimate scales with
+    # 1/sqrt(N)), see the module docstring.
+    for kspace, geom, acc in (("cut", "periodic", 0), ("pppm", "periodic", 1e-6),
+                              ("pppm", "slab", 1e-6)):
+        spec = {"config": cfg, "acc": acc, "geometry": geom, "cutoff": 5e-6, "reps": 1,
+                "kspace": kspace, "gewald": 3.5 / 5e-6,
+                "mesh": "64 64 64" if geom == "periodic" else "64 64 192",
+                "log": os.path.join(workdir, f"pair_check_{kspace}_{geom}.log")}
+        res, status = run_worker(spec, timeout)
+        if res is None:
+            print(f"  {kspace:4s} {geom:8s}: {status}")
+            ok = False
+            continue
+        f = res["forces"]
+        fz0, fz1 = f[0][2], f[1][2]
+        rel = abs(fz0 - exact) / exact
+        label = "lj/cut/dipole/cut" if kspace == "cut" else f"pppm/dipole {geom} acc {acc:g}"
+        print(f"  {label:34s}: F_z(lower) = {fz0:+.6e} N, F_z(upper) = {fz1:+.6e} N, "
+              f"rel. dev. {rel:.2e}")
+        tol = 1e-9 if kspace == "cut" else 2e-3  # pppm: periodic images of a 40 um box
+        if not (rel < tol and fz0 > 0 and abs(fz0 + fz1) < tol * exact):
+            ok = False
+    print("  convention check:", "PASSED" if ok else "FAILED")
+    return ok
+
+
+# --------------------------------------------------------------------------
+def compare(a, b):
+    import numpy as np
+    fa = np.loadtxt(a, comments="#", ndmin=2)[:, :3]
+    fb = np.loadtxt(b, comments="#", ndmin=2)[:, :3]
+    if fa.shape != fb.shape:
+        sys.exit(f"shape mismatch {fa.shape} vs {fb.shape}")
+    d = np.linalg.norm(fa - fb, axis=1)
+    e2 = math.sqrt((d ** 2).sum() / (np.linalg.norm(fb, axis=1) ** 2).sum())
+    rms = math.sqrt((np.linalg.norm(fb, axis=1) ** 2).mean())
+    print(f"N={len(fa)}  e2 = {e2:.3e}  max|Fa-Fb|/rms|Fb| = {d.max() / rms:.3e}  "
+          f"(rms|Fb| = {rms:.4e} N)")
+    return e2, d.max() / rms
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", nargs="?")
+    ap.add_argument("--generate", nargs=5, metavar=("N", "PHI", "THICKNESS", "SEED", "OUT"))
+    ap.add_argument("--compare", nargs=2, metavar=("FORCES_A", "FORCES_B"))
+    ap.add_argument("--check", action="store_true", help="only the 2-particle check")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    ap.add_argument("--acc", nargs="+", type=float, default=[1e-3, 1e-4, 1e-5])
+    ap.add_argument("--acc-mode", choices=["f0", "lammps"], default="f0",
+                    help="f0: absolute accuracy ACC*1e-9 N (default); lammps: ACC as LAMMPS reads it")
+    ap.add_argument("--geometry", nargs="+", choices=["slab", "periodic"], default=["slab", "periodic"])
+    ap.add_argument("--cutoff", type=float, default=3e-6, help="real-space cut-off, m")
+    ap.add_argument("--timeout", type=float, default=600.0, help="s, per accuracy set-up")
+    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--out", help="output prefix (default CONFIG without extension + _GEOMETRY)")
+    ap.add_argument("--skip-check", action="store_true")
+    args = ap.parse_args()
+
+    if args.worker:
+        worker(json.loads(args.worker))
+        return
+    if args.generate:
+        n, phi, th, seed, out = args.generate
+        generate(int(float(n)), float(phi), float(th), int(seed), out)
+        return
+    if args.compare:
+        compare(*args.compare)
+        return
+    workdir = os.path.dirname(os.path.abspath(args.config)) if args.config else tempfile.mkdtemp()
+    if args.check or not args.skip_check:
+        if not check(args.timeout, workdir):
+            sys.exit("2-particle convention check failed; not running the big case")
+        if args.check:
+            return
+    if not args.config:
+        ap.error("CONFIG required")
+
+    _, rows = read_config(args.config)
+    base = os.path.splitext(args.config)[0]
+    print(f"\n{args.config}: N = {len(rows)}, cut-off {args.cutoff:g} m, "
+          f"accuracy mode {args.acc_mode}, {args.reps} evaluations after set-up")
+    table = []
+    for geom in args.geometry:
+        prefix = (args.out or base) + "_" + geom
+        for acc in args.acc:
+            out = f"{prefix}_{acc:.0e}.txt"
+            spec = {"config": args.config, "acc": acc, "geometry": geom, "cutoff": args.cutoff,
+                    "reps": args.reps, "acc_mode": args.acc_mode, "out": out,
+                    "log": f"{prefix}_{acc:.0e}.log"}
+            t0 = time.time()
+            res, status = run_worker(spec, args.timeout)
+            info = parse_log(spec["log"])
+            row = (geom, acc, res, status, info, out, time.time() - t0)
+            table.append(row)
+            print(f"  {geom} acc {acc:g}: {status}" + (f", set-up {res['setup']:.2f} s, "
+                  f"eval {res['eval']:.3f} s, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
+                  if res else ""), flush=True)
+    print("\n| geometry | acc | set-up (first run 0) | per evaluation (median) | PPPM grid | "
+          "g_ewald (1/m) | LAMMPS est. abs. force acc. (N) | status |")
+    print("|---|---|---|---|---|---|---|---|")
+    for geom, acc, res, status, info, out, _ in table:
+        if res:
+            print(f"| {geom} | {acc:g} | {res['setup']:.2f} s | {res['eval']:.3f} s | "
+                  f"{info.get('grid', '?')} | {info.get('g_ewald', '?')} | "
+                  f"{info.get('est_abs', '?')} | ok |")
+        else:
+            print(f"| {geom} | {acc:g} | - | - | {info.get('grid', '?')} | "
+                  f"{info.get('g_ewald', '?')} | - | {status} |")
+
+
+if __name__ == "__main__":
+    main()

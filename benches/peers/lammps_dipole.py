@@ -53,7 +53,8 @@ import time
 RADIUS = 0.5e-6
 MU0_4PI = 1e-7
 M0 = 1e-13
-F0 = MU0_4PI * M0 ** 2 / (2 * RADIUS) ** 4  # 1e-9 N
+D = 2 * RADIUS  # 1e-6 m
+F0 = MU0_4PI * M0 ** 2 / D ** 4  # 1e-9 N
 
 
 # --------------------------------------------------------------------------
@@ -138,44 +139,55 @@ def worker(spec):
     cfg, acc, geom, cutoff = spec["config"], spec["acc"], spec["geometry"], spec["cutoff"]
     (lx, ly, zlo, zhi), rows = read_config(cfg)
     logfile = spec["log"]
+    units = spec.get("units", "lj")
     lmp = lammps(cmdargs=["-log", logfile, "-screen", "none", "-nocite"])
-    lmp.command("units si")
-    qqr2e = lmp.extract_global("qqr2e")  # only set by the units command
-    scale = math.sqrt(MU0_4PI / qqr2e)
+    if units == "si":
+        lmp.command("units si")
+        qqr2e = lmp.extract_global("qqr2e")  # only set by the units command
+        lu, mu_scale, fu, tu = 1.0, math.sqrt(MU0_4PI / qqr2e), 1.0, 1.0
+    else:
+        # reduced units: length D = 1e-6 m, moment M0 = 1e-13 A m^2, qqr2e = 1, so the
+        # force unit is F0 = mu0/(4 pi) M0^2/D^4 = 1e-9 N and the energy/torque unit F0*D
+        lmp.command("units lj")
+        lu, mu_scale, fu, tu = 1.0 / D, 1.0 / M0, F0, F0 * D
+    rc = cutoff * lu
 
     tmp = tempfile.NamedTemporaryFile("w", suffix=".data", delete=False)
     with tmp as f:
         f.write("mrfluid peer configuration\n\n")
         f.write(f"{len(rows)} atoms\n1 atom types\n\n")
-        f.write(f"0 {lx:.17g} xlo xhi\n0 {ly:.17g} ylo yhi\n{zlo:.17g} {zhi:.17g} zlo zhi\n\n")
+        f.write(f"0 {lx * lu:.17g} xlo xhi\n0 {ly * lu:.17g} ylo yhi\n"
+                f"{zlo * lu:.17g} {zhi * lu:.17g} zlo zhi\n\n")
         f.write("Atoms # hybrid\n\n")
         # hybrid sphere dipole: id type x y z diameter density q mux muy muz
         for i, (x, y, z, mx, my, mz) in enumerate(rows, 1):
-            f.write(f"{i} 1 {x:.17g} {y:.17g} {z:.17g} {2 * RADIUS:.17g} 1000 0 "
-                    f"{mx * scale:.17g} {my * scale:.17g} {mz * scale:.17g}\n")
+            f.write(f"{i} 1 {x * lu:.17g} {y * lu:.17g} {z * lu:.17g} {2 * RADIUS * lu:.17g} 1 0 "
+                    f"{mx * mu_scale:.17g} {my * mu_scale:.17g} {mz * mu_scale:.17g}\n")
     boundary = "p p f" if geom == "slab" else "p p p"
     cmds = [
         "atom_style hybrid sphere dipole",
         "atom_modify map array",
         f"boundary {boundary}",
         f"read_data {tmp.name}",
-        # units si defaults to a 1 mm skin: everything would be a neighbour
-        f"neighbor {0.1 * cutoff:.17g} bin",
+        # explicit skin (units si would default to 1 mm: everything a neighbour)
+        f"neighbor {0.1 * rc:.17g} bin",
         "neigh_modify every 1 delay 0 check yes",
         # LJ part switched off (epsilon 0); the second cut-off is the Coulomb/dipole one
-        f"pair_style lj/cut/dipole/long {cutoff:.17g} {cutoff:.17g}",
-        f"pair_coeff * * 0.0 {2 * RADIUS:.17g}",
+        f"pair_style lj/cut/dipole/long {rc:.17g} {rc:.17g}",
+        f"pair_coeff * * 0.0 {2 * RADIUS * lu:.17g}",
     ]
     if spec.get("kspace", "pppm") == "pppm":
         cmds.append(f"kspace_style pppm/dipole {acc:.6g}")
-        if spec.get("acc_mode", "f0") == "f0":
+        if spec.get("acc_mode", "f0") == "f0" and units == "si":
+            # in units lj LAMMPS's reference force (two unit charges at unit distance)
+            # already is F0; in si it is 2.3e-8 N, so give the absolute force instead
             cmds.append(f"kspace_modify force {acc * F0:.6g}")
         if geom == "slab":
             cmds.append("kspace_modify slab 3.0")
         if spec.get("gewald"):  # fixed Ewald parameter and mesh (skips LAMMPS's grid search)
-            cmds.append(f"kspace_modify gewald {spec['gewald']:.17g} mesh {spec['mesh']}")
+            cmds.append(f"kspace_modify gewald {spec['gewald'] / lu:.17g} mesh {spec['mesh']}")
     else:  # direct, cut-off pair sum only (for the convention check)
-        cmds[-2] = f"pair_style lj/cut/dipole/cut {cutoff:.17g} {cutoff:.17g}"
+        cmds[-2] = f"pair_style lj/cut/dipole/cut {rc:.17g} {rc:.17g}"
     for c in cmds:
         lmp.command(c)
     os.unlink(tmp.name)
@@ -194,11 +206,11 @@ def worker(spec):
     n = lmp.get_natoms()
     ids = np.array(lmp.numpy.extract_atom("id")[:n])
     order = np.argsort(ids)
-    f = np.array(lmp.numpy.extract_atom("f")[:n])[order]
-    t = np.array(lmp.numpy.extract_atom("torque")[:n])[order]
-    res = {"setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n}
+    f = np.array(lmp.numpy.extract_atom("f")[:n])[order] * fu
+    t = np.array(lmp.numpy.extract_atom("torque")[:n])[order] * tu
+    res = {"units": units, "setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n}
     if spec.get("out"):
-        header = (f"# LAMMPS pppm/dipole {geom} acc={acc:g} ({spec.get('acc_mode', 'f0')}) "
+        header = (f"# LAMMPS pppm/dipole {geom} acc={acc:g} ({spec.get('acc_mode', 'f0')}, units {units}) "
                   f"cutoff={cutoff:g} m; columns fx fy fz [N] tx ty tz [N m]")
         np.savetxt(spec["out"], np.hstack([f, t]), fmt="%.10e", header=header, comments="")
     else:
@@ -274,7 +286,7 @@ def parse_log(path):
 # --------------------------------------------------------------------------
 # 2-particle convention check
 # --------------------------------------------------------------------------
-def check(timeout, workdir):
+def check(timeout, workdir, units):
     r = 2e-6
     box = 40e-6
     cfg = os.path.join(workdir, "pair_check.cfg")
@@ -289,12 +301,12 @@ def check(timeout, workdir):
     # PPPM with a fixed g_ewald (alpha r_c = 3.5) and mesh: LAMMPS's own grid search
     # takes minutes for two particles in a large box (its error estimate scales with
     # 1/sqrt(N)), see the module docstring.
-    for kspace, geom, acc in (("cut", "periodic", 0), ("pppm", "periodic", 1e-6),
-                              ("pppm", "slab", 1e-6)):
+    for kspace, geom, acc, u in (("cut", "periodic", 0, "si"), ("cut", "periodic", 0, "lj"),
+                                 ("pppm", "periodic", 1e-6, units), ("pppm", "slab", 1e-6, units)):
         spec = {"config": cfg, "acc": acc, "geometry": geom, "cutoff": 5e-6, "reps": 1,
-                "kspace": kspace, "gewald": 3.5 / 5e-6,
+                "kspace": kspace, "units": u, "gewald": 3.5 / 5e-6,
                 "mesh": "64 64 64" if geom == "periodic" else "64 64 192",
-                "log": os.path.join(workdir, f"pair_check_{kspace}_{geom}.log")}
+                "log": os.path.join(workdir, f"pair_check_{kspace}_{geom}_{u}.log")}
         res, status = run_worker(spec, timeout)
         if res is None:
             print(f"  {kspace:4s} {geom:8s}: {status}")
@@ -303,8 +315,9 @@ def check(timeout, workdir):
         f = res["forces"]
         fz0, fz1 = f[0][2], f[1][2]
         rel = abs(fz0 - exact) / exact
-        label = "lj/cut/dipole/cut" if kspace == "cut" else f"pppm/dipole {geom} acc {acc:g}"
-        print(f"  {label:34s}: F_z(lower) = {fz0:+.6e} N, F_z(upper) = {fz1:+.6e} N, "
+        label = (f"units {u}: " + ("lj/cut/dipole/cut" if kspace == "cut" else
+                 f"pppm/dipole {geom} (alpha r_c 3.5)"))
+        print(f"  {label:42s}: F_z(lower) = {fz0:+.6e} N, F_z(upper) = {fz1:+.6e} N, "
               f"rel. dev. {rel:.2e}")
         tol = 1e-9 if kspace == "cut" else 2e-3  # pppm: periodic images of a 40 um box
         if not (rel < tol and fz0 > 0 and abs(fz0 + fz1) < tol * exact):
@@ -344,6 +357,8 @@ def main():
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--out", help="output prefix (default CONFIG without extension + _GEOMETRY)")
     ap.add_argument("--skip-check", action="store_true")
+    ap.add_argument("--units", choices=["lj", "si"], default="lj",
+                    help="LAMMPS unit system (default lj: D = 1e-6 m, M0 = 1e-13 A m^2, F0 = 1e-9 N)")
     args = ap.parse_args()
 
     if args.worker:
@@ -358,7 +373,7 @@ def main():
         return
     workdir = os.path.dirname(os.path.abspath(args.config)) if args.config else tempfile.mkdtemp()
     if args.check or not args.skip_check:
-        if not check(args.timeout, workdir):
+        if not check(args.timeout, workdir, args.units):
             sys.exit("2-particle convention check failed; not running the big case")
         if args.check:
             return
@@ -368,14 +383,14 @@ def main():
     _, rows = read_config(args.config)
     base = os.path.splitext(args.config)[0]
     print(f"\n{args.config}: N = {len(rows)}, cut-off {args.cutoff:g} m, "
-          f"accuracy mode {args.acc_mode}, {args.reps} evaluations after set-up")
+          f"units {args.units}, accuracy mode {args.acc_mode}, {args.reps} evaluations after set-up")
     table = []
     for geom in args.geometry:
         prefix = (args.out or base) + "_" + geom
         for acc in args.acc:
             out = f"{prefix}_{acc:.0e}.txt"
             spec = {"config": args.config, "acc": acc, "geometry": geom, "cutoff": args.cutoff,
-                    "reps": args.reps, "acc_mode": args.acc_mode, "out": out,
+                    "reps": args.reps, "acc_mode": args.acc_mode, "out": out, "units": args.units,
                     "log": f"{prefix}_{acc:.0e}.log"}
             t0 = time.time()
             res, status = run_worker(spec, args.timeout)

@@ -13,23 +13,27 @@ Modes
     lammps_dipole.py --compare FORCES_A FORCES_B
     lammps_dipole.py --check            (only the 2-particle convention check)
 
-Units. LAMMPS runs in `units si` (lengths in m, forces in N). LAMMPS's dipole
-interaction is E = qqr2e * (mu1.mu2 / r^3 - 3 (mu1.r)(mu2.r) / r^5) with
-qqr2e = 1/(4 pi eps0) (8.9876e9 in `units si`), mu in C m. The magnetic point
-dipole energy in SI is mu0/(4 pi) * (same bracket) with m in A m^2, so each
-moment is passed to LAMMPS as mu = m * sqrt(1e-7 / qqr2e) (mu0/(4 pi) = 1e-7
-exactly as mrfluid uses it). Forces and torques then come out in N and N m of
-the magnetic problem, with no further factor (checked on two particles below).
+Units. LAMMPS's dipole interaction is E = qqr2e * (mu1.mu2/r^3 - 3 (mu1.r)(mu2.r)/r^5);
+the magnetic point-dipole energy in SI is mu0/(4 pi) * (same bracket) with m in A m^2.
+Default `--units lj` (reduced): length unit D = 1e-6 m (the diameter), moment unit
+M0 = 1e-13 A m^2, qqr2e = 1, hence force unit F0 = mu0/(4 pi) M0^2/D^4 = 1e-9 N and
+energy/torque unit F0*D = 1e-15 N m; positions are passed as x/D, moments as m/M0,
+forces come back multiplied by F0 and torques by F0*D.
+`--units si` is kept as an option: moments are passed as mu = m * sqrt(1e-7/qqr2e)
+(qqr2e = 1/(4 pi eps0) = 8.9876e9 there), forces come out in N directly. The direct
+pair sum is identical in both, but pppm/dipole's set-up does not finish in SI
+(its g_ewald Newton solver takes a numerical derivative with an absolute step of
+1e-6 in inverse length units, zero at g_ewald ~ 1e6 /m, and its convergence
+tolerance is also absolute), hence the reduced default. Both conventions are
+verified on two particles (against 3 mu0 m^2/(2 pi r^4)) before every run.
 
-Accuracy. LAMMPS reads `kspace_style pppm/dipole ACC` as a force accuracy
-relative to the force between two elementary charges 1 Angstrom apart
-(2.3e-8 N in `units si`), i.e. an absolute accuracy that depends on the unit
-system and has nothing to do with this problem's forces. This script
-therefore passes the accuracy as an absolute force with
-`kspace_modify force ACC*F0`, F0 = mu0/(4 pi) m0^2 / d^4 = 1e-9 N
-(m0 = 1e-13 A m^2, d = 1e-6 m the diameter), the natural force unit of the
-suspension. `--acc-mode lammps` passes ACC to LAMMPS unchanged instead.
-The errors actually reached are measured with --compare against a tighter run.
+Accuracy. LAMMPS reads `kspace_style pppm/dipole ACC` as an absolute force
+accuracy ACC times the force between two unit charges at unit distance: in
+`units lj` that reference is exactly F0 = 1e-9 N here, so ACC means an
+absolute RMS force error ACC * 1e-9 N (in `units si` the reference would be
+2.3e-8 N, so there the script gives `kspace_modify force ACC*F0` instead;
+`--acc-mode lammps` passes ACC unchanged). It is not a relative error of this
+problem's forces: the errors reached are measured with --compare.
 
 Outputs per accuracy: PREFIX_ACC.txt with, per particle in input order,
 fx fy fz (N) tx ty tz (N m, torque m x B). LAMMPS exposes no per-atom dipolar
@@ -172,6 +176,9 @@ def worker(spec):
         # explicit skin (units si would default to 1 mm: everything a neighbour)
         f"neighbor {0.1 * rc:.17g} bin",
         "neigh_modify every 1 delay 0 check yes",
+        # thermo output of energy/pressure would make LAMMPS compute energies and the
+        # virial (6 more FFTs in pppm/dipole) on the printed steps: forces only
+        "thermo_style custom step",
         # LJ part switched off (epsilon 0); the second cut-off is the Coulomb/dipole one
         f"pair_style lj/cut/dipole/long {rc:.17g} {rc:.17g}",
         f"pair_coeff * * 0.0 {2 * RADIUS * lu:.17g}",

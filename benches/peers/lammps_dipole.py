@@ -21,10 +21,11 @@ energy/torque unit F0*D = 1e-15 N m; positions are passed as x/D, moments as m/M
 forces come back multiplied by F0 and torques by F0*D.
 `--units si` is kept as an option: moments are passed as mu = m * sqrt(1e-7/qqr2e)
 (qqr2e = 1/(4 pi eps0) = 8.9876e9 there), forces come out in N directly. The direct
-pair sum is identical in both, but pppm/dipole's set-up does not finish in SI
-(its g_ewald Newton solver takes a numerical derivative with an absolute step of
+pair sum is identical in both, but pppm/dipole's set-up did not finish in SI within
+8 minutes at N = 1e4, acc 1e-3 (lj: about 2 minutes). Its g_ewald Newton solver takes a numerical derivative with an absolute step of
 1e-6 in inverse length units, zero at g_ewald ~ 1e6 /m, and its convergence
-tolerance is also absolute), hence the reduced default. Both conventions are
+tolerance is also absolute; the fallback estimate then feeds the grid search), hence the
+reduced default. Both conventions are
 verified on two particles (against 3 mu0 m^2/(2 pi r^4)) before every run.
 
 Accuracy. LAMMPS reads `kspace_style pppm/dipole ACC` as an absolute force
@@ -408,7 +409,7 @@ def main():
                   f"eval {res['eval']:.3f} s, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
                   if res else ""), flush=True)
     print("\n| geometry | acc | set-up (first run 0) | per evaluation (median) | PPPM grid | "
-          "g_ewald (1/m) | LAMMPS est. abs. force acc. (N) | status |")
+          "g_ewald (LAMMPS length units^-1) | LAMMPS est. abs. force acc. (LAMMPS force units) | status |")
     print("|---|---|---|---|---|---|---|---|")
     for geom, acc, res, status, info, out, _ in table:
         if res:

@@ -24,7 +24,7 @@ forces come back multiplied by F0 and torques by F0*D.
 pair sum is identical in both, but pppm/dipole's set-up did not finish in SI within
 8 minutes at N = 1e4, acc 1e-3 (lj: about 2 minutes). Its g_ewald Newton solver takes a numerical derivative with an absolute step of
 1e-6 in inverse length units, zero at g_ewald ~ 1e6 /m, and its convergence
-tolerance is also absolute; the fallback estimate then feeds the grid search), hence the
+tolerance is also absolute; the fallback estimate then feeds the grid search. Hence the
 reduced default. Both conventions are
 verified on two particles (against 3 mu0 m^2/(2 pi r^4)) before every run.
 

@@ -591,15 +591,24 @@ fn periodic(sizes: Vec<usize>) -> Result<(), Box<dyn Error>> {
         for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
             let geo = Periodicity::for_box(&bx, boundary)?.expect("periodic");
             let mut refs = vec![DVec3::ZERO; n];
-            let mut reference = if n <= 2000 {
-                PeriodicSum::reference(geo)?
-            } else {
-                PeriodicSum::new(geo, 1e-10)?
-            };
-            reference.fields(&pos, &m, &mut refs);
+            // Above 2e4 particles no reference is affordable here: timings only.
+            let have_ref = n <= 20_000;
+            if have_ref {
+                let mut reference = if n <= 2000 {
+                    PeriodicSum::reference(geo)?
+                } else {
+                    PeriodicSum::new(geo, 1e-9)?
+                };
+                reference.fields(&pos, &m, &mut refs);
+            }
             let all: Vec<usize> = (0..n).collect();
             let mut out = vec![DVec3::ZERO; n];
-            for acc in [1e-3, 1e-5, 1e-7] {
+            let accuracies: &[f64] = if n <= 20_000 {
+                &[1e-3, 1e-5, 1e-7]
+            } else {
+                &[1e-3, 1e-5]
+            };
+            for &acc in accuracies {
                 let mut op = PeriodicSum::new(geo, acc)?;
                 let t = Instant::now();
                 op.fields(&pos, &m, &mut out);
@@ -607,8 +616,17 @@ fn periodic(sizes: Vec<usize>) -> Result<(), Box<dyn Error>> {
                 let warm = time_min(if n <= 10_000 { 3 } else { 1 }, || {
                     op.fields(&pos, &m, &mut out)
                 });
-                let (rms, max) = errors(&out, &all, &refs);
+                let (rms, max) = if have_ref {
+                    errors(&out, &all, &refs)
+                } else {
+                    (f64::NAN, f64::NAN)
+                };
                 let p = op.parameters().expect("evaluated");
+                let split = op.last_times();
+                println!(
+                    "      split of the warm call: mesh {:.3} s, layer sums {:.3} s, per-target {:.3} s",
+                    split.reciprocal, split.layer_sums, split.per_target
+                );
                 println!(
                     "  {:<26} {n:>8} {cold:>10.3} {warm:>10.3} {:>10.3}  {rms:>9.2e} {max:>9.2e}   rc {:.2} um, alpha rc {:.2}, mesh {:?} p {}, layer k {}, {:.0} B/particle",
                     format!("{boundary} pme {acc:.0e}"),

@@ -166,15 +166,28 @@ fn periodic_sums_give_the_same_trajectory_on_any_thread_count() {
         for _ in 0..5 {
             sys.step(1e-8).expect("stable step");
         }
-        (sys.positions().to_vec(), sys.moments().to_vec(), sys.forces().to_vec())
+        (
+            sys.positions().to_vec(),
+            sys.moments().to_vec(),
+            sys.forces().to_vec(),
+        )
     };
     for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
         let (p1, m1, f1) = run_periodic(boundary, 1);
         for threads in [2, 4] {
             let (p, m, f) = run_periodic(boundary, threads);
-            assert!(same_bits(&p1, &p), "{boundary}, {threads} threads: positions differ");
-            assert!(same_bits(&m1, &m), "{boundary}, {threads} threads: moments differ");
-            assert!(same_bits(&f1, &f), "{boundary}, {threads} threads: forces differ");
+            assert!(
+                same_bits(&p1, &p),
+                "{boundary}, {threads} threads: positions differ"
+            );
+            assert!(
+                same_bits(&m1, &m),
+                "{boundary}, {threads} threads: moments differ"
+            );
+            assert!(
+                same_bits(&f1, &f),
+                "{boundary}, {threads} threads: forces differ"
+            );
         }
     }
 }

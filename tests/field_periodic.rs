@@ -193,3 +193,105 @@ fn dipole_midway_between_ideal_poles() {
     assert!((hx.x - 1.5 * ZETA3 / (4.0 * PI)).abs() < 1e-9, "{hx:?}");
     assert!((hx.x - 0.143_485_0).abs() < 1e-7);
 }
+
+/// Random non-overlapping spheres (radius a) in a slab box, and touching chains along z.
+fn scenes(a: f64) -> Vec<(&'static str, f64, f64, f64, Vec<DVec3>)> {
+    let (lx, ly, h) = (10.0 * a * 2.0, 8.0 * a * 2.0, 7.0 * a * 2.0);
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut random = Vec::new();
+    let mut tries = 0;
+    while random.len() < 150 && tries < 100_000 {
+        tries += 1;
+        let p = DVec3::new(next() * lx, next() * ly, a * 1.01 + next() * (h - 2.02 * a));
+        let ok = random.iter().all(|q: &DVec3| {
+            let mut d = p - *q;
+            d.x -= lx * (d.x / lx).round();
+            d.y -= ly * (d.y / ly).round();
+            d.length() >= 2.0 * a
+        });
+        if ok {
+            random.push(p);
+        }
+    }
+    // Seven touching chains spanning the gap (7 spheres each).
+    let mut chains = Vec::new();
+    for c in 0..7 {
+        let (x, y) = (next() * lx, next() * ly);
+        for k in 0..7 {
+            chains.push(DVec3::new(
+                x + 0.02 * c as f64 * a,
+                y,
+                (2 * k + 1) as f64 * a,
+            ));
+        }
+    }
+    vec![("random", lx, ly, h, random), ("chains", lx, ly, h, chains)]
+}
+
+fn rms_rel(a: &[DVec3], b: &[DVec3]) -> f64 {
+    let num: f64 = a
+        .iter()
+        .zip(b)
+        .map(|(x, y)| (*x - *y).length_squared())
+        .sum();
+    let den: f64 = b.iter().map(|y| y.length_squared()).sum();
+    (num / den).sqrt()
+}
+
+#[test]
+fn fast_method_meets_the_requested_accuracy() {
+    // The particle-mesh method against the exact reference, on a random suspension and on
+    // gap-spanning chains, under the slab and ideal-pole boundaries. Field error (RMS over
+    // particles, relative to the RMS field) at most the requested accuracy; force errors,
+    // measured the same way, at most 10x it (the mesh gradient is an order less accurate,
+    // as for the multipole method).
+    let a = 0.5e-6;
+    for (name, lx, ly, h, pos) in scenes(a) {
+        let n = pos.len();
+        let mom: Vec<DVec3> = (0..n)
+            .map(|i| DVec3::new(0.2 * ((i * 7) % 5) as f64 - 0.4, 0.1, 1.0) * 1e-13)
+            .collect();
+        for geo in [
+            Periodicity::Slab {
+                lx,
+                ly,
+                z_lo: 0.0,
+                z_hi: h,
+            },
+            Periodicity::Poles {
+                lx,
+                ly,
+                z_lo: 0.0,
+                z_hi: h,
+            },
+        ] {
+            let (mut b_ref, mut f_ref) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+            PeriodicSum::reference(geo)
+                .unwrap()
+                .fields_and_forces(&pos, &mom, &mut b_ref, &mut f_ref);
+            for eps in [1e-3, 1e-5, 1e-7] {
+                let mut op = PeriodicSum::new(geo, eps).unwrap();
+                let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+                op.fields_and_forces(&pos, &mom, &mut b, &mut f);
+                let eb = rms_rel(&b, &b_ref);
+                let ef = rms_rel(&f, &f_ref);
+                assert!(eb <= eps, "{name} {geo:?} eps {eps}: field error {eb:.2e}");
+                assert!(
+                    ef <= 10.0 * eps,
+                    "{name} {geo:?} eps {eps}: force error {ef:.2e}"
+                );
+                // The field-only call (through the real-space pair cache) agrees with the
+                // field of the combined call to rounding.
+                let mut b2 = vec![DVec3::ZERO; n];
+                op.fields(&pos, &mom, &mut b2);
+                assert!(rms_rel(&b2, &b) < 1e-12);
+            }
+        }
+    }
+}

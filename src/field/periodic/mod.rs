@@ -320,6 +320,8 @@ pub struct PeriodicSum {
     rec_g: Vec<DVec3>,
     times: EvaluationTimes,
     pair_cache_budget: usize,
+    /// The layer correction currently covers probe points beyond the walls.
+    layer_for_points: bool,
 }
 
 /// Wall-clock split of the last evaluation of a [`PeriodicSum`] \[s\].
@@ -350,6 +352,7 @@ impl Clone for PeriodicSum {
             rec_g: Vec::new(),
             times: EvaluationTimes::default(),
             pair_cache_budget: self.pair_cache_budget,
+            layer_for_points: false,
         }
     }
 }
@@ -394,6 +397,7 @@ impl PeriodicSum {
             rec_g: Vec::new(),
             times: EvaluationTimes::default(),
             pair_cache_budget: DEFAULT_PAIR_CACHE,
+            layer_for_points: false,
         })
     }
 
@@ -527,7 +531,8 @@ impl PeriodicSum {
                 let h = z_hi - z_lo;
                 // Padding: at least the gap itself, and enough that the layer correction
                 // needs few wave vectors (G_c L/2pi of about 5).
-                let gap = h.max((1.0 / eps).ln() * lx.max(ly) / (10.0 * PI));
+                let _ = lx;
+                let gap = h;
                 (
                     DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
                     DVec3::new(lx, ly, h + gap),
@@ -573,7 +578,7 @@ impl PeriodicSum {
         };
         let layer = matches!(self.geometry, Periodicity::Slab { .. }).then(|| {
             let tol = if exact { 1e-17 } else { 0.05 * eps };
-            LayerCorrection::new(lengths.x, lengths.y, lengths.z, 1.5 * extent, z_centre, tol)
+            LayerCorrection::new(lengths.x, lengths.y, lengths.z, extent, z_centre, tol)
         });
         let params = EwaldParameters {
             alpha,
@@ -637,6 +642,36 @@ impl PeriodicSum {
         }
         let t1 = std::time::Instant::now();
         if let Some(l) = &mut p.layer {
+            if points.is_some() {
+                // Probe points reach a quarter gap beyond the walls: a correction whose wave
+                // vectors cover that reach (built per call; probes are few).
+                let h = self.geometry.cell_volume() / (p.lengths.x * p.lengths.y);
+                let tol = if self.reciprocal == Reciprocal::Exact {
+                    1e-17
+                } else {
+                    0.05 * self.accuracy
+                };
+                let z_centre = p.lo.z + 0.5 * p.lengths.z;
+                *l = LayerCorrection::new(
+                    p.lengths.x,
+                    p.lengths.y,
+                    p.lengths.z,
+                    1.5 * h,
+                    z_centre,
+                    tol,
+                );
+                self.layer_for_points = true;
+            } else if self.layer_for_points {
+                let h = self.geometry.cell_volume() / (p.lengths.x * p.lengths.y);
+                let tol = if self.reciprocal == Reciprocal::Exact {
+                    1e-17
+                } else {
+                    0.05 * self.accuracy
+                };
+                let z_centre = p.lo.z + 0.5 * p.lengths.z;
+                *l = LayerCorrection::new(p.lengths.x, p.lengths.y, p.lengths.z, h, z_centre, tol);
+                self.layer_for_points = false;
+            }
             l.load(&self.src_pos, &self.src_mom);
         }
         // The real-space pair cache serves field-only calls at the particles (the

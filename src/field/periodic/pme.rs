@@ -54,7 +54,6 @@
 
 // The crate-internal API is used by the periodic field operator (merged separately).
 
-
 use std::fmt;
 use std::sync::Arc;
 

@@ -149,7 +149,12 @@ impl RealSpace {
     /// position in the sorted arrays, `r` the separation from the image to `p`), skipping the
     /// source `skip` at zero shift and coincident points.
     #[inline]
-    fn for_each_neighbour(&self, p: DVec3, skip: Option<usize>, mut visit: impl FnMut(usize, DVec3, f64)) {
+    fn for_each_neighbour(
+        &self,
+        p: DVec3,
+        skip: Option<usize>,
+        mut visit: impl FnMut(usize, DVec3, f64),
+    ) {
         let pw = self.wrap(p);
         let c = self.cell_coords(pw);
         let rc2 = self.cutoff * self.cutoff;
@@ -240,8 +245,8 @@ impl RealSpace {
         // Expected pairs: density times the cut-off sphere.
         let n_src = self.sorted_pos.len();
         let volume = self.lengths.x * self.lengths.y * self.lengths.z;
-        let expected = n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI
-            * self.cutoff.powi(3);
+        let expected =
+            n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI * self.cutoff.powi(3);
         if expected * std::mem::size_of::<CachedPair>() as f64 > budget as f64 {
             return;
         }

@@ -1,9 +1,9 @@
 //! The simulation box: periodic in x and y, bounded in z by two walls (paper Sec. 2), or
 //! fully open (an isolated cluster).
 //!
-//! Magnetic sums are *not* periodic (open boundary over the particles in the box, as the
-//! paper's far-field analysis implies); periodicity applies to contacts, drag and
-//! position wrapping only.
+//! The box sets contacts, drag and position wrapping. The magnetic sums follow the
+//! system's [`MagneticBoundary`](crate::MagneticBoundary): laterally periodic by default in
+//! a periodic box, open (over the particles only) on request or in an open box.
 
 use glam::DVec3;
 

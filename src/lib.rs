@@ -24,10 +24,15 @@
 //!   (Eqs. 7-8, 10; [`solver`]), the observables (Eqs. 19-29), and DEM stepping (Eq. 1).
 //! - [`force`]: [`DipoleForce`] (Eqs. 3-4), [`Hertz`] (Eq. 6), [`Stokes`] (Eq. 5).
 //! - [`field`]: the dipole sums behind one [`FieldOperator`] seam: [`DirectSum`] (SIMD,
-//!   `rayon`) and [`FastMultipole`]; [`FieldMethod`] chooses between them.
+//!   `rayon`) and [`FastMultipole`] for open samples; [`PeriodicSum`] for the magnetic
+//!   boundaries of a gap ([`MagneticBoundary`]: laterally periodic with non-magnetic walls,
+//!   the default in a periodic box, or between ideal iron poles; see `docs/boundaries.md`);
+//!   [`FieldMethod`] chooses between them.
 //! - [`scene`], [`geometry`], [`neighbour`], [`integrate`], [`io`]: suspensions, the box,
 //!   cell lists, integrators and time steps, XYZ/VTK/CSV output.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
+//! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,
+//!   gap-spanning clusters, radial and angular distributions).
 //!
 //! Examples: `paper` (every result of the paper into `out/`), `chain_formation`,
 //! `speed_vs_error`, `custom_law`, `tree_accuracy`, `field_rates`.

@@ -280,7 +280,7 @@ struct Prepared {
 /// same measure as [`FastMultipole`](crate::FastMultipole): the RMS over the particles of
 /// $|\mathbf B_i - \mathbf B_i^\mathrm{ref}|$ relative to the RMS of $|\mathbf B_i^\mathrm{ref}|$,
 /// against [`PeriodicSum::reference`]. It sets $\alpha r_c$ from $\varepsilon$, the cut-off
-/// from the particle density (about 60 neighbours), the mesh from $\alpha$ and $\varepsilon$,
+/// from the particle density (about 120 neighbours), the mesh from $\alpha$ and $\varepsilon$,
 /// and for a slab the vacuum padding and the layer correction's wave vectors. Tested on
 /// random suspensions and on chains (`tests/field_periodic.rs`).
 ///
@@ -357,13 +357,18 @@ impl Clone for PeriodicSum {
     }
 }
 
-/// Default memory for the real-space pair cache \[bytes\]: 1 GiB (about 60 neighbours of
-/// $3\cdot10^5$ particles).
+/// Default memory for the real-space pair cache \[bytes\]: 1 GiB (120 neighbours of about
+/// $1.9\cdot10^5$ particles, 48 bytes a pair).
 pub const DEFAULT_PAIR_CACHE: usize = 1 << 30;
 
 /// The mesh sum is asked for this multiple of the requested accuracy, relative to its own RMS
 /// field: the wave-vector part is a fraction of the total field (measured in the tests).
 const PME_TARGET_FACTOR: f64 = 4.0;
+
+/// Mean number of neighbours within the real-space cut-off chosen from the density: with
+/// the pair cache the real-space part is cheap per call, so a longer cut-off (smaller
+/// alpha, coarser mesh) pays (measured in docs/performance.md).
+const NEIGHBOURS: f64 = 120.0;
 
 /// Smallest accuracy accepted by [`PeriodicSum::new`].
 pub const MIN_ACCURACY: f64 = 1e-12;
@@ -552,7 +557,7 @@ impl PeriodicSum {
         let density = n.max(1) as f64 / cell_volume;
         let cutoff = self
             .cutoff_override
-            .unwrap_or_else(|| (3.0 * 60.0 / (4.0 * PI * density)).cbrt());
+            .unwrap_or_else(|| (3.0 * NEIGHBOURS / (4.0 * PI * density)).cbrt());
         let alpha = x / cutoff;
         let real = RealSpace::new(lo, lengths, alpha, cutoff);
         let (recip, mesh, order, nk) = if exact {

@@ -621,8 +621,15 @@ fn periodic(sizes: Vec<usize>) -> Result<(), Box<dyn Error>> {
                 } else {
                     (f64::NAN, f64::NAN)
                 };
+                let mut forces = vec![DVec3::ZERO; n];
+                let with_forces =
+                    time_min(1, || op.fields_and_forces(&pos, &m, &mut out, &mut forces));
+                op.fields(&pos, &m, &mut out);
                 let p = op.parameters().expect("evaluated");
                 let split = op.last_times();
+                println!(
+                    "      fields and forces (one call, positions unchanged): {with_forces:.3} s"
+                );
                 println!(
                     "      split of the warm call: mesh {:.3} s, layer sums {:.3} s, per-target {:.3} s",
                     split.reciprocal, split.layer_sums, split.per_target

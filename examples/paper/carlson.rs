@@ -18,7 +18,7 @@ use super::csv::Csv;
 use super::fig1::MU0_MS;
 use super::inverse::{carlson_chi, carlson_mu0_m};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
-use super::suspension::{intrinsic, sweeps, SweepParams, DEMAG_CUBE};
+use super::suspension::{demag, intrinsic, sweeps, SweepParams};
 use super::{Config, Output};
 
 /// Volume fractions compared.
@@ -48,7 +48,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 .iter()
                 .map(|r| {
                     let mu0_m = MU0 * r.magnetization;
-                    (r.b_applied - DEMAG_CUBE * mu0_m, mu0_m)
+                    (r.b_applied - demag() * mu0_m, mu0_m)
                 })
                 .collect()
         })
@@ -106,7 +106,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     for (s, c) in all.iter().zip(&sim) {
         let sat_sim = s.phi * MU0_MS;
         let sat_c = 1.91 * s.phi.powf(1.133);
-        let chi_sim = intrinsic(s.rows[0].mu_r_dif - 1.0, DEMAG_CUBE);
+        let chi_sim = intrinsic(s.rows[0].mu_r_dif - 1.0, demag());
         let carlson: Vec<(f64, f64)> = dense
             .iter()
             .map(|&h| (h, carlson_mu0_m(s.phi, h)))

@@ -20,8 +20,8 @@ use super::csv::Csv;
 use super::fig1::CHI_MAT;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::suspension::{
-    beta, bruggeman, chi_mrf, intrinsic, iron, line_fit, maxwell_garnett, mean_std, sample,
-    seed_count, LineFit, DEMAG_CUBE, PHIS,
+    beta, bruggeman, chi_mrf, demag, intrinsic, iron, line_fit, maxwell_garnett, mean_std, sample,
+    seed_count, LineFit, PHIS,
 };
 use super::{Config, Output, Structure};
 
@@ -128,7 +128,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             p.phi,
             p.mean,
             p.std,
-            intrinsic(p.mean, DEMAG_CUBE),
+            intrinsic(p.mean, demag()),
             maxwell_garnett(p.phi, b),
             bruggeman(p.phi, CHI_MAT),
             3.0 * p.phi * b,
@@ -182,7 +182,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             "χ_eff = χ_MRF/(1 − χ_MRF/3), shape-corrected, mean ± std over seeds",
             points
                 .iter()
-                .map(|p| (p.phi, intrinsic(p.mean, DEMAG_CUBE)))
+                .map(|p| (p.phi, intrinsic(p.mean, demag())))
                 .collect(),
         )
         // The spread of the seeds' own shape-corrected values.
@@ -190,7 +190,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             points
                 .iter()
                 .map(|p| {
-                    let eff: Vec<f64> = p.chi.iter().map(|&c| intrinsic(c, DEMAG_CUBE)).collect();
+                    let eff: Vec<f64> = p.chi.iter().map(|&c| intrinsic(c, demag())).collect();
                     mean_std(&eff).1
                 })
                 .collect(),
@@ -228,7 +228,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 "{:.4} ({:.4}) / {:.4}",
                 p.mean,
                 p.std,
-                intrinsic(p.mean, DEMAG_CUBE)
+                intrinsic(p.mean, demag())
             ),
             format!(
                 "3 phi beta {:.4}; MG {:.4}; Bruggeman {:.4}",

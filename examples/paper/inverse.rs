@@ -36,7 +36,7 @@ use super::csv::Csv;
 use super::disc::log_space;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Sample;
-use super::suspension::{chi_mrf, intrinsic, material, sample, seed_count, DEMAG_CUBE};
+use super::suspension::{chi_mrf, demag, intrinsic, material, sample, seed_count};
 use super::{Config, Output, Structure};
 
 /// Volume fraction of the inverse problem (Lord MRF-132DG is about 32 vol% iron).
@@ -130,11 +130,11 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let published = carlson_chi(PHI);
     let ceiling: Vec<f64> = samples
         .iter()
-        .map(|s| chi_mrf(s, material(BRACKET.1)?).map(|c| intrinsic(c, DEMAG_CUBE)))
+        .map(|s| chi_mrf(s, material(BRACKET.1)?).map(|c| intrinsic(c, demag())))
         .collect::<Result<_, _>>()?;
     let ceiling_max = ceiling.iter().copied().fold(0.0, f64::max);
     // The fit works in the apparent chi_MRF of the cube sample.
-    let published_apparent = published / (1.0 + DEMAG_CUBE * published);
+    let published_apparent = published / (1.0 + demag() * published);
     let published_fit = fit(published_apparent, &samples);
     let unreachable = match &published_fit {
         Err(InverseError::NotBracketed { .. }) => true,
@@ -182,9 +182,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let grid = log_space(1.0, BRACKET.1, cfg.pick(7, 11, 16));
     let curve: Vec<(f64, f64)> = grid
         .iter()
-        .map(|&c| chi_mrf(&samples[0], material(c)?).map(|v| (c, intrinsic(v, DEMAG_CUBE))))
+        .map(|&c| chi_mrf(&samples[0], material(c)?).map(|v| (c, intrinsic(v, demag()))))
         .collect::<Result<_, _>>()?;
-    let target_eff = intrinsic(d.target, DEMAG_CUBE);
+    let target_eff = intrinsic(d.target, demag());
     let hline = |y: f64| vec![(1.0, y), (BRACKET.1, y)];
     Plot::new(
         format!(

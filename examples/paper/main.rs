@@ -30,6 +30,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
+use mrfluid::MagneticBoundary;
+
 #[path = "../support/csv.rs"]
 pub mod csv;
 #[path = "../support/plot.rs"]
@@ -205,6 +207,8 @@ pub struct Config {
     pub structure: Structure,
     /// Output directory.
     pub out_dir: PathBuf,
+    /// Magnetic boundary of the suspension stages (Figs. 4-8, inverse fit, Carlson).
+    pub boundary: MagneticBoundary,
 }
 
 impl Config {
@@ -327,6 +331,10 @@ pub fn usage() -> String {
            along the field; the paper's curves are DEM results (Sec. 5).\n                             \
            DEM steps: {quick} quick / {default} default / {full} full.\n                             \
            random: the hard-sphere fluid as generated (no field history)\n  \
+           --boundary open|slab|poles magnetic boundary of the suspension stages (Figs. 4-8,\n                             \
+           inverse fit, Carlson): open (default, the paper's finite cube),\n                             \
+           slab (the cube as a cell of a periodic layer, non-magnetic walls)\n                             \
+           or poles (the same between ideal iron poles, the clutch)\n  \
            --out DIR                  output directory (default: out)\n  \
            --only NAME[,NAME...]      run only these stages\n  \
            -h, --help                 this text\n\nStages:\n"
@@ -349,6 +357,7 @@ where
 {
     let mut mode = None;
     let mut relaxed = true;
+    let mut boundary = MagneticBoundary::Open;
     let mut out_dir = PathBuf::from("out");
     let mut only = None;
     let mut args = args.into_iter().map(Into::into);
@@ -398,6 +407,19 @@ where
                     }
                 };
             }
+            "--boundary" => {
+                let v = value("--boundary")?;
+                boundary = match v.to_str() {
+                    Some("open") => MagneticBoundary::Open,
+                    Some("slab") => MagneticBoundary::Slab,
+                    Some("poles") => MagneticBoundary::Poles,
+                    _ => {
+                        return Err(UsageError(format!(
+                            "--boundary must be 'open', 'slab' or 'poles', got {v:?}"
+                        )))
+                    }
+                };
+            }
             "--out" => {
                 let v = value("--out")?;
                 if v.is_empty() {
@@ -443,6 +465,7 @@ where
                 Structure::Random
             },
             out_dir,
+            boundary,
         },
         only,
     }))
@@ -465,6 +488,11 @@ pub struct Summary {
 /// When the output directory cannot be created or the summary cannot be written.
 pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     let cfg = &opts.config;
+    suspension::set_boundary(cfg.boundary);
+    println!(
+        "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open)",
+        cfg.boundary
+    );
     std::fs::create_dir_all(&cfg.out_dir).map_err(|e| {
         format!(
             "cannot create the output directory {}: {e}",

@@ -24,6 +24,10 @@ use mrfluid::glam::DVec3;
 use mrfluid::{CurveRow, Material, ParameterError, System, Tanh, MU0};
 
 use super::fig1::{ALPHA, CHI_MAT, MU0_MS};
+use std::sync::atomic::{AtomicU8, Ordering};
+
+use mrfluid::{MagneticBoundary, SimBox};
+
 use super::structure::{random_cube, relaxed_sample, Sample, StructureError, RELAX_FIELD};
 use super::{Config, Structure};
 
@@ -35,6 +39,43 @@ pub const PHIS: [f64; 7] = [0.05, 0.10, 0.15, 0.20, 0.25, 0.30, 0.35];
 pub const B_MAX: f64 = 2.0;
 /// Demagnetizing factor of the cube samples (see the module docs).
 pub const DEMAG_CUBE: f64 = 1.0 / 3.0;
+
+/// The magnetic boundary of the suspension stages (`--boundary`), as 0 open, 1 slab,
+/// 2 poles.
+static BOUNDARY: AtomicU8 = AtomicU8::new(0);
+
+/// Sets the magnetic boundary of the suspension stages (Figs. 4-8, the inverse fit, the
+/// Carlson comparison); Table 1 and Figs. 2-3 stay open (finite samples by definition).
+pub fn set_boundary(b: MagneticBoundary) {
+    BOUNDARY.store(
+        match b {
+            MagneticBoundary::Slab => 1,
+            MagneticBoundary::Poles => 2,
+            _ => 0,
+        },
+        Ordering::Relaxed,
+    );
+}
+
+/// The magnetic boundary of the suspension stages.
+pub fn boundary() -> MagneticBoundary {
+    match BOUNDARY.load(Ordering::Relaxed) {
+        1 => MagneticBoundary::Slab,
+        2 => MagneticBoundary::Poles,
+        _ => MagneticBoundary::Open,
+    }
+}
+
+/// The demagnetizing factor along the field (z) that relates the computed (apparent) and
+/// the intrinsic susceptibility under the current boundary: 1/3 for the open cube, 1 for
+/// the slab (field normal to it), 0 between ideal poles.
+pub fn demag() -> f64 {
+    match boundary() {
+        MagneticBoundary::Slab => 1.0,
+        MagneticBoundary::Poles => 0.0,
+        _ => DEMAG_CUBE,
+    }
+}
 
 /// The paper's particle material with material susceptibility `chi_mat`: tanh law (Eq. 12),
 /// $\mu_0 M_S = 1.709$ T, $\alpha = -1/3$.
@@ -137,12 +178,31 @@ pub fn sample(
 /// # Errors
 /// [`mrfluid::BuildError`] (e.g. overlapping spheres).
 pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfluid::BuildError> {
-    System::builder()
+    let builder = System::builder()
         .magnetic_particles(&sample.positions, sample.radius, material)
         .applied_field(DVec3::new(0.0, 0.0, b))
-        .fluid_volume(sample.volume)
-        .allow_overlap(0.25) // relaxed samples keep Hertz overlaps of ~0.1 R
-        .build()
+        .allow_overlap(0.25); // relaxed samples keep Hertz overlaps of ~0.1 R
+    match boundary() {
+        MagneticBoundary::Open => builder.fluid_volume(sample.volume).build(),
+        periodic => {
+            // The cube as one cell of a laterally periodic layer of its own height (walls at
+            // its faces, moved out to hold every centre of a relaxed sample); the fluid
+            // volume is the cell between the walls.
+            let l = sample.volume.cbrt();
+            let (zmin, zmax) = sample
+                .positions
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                    (a.min(p.z), b.max(p.z))
+                });
+            let z_lo = (-0.5 * l).min(zmin - sample.radius);
+            let z_hi = (0.5 * l).max(zmax + sample.radius);
+            builder
+                .sim_box(SimBox::slab(l, l, z_lo, z_hi)?)
+                .magnetic_boundary(periodic)
+                .build()
+        }
+    }
 }
 
 /// The low-field $\chi_\mathrm{MRF}$ (Eq. 29) of `sample` made of `material`.

@@ -50,6 +50,39 @@ fn re_q_times(g: DVec3, sigma: f64, c: C) -> DVec3 {
     DVec3::new(-g.x * c.1, -g.y * c.1, sigma * g.z * c.0)
 }
 
+/// Cut-off $G_c$ of a layer sum whose terms decay as $e^{-Gd}$: the largest $G$ with
+/// $e^{-Gd}G/G_{\min} > $ `tolerance` (a few fixed-point steps).
+fn wave_cutoff(lx: f64, ly: f64, d: f64, tolerance: f64) -> f64 {
+    let g_min = 2.0 * PI / lx.max(ly);
+    let mut gc = g_min;
+    for _ in 0..50 {
+        gc = ((gc / g_min).max(1.0) / tolerance).ln() / d;
+    }
+    gc.max(g_min)
+}
+
+/// The wave vectors $(G_x, G_y, |G|)$ of one half plane ($n_1 > 0$, or $n_1 = 0 < n_2$) with
+/// $|G| \le G_c$, and their indices $(n_1, n_2)$.
+fn half_plane(lx: f64, ly: f64, gc: f64) -> Vec<(DVec3, (usize, i64))> {
+    let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
+    let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
+    let mut out = Vec::new();
+    for n1 in 0..=n1max {
+        for n2 in -n2max..=n2max {
+            if n1 == 0 && n2 <= 0 {
+                continue;
+            }
+            let gx = 2.0 * PI * n1 as f64 / lx;
+            let gy = 2.0 * PI * n2 as f64 / ly;
+            let g = (gx * gx + gy * gy).sqrt();
+            if g <= gc {
+                out.push((DVec3::new(gx, gy, g), (n1 as usize, n2)));
+            }
+        }
+    }
+    out
+}
+
 /// The dipolar layer correction: the field of the image layers $l\ne0$ of a slab in a box
 /// of period $L_z$.
 #[derive(Debug, Clone, Default)]
@@ -82,34 +115,17 @@ impl LayerCorrection {
         tolerance: f64,
     ) -> Self {
         let d = (lz - extent).max(1e-300);
-        let g_min = 2.0 * PI / lx.max(ly);
-        // e^{-G d} G / g_min <= tolerance, solved by a few fixed-point steps.
-        let mut gc = g_min;
-        for _ in 0..50 {
-            gc = ((gc / g_min).max(1.0) / tolerance).ln() / d;
-        }
-        let gc = gc.max(g_min);
+        let gc = wave_cutoff(lx, ly, d, tolerance);
         let a = lx * ly;
         let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
         let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
         let mut gs = Vec::new();
         let mut index = Vec::new();
-        for n1 in 0..=n1max {
-            for n2 in -n2max..=n2max {
-                if n1 == 0 && n2 <= 0 {
-                    continue;
-                }
-                let gx = 2.0 * PI * n1 as f64 / lx;
-                let gy = 2.0 * PI * n2 as f64 / ly;
-                let g = (gx * gx + gy * gy).sqrt();
-                if g > gc {
-                    continue;
-                }
-                let w = 1.0 / (g * lz).exp_m1();
-                // Factor 2 for the -G partner, 1/(2A) of the layer sum.
-                gs.push((DVec3::new(gx, gy, g), w / (a * g)));
-                index.push((n1 as usize, n2));
-            }
+        for (g, idx) in half_plane(lx, ly, gc) {
+            let w = 1.0 / (g.z * lz).exp_m1();
+            // Factor 2 for the -G partner, 1/(2A) of the layer sum.
+            gs.push((g, w / (a * g.z)));
+            index.push(idx);
         }
         Self {
             gs,
@@ -227,35 +243,17 @@ pub(crate) fn layer_field_outside(
         .map(|r| (p.z - r.z).abs())
         .fold(f64::INFINITY, f64::min);
     let sigma = if above { -1.0 } else { 1.0 };
-    let g_min = 2.0 * PI / lx.max(ly);
-    let mut gc = g_min;
-    for _ in 0..50 {
-        gc = ((gc / g_min).max(1.0) / tolerance).ln() / dmin;
-    }
+    let gc = wave_cutoff(lx, ly, dmin, tolerance);
     let a = lx * ly;
-    let n1max = (gc * lx / (2.0 * PI)).ceil() as i64;
-    let n2max = (gc * ly / (2.0 * PI)).ceil() as i64;
     let mut h = DVec3::ZERO;
-    for n1 in 0..=n1max {
-        for n2 in -n2max..=n2max {
-            if n1 == 0 && n2 <= 0 {
-                continue;
-            }
-            let gx = 2.0 * PI * n1 as f64 / lx;
-            let gy = 2.0 * PI * n2 as f64 / ly;
-            let g = (gx * gx + gy * gy).sqrt();
-            if g > gc {
-                continue;
-            }
-            let gv = DVec3::new(gx, gy, g);
-            let mut acc = C::default();
-            for (&r, &m) in positions.iter().zip(moments) {
-                let (s, c) = (gx * (p.x - r.x) + gy * (p.y - r.y)).sin_cos();
-                let e = (-g * (p.z - r.z).abs()).exp();
-                acc = acc.add(q_dot(gv, sigma, m).mul(C(c, s)).scale(e));
-            }
-            h += re_q_times(gv, sigma, acc) / (a * g);
+    for (gv, _) in half_plane(lx, ly, gc) {
+        let mut acc = C::default();
+        for (&r, &m) in positions.iter().zip(moments) {
+            let (s, c) = (gv.x * (p.x - r.x) + gv.y * (p.y - r.y)).sin_cos();
+            let e = (-gv.z * (p.z - r.z).abs()).exp();
+            acc = acc.add(q_dot(gv, sigma, m).mul(C(c, s)).scale(e));
         }
+        h += re_q_times(gv, sigma, acc) / (a * gv.z);
     }
     h
 }

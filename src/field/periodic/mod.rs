@@ -647,35 +647,26 @@ impl PeriodicSum {
         }
         let t1 = std::time::Instant::now();
         if let Some(l) = &mut p.layer {
-            if points.is_some() {
-                // Probe points reach a quarter gap beyond the walls: a correction whose wave
-                // vectors cover that reach (built per call; probes are few).
+            // Probe points reach a quarter gap beyond the walls: while they are evaluated the
+            // correction's wave vectors cover that reach (rebuilt per call; probes are few).
+            if points.is_some() || self.layer_for_points {
                 let h = self.geometry.cell_volume() / (p.lengths.x * p.lengths.y);
                 let tol = if self.reciprocal == Reciprocal::Exact {
                     1e-17
                 } else {
                     0.05 * self.accuracy
                 };
+                let reach = if points.is_some() { 1.5 * h } else { h };
                 let z_centre = p.lo.z + 0.5 * p.lengths.z;
                 *l = LayerCorrection::new(
                     p.lengths.x,
                     p.lengths.y,
                     p.lengths.z,
-                    1.5 * h,
+                    reach,
                     z_centre,
                     tol,
                 );
-                self.layer_for_points = true;
-            } else if self.layer_for_points {
-                let h = self.geometry.cell_volume() / (p.lengths.x * p.lengths.y);
-                let tol = if self.reciprocal == Reciprocal::Exact {
-                    1e-17
-                } else {
-                    0.05 * self.accuracy
-                };
-                let z_centre = p.lo.z + 0.5 * p.lengths.z;
-                *l = LayerCorrection::new(p.lengths.x, p.lengths.y, p.lengths.z, h, z_centre, tol);
-                self.layer_for_points = false;
+                self.layer_for_points = points.is_some();
             }
             l.load(&self.src_pos, &self.src_mom);
         }

@@ -356,3 +356,31 @@ fn a_wrap_across_a_periodic_face_does_not_disturb_the_moments() {
         assert!(max_rel_dev(open.moments(), open_shifted.moments()) > 1e-4);
     }
 }
+
+#[test]
+fn an_accuracy_the_box_cannot_afford_is_a_build_error() {
+    // 1e5 spheres on a simple cubic lattice (phi = 0.26) in a slab 20 um thick: at 1e-10
+    // the particle-mesh sum would need a mesh of about 2e10 bytes, beyond MAX_MESH_BYTES;
+    // the build says so and what to change. At 1e-3 the same scene builds.
+    let d = 1.25e-6;
+    let (nx, nz) = (79, 16);
+    let l = nx as f64 * d;
+    let mut pos = Vec::with_capacity(nx * nx * nz);
+    for i in 0..nx {
+        for j in 0..nx {
+            for k in 0..nz {
+                pos.push(DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * d);
+            }
+        }
+    }
+    let build = |accuracy: f64| {
+        System::builder()
+            .sim_box(SimBox::slab(l, l, 0.0, nz as f64 * d).unwrap())
+            .magnetic_particles(&pos, A, iron())
+            .field_method(FieldMethod::Fast { accuracy })
+            .build()
+    };
+    let err = build(1e-10).unwrap_err();
+    assert!(err.to_string().contains("lower the accuracy"), "{err}");
+    assert!(build(1e-3).is_ok());
+}

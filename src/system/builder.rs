@@ -146,6 +146,7 @@ impl FieldMethod {
                     PeriodicSum::new(geometry, accuracy)?
                 }
             };
+            op.plan(n_magnetic)?;
             #[cfg(feature = "rayon")]
             let op = op.with_threads(threads);
             return Ok(Box::new(op));

@@ -258,6 +258,22 @@ enum Recip {
     Mesh(Box<pme::Pme>),
 }
 
+/// The Ewald box and real-space parameters for one particle count.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    lo: DVec3,
+    lengths: DVec3,
+    gap: f64,
+    extent: f64,
+    z_centre: f64,
+    alpha: f64,
+    cutoff: f64,
+    n_src: usize,
+}
+
+/// Largest mesh memory [`PeriodicSum::plan`] accepts \[bytes\]: 8 GiB.
+pub const MAX_MESH_BYTES: usize = 8 << 30;
+
 /// Prepared state for one particle count and cell.
 #[derive(Debug)]
 struct Prepared {
@@ -514,12 +530,8 @@ impl PeriodicSum {
     }
 
     /// Chooses the parameters for `n` particles (skipped if already prepared for `n`).
-    fn prepare(&mut self, n: usize) {
-        if self.prepared.as_ref().is_some_and(|p| p.n == n) {
-            return;
-        }
-        let eps = self.accuracy;
-        let exact = self.reciprocal == Reciprocal::Exact;
+    /// The Ewald box, padding and real-space parameters for `n` particles.
+    fn layout(&self, n: usize) -> Layout {
         let (lo, lengths, gap, extent, z_centre) = match self.geometry {
             Periodicity::Full { lo, lengths } => (lo, lengths, 0.0, 0.0, 0.0),
             Periodicity::Poles { lx, ly, z_lo, z_hi } => {
@@ -533,10 +545,9 @@ impl PeriodicSum {
                 )
             }
             Periodicity::Slab { lx, ly, z_lo, z_hi } => {
+                // Vacuum padding equal to the gap: the image layers are then at least one
+                // gap away, and the layer correction needs few wave vectors.
                 let h = z_hi - z_lo;
-                // Padding: at least the gap itself, and enough that the layer correction
-                // needs few wave vectors (G_c L/2pi of about 5).
-                let _ = lx;
                 let gap = h;
                 (
                     DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
@@ -548,34 +559,107 @@ impl PeriodicSum {
             }
         };
         // Real space: alpha r_c from the accuracy, r_c from the density.
-        let x = if exact {
+        let x = if self.reciprocal == Reciprocal::Exact {
             6.2
         } else {
-            ((1.0 / eps).ln()).sqrt() + 0.2
+            ((1.0 / self.accuracy).ln()).sqrt() + 0.2
         };
-        let cell_volume = self.geometry.cell_volume();
-        let density = n.max(1) as f64 / cell_volume;
+        let density = n.max(1) as f64 / self.geometry.cell_volume();
         let cutoff = self
             .cutoff_override
             .unwrap_or_else(|| (3.0 * NEIGHBOURS / (4.0 * PI * density)).cbrt());
-        let alpha = x / cutoff;
+        let n_src = if matches!(self.geometry, Periodicity::Poles { .. }) {
+            2 * n
+        } else {
+            n
+        };
+        Layout {
+            lo,
+            lengths,
+            gap,
+            extent,
+            z_centre,
+            alpha: x / cutoff,
+            cutoff,
+            n_src: n_src.max(1),
+        }
+    }
+
+    /// Checks that the fast method can be prepared for `n` particles: its mesh must fit in
+    /// [`MAX_MESH_BYTES`]. Returns the parameters it will use (without allocating the mesh).
+    ///
+    /// # Errors
+    /// [`ParameterError::OutOfRange`] when the requested accuracy needs a larger mesh (the
+    /// box is too large for it, or the cut-off too short): lower the accuracy, set a longer
+    /// cut-off ([`with_cutoff`](Self::with_cutoff)), or use a smaller cell.
+    ///
+    /// ```
+    /// use mrfluid::{PeriodicSum, Periodicity};
+    /// let geo = Periodicity::Slab { lx: 1e-3, ly: 1e-3, z_lo: 0.0, z_hi: 2e-5 };
+    /// // 1e-10 with a 1 um cut-off over a 1 mm cell needs far more than the memory limit.
+    /// let op = PeriodicSum::new(geo, 1e-10)?.with_cutoff(1e-6)?;
+    /// assert!(op.plan(100_000).is_err());
+    /// assert!(PeriodicSum::new(geo, 1e-3)?.plan(100_000).is_ok());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn plan(&self, n: usize) -> Result<EwaldParameters, ParameterError> {
+        let l = self.layout(n);
+        let (mesh, order) = if self.reciprocal == Reciprocal::Exact {
+            ([0; 3], 0)
+        } else {
+            pme::Pme::parameters_for_particles(
+                l.lengths,
+                l.alpha,
+                PME_TARGET_FACTOR * self.accuracy,
+                l.n_src,
+            )
+        };
+        let points = mesh.iter().map(|&k| k as f64).product::<f64>();
+        // Three real meshes and two half-spectrum complex buffers: about 40 bytes a point.
+        if points * 40.0 > MAX_MESH_BYTES as f64 {
+            return Err(ParameterError::OutOfRange {
+                name: "mesh memory of the periodic sum [bytes] (accuracy, cell size and cut-off)",
+                value: points * 40.0,
+                range: "at most MAX_MESH_BYTES = 8 GiB: lower the accuracy, set a longer cut-off \
+                        (PeriodicSum::with_cutoff) or use a smaller cell",
+            });
+        }
+        Ok(EwaldParameters {
+            alpha: l.alpha,
+            cutoff: l.cutoff,
+            mesh,
+            order,
+            wave_vectors: 0,
+            slab_gap: l.gap,
+            layer_wave_vectors: 0,
+        })
+    }
+
+    /// Chooses the parameters for `n` particles (skipped if already prepared for `n`).
+    fn prepare(&mut self, n: usize) {
+        if self.prepared.as_ref().is_some_and(|p| p.n == n) {
+            return;
+        }
+        let eps = self.accuracy;
+        let exact = self.reciprocal == Reciprocal::Exact;
+        let Layout {
+            lo,
+            lengths,
+            gap,
+            extent,
+            z_centre,
+            alpha,
+            cutoff,
+            n_src,
+        } = self.layout(n);
         let real = RealSpace::new(lo, lengths, alpha, cutoff);
         let (recip, mesh, order, nk) = if exact {
             let k = KSpace::new(lengths, alpha, 1e-17);
             let nk = k.len();
             (Recip::Exact(k), [0; 3], 0, nk)
         } else {
-            let n_src = if matches!(self.geometry, Periodicity::Poles { .. }) {
-                2 * n
-            } else {
-                n
-            };
-            let (mesh, order) = pme::Pme::parameters_for_particles(
-                lengths,
-                alpha,
-                PME_TARGET_FACTOR * eps,
-                n_src.max(1),
-            );
+            let (mesh, order) =
+                pme::Pme::parameters_for_particles(lengths, alpha, PME_TARGET_FACTOR * eps, n_src);
             let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
             p.set_threads(self.threads);
             let (mesh, order) = (p.mesh(), p.order());

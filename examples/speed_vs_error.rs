@@ -5,7 +5,7 @@
 //! cargo run --release --all-features --example speed_vs_error            # N up to 1e5
 //! cargo run --release --all-features --example speed_vs_error -- --quick  # N up to 1e4
 //! cargo run --release --all-features --example speed_vs_error -- --large  # adds N = 1e6
-//! cargo run --release --all-features --example speed_vs_error -- --dem [ACC TOL STEPS ROUNDS]  # DEM at 1e5
+//! cargo run --release --all-features --example speed_vs_error -- --dem [ACC TOL STEPS ROUNDS [open|slab|poles]]  # DEM at 1e5
 //! cargo run --release --all-features --example speed_vs_error -- --periodic [N ...]  # slab and poles
 //! ```
 //! `--periodic` times the laterally periodic sums (`PeriodicSum`: slab and ideal poles) on a
@@ -289,7 +289,15 @@ fn dem_moment_cost(
     tol: f64,
     predictor: bool,
 ) -> Result<(f64, f64), Box<dyn Error>> {
-    dem_cost(n, steps, tol, predictor, mrfluid::FieldMethod::Direct, 1)
+    dem_cost(
+        n,
+        steps,
+        tol,
+        predictor,
+        mrfluid::FieldMethod::Direct,
+        1,
+        mrfluid::MagneticBoundary::Open,
+    )
 }
 
 /// As [`dem_moment_cost`] with a chosen field method; returns (mean moment-solve field
@@ -301,6 +309,7 @@ fn dem_cost(
     predictor: bool,
     method: mrfluid::FieldMethod,
     threads: usize,
+    boundary: mrfluid::MagneticBoundary,
 ) -> Result<(f64, f64), Box<dyn Error>> {
     use mrfluid::{DipoleForce, Hertz, Overdamped, SimBox, Stokes};
     let (r_wall, gap) = (0.5e-6, 10e-6);
@@ -319,6 +328,7 @@ fn dem_cost(
         .integrator(Overdamped::new())
         .solver(Anderson::new(tol, 20, 200)?)
         .moment_predictor(predictor)
+        .magnetic_boundary(boundary)
         .field_method(method);
     #[cfg(feature = "rayon")]
     let sys = sys.threads(threads);
@@ -359,14 +369,20 @@ fn dem_small(steps: u64) -> Result<(), Box<dyn Error>> {
 /// DEM steps at N = 1e5, phi = 0.3 (fast multipole method at `accuracy`, Anderson at
 /// `tol`, predictor on), `steps` steps after a cold first one, serial and on two threads,
 /// `rounds` rounds alternating the two.
-fn dem_large(accuracy: f64, tol: f64, steps: u64, rounds: usize) -> Result<(), Box<dyn Error>> {
+fn dem_large(
+    accuracy: f64,
+    tol: f64,
+    steps: u64,
+    rounds: usize,
+    boundary: mrfluid::MagneticBoundary,
+) -> Result<(), Box<dyn Error>> {
     let settings: &[usize] = if cfg!(feature = "rayon") {
         &[1, 2]
     } else {
         &[1]
     };
     dem_small(100)?;
-    println!("DEM step N = 1e5, phi = 0.3, fmm accuracy {accuracy:.0e}, anderson {tol:.0e}, predictor on");
+    println!("DEM step N = 1e5, phi = 0.3, magnetic boundary {boundary} (open: fmm, periodic: pme) accuracy {accuracy:.0e}, anderson {tol:.0e}, predictor on");
     for round in 0..rounds {
         for &threads in settings {
             let t = Instant::now();
@@ -377,6 +393,7 @@ fn dem_large(accuracy: f64, tol: f64, steps: u64, rounds: usize) -> Result<(), B
                 true,
                 mrfluid::FieldMethod::Fast { accuracy },
                 threads,
+                boundary,
             )?;
             println!(
                 "  round {round}, threads {threads}: {mean:.2} evaluations (moment solve) + 1 (forces), {sec:.2} s per step over {steps} steps ({:.0} s with set-up and the cold first step)",
@@ -417,11 +434,20 @@ fn main() -> Result<(), Box<dyn Error>> {
                 .map_or(Ok(default), |v| v.parse::<f64>())
                 .map_err(|e| format!("--dem ACCURACY TOLERANCE STEPS ROUNDS: {e}"))
         };
+        let boundary = match args.get(k + 5).map(String::as_str) {
+            None | Some("open") => mrfluid::MagneticBoundary::Open,
+            Some("slab") => mrfluid::MagneticBoundary::Slab,
+            Some("poles") => mrfluid::MagneticBoundary::Poles,
+            Some(other) => {
+                return Err(format!("--dem ... BOUNDARY: open, slab or poles, got {other}").into())
+            }
+        };
         return dem_large(
             arg(1, 1e-5)?,
             arg(2, 1e-6)?,
             arg(3, 4.0)? as u64,
             arg(4, 3.0)? as usize,
+            boundary,
         );
     }
     let sizes: Vec<usize> = if quick {
@@ -453,6 +479,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                 true,
                 mrfluid::FieldMethod::Fast { accuracy: acc },
                 1,
+                mrfluid::MagneticBoundary::Open,
             )?;
             println!(
                 "  DEM step N = 1e5, phi = 0.3, fmm accuracy {acc:.0e}, anderson 1e-6, predictor: {mean:.2} evaluations (moment solve) + 1 (forces), {sec:.2} s per step ({:.0} s in all)",

@@ -545,10 +545,12 @@ impl PeriodicSum {
                 )
             }
             Periodicity::Slab { lx, ly, z_lo, z_hi } => {
-                // Vacuum padding equal to the gap: the image layers are then at least one
-                // gap away, and the layer correction needs few wave vectors.
+                // Vacuum padding of at least the gap and a fifth of the lateral period: the
+                // image layers are then far enough that the layer correction needs about
+                // 150 wave vectors or fewer however wide the cell (their number grows as
+                // (L / padding)^2, the mesh only linearly with the padding).
                 let h = z_hi - z_lo;
-                let gap = h;
+                let gap = h.max(0.2 * lx.max(ly));
                 (
                     DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
                     DVec3::new(lx, ly, h + gap),

@@ -19,6 +19,13 @@ use glam::DVec3;
 
 use std::f64::consts::PI;
 
+thread_local! {
+    /// Per-thread phase tables of [`LayerCorrection::at`].
+    static PHASES: std::cell::RefCell<(Vec<C>, Vec<C>)> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new()))
+    };
+}
+
 /// A complex number as (re, im).
 #[derive(Debug, Clone, Copy, Default)]
 struct C(f64, f64);
@@ -199,10 +206,19 @@ impl LayerCorrection {
     /// Field $\mathbf H$ [A/m] of the image layers at `p` and, with `grad`,
     /// $\nabla(\mathbf m\cdot\mathbf H)$ for the moment `m` at `p`.
     pub(crate) fn at(&self, p: DVec3, m: DVec3, grad: bool) -> (DVec3, DVec3) {
+        // Phase tables in per-thread scratch: this runs once per target and evaluation, so
+        // it must not allocate.
+        PHASES.with(|cell| {
+            let mut tables = cell.borrow_mut();
+            let (ex, ey) = &mut *tables;
+            self.phases(p, ex, ey);
+            self.at_with(p, m, grad, ex, ey)
+        })
+    }
+
+    fn at_with(&self, p: DVec3, m: DVec3, grad: bool, ex: &[C], ey: &[C]) -> (DVec3, DVec3) {
         let mut h = DVec3::ZERO;
         let mut gr = DVec3::ZERO;
-        let (mut ex, mut ey) = (Vec::new(), Vec::new());
-        self.phases(p, &mut ex, &mut ey);
         let off = self.n2max.max(0);
         for (((&(g, w), &sp), &sm), &(n1, n2)) in self
             .gs

@@ -772,7 +772,6 @@ impl PeriodicSum {
         } else {
             DVec3::ZERO
         };
-        let _ = p.lo;
         let (src_pos, src_mom) = (&self.src_pos, &self.src_mom);
         let (rec_h, rec_g) = (&self.rec_h, &self.rec_g);
         let p = &*p;

@@ -410,11 +410,26 @@ fn main() -> Result<(), Box<dyn Error>> {
     let large = args.iter().any(|a| a == "--large");
     if let Some(bad) = args
         .iter()
-        .take_while(|a| a.as_str() != "--dem" && a.as_str() != "--periodic")
+        .take_while(|a| !matches!(a.as_str(), "--dem" | "--periodic" | "--periodic-cutoff"))
         .find(|a| !matches!(a.as_str(), "--quick" | "--large"))
     {
-        eprintln!("unknown argument {bad}; use --quick, --large, --dem or --periodic");
+        eprintln!(
+            "unknown argument {bad}; use --quick, --large, --dem, --periodic or --periodic-cutoff"
+        );
         std::process::exit(2);
+    }
+    if let Some(k) = args.iter().position(|a| a == "--periodic-cutoff") {
+        let nums: Vec<f64> = args[k + 1..]
+            .iter()
+            .map(|a| a.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("--periodic-cutoff N EPS NEIGHBOURS...: {e}"))?;
+        if nums.len() < 3 {
+            return Err(
+                "--periodic-cutoff N EPS NEIGHBOURS... (e.g. 100000 1e-5 120 250 500)".into(),
+            );
+        }
+        return periodic_cutoff(nums[0] as usize, nums[1], &nums[2..]);
     }
     if let Some(k) = args.iter().position(|a| a == "--periodic") {
         let sizes: Vec<usize> = args[k + 1..]
@@ -588,6 +603,57 @@ fn main() -> Result<(), Box<dyn Error>> {
 
 /// A random suspension at phi = 0.3 in a slab of thickness `h` [m] with a square cell sized
 /// for `n` spheres; returns the positions and the box.
+/// The real-space cut-off against the mesh: one field evaluation of the periodic sums at
+/// `n` particles and accuracy `eps` for cut-offs holding `neighbours` particles on average,
+/// with errors measured on a 1e4-particle sample of the same scene (same density, so the
+/// same parameters per unit length) against `PeriodicSum::new(_, 1e-9)`.
+fn periodic_cutoff(n: usize, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn Error>> {
+    use mrfluid::{MagneticBoundary, PeriodicSum, Periodicity};
+    let h = 20e-6;
+    let n_err = 10_000.min(n);
+    let (pos_e, bx_e) = slab_suspension(n_err, h, 1);
+    let m_e = moments(&pos_e, 2);
+    let (pos, bx) = slab_suspension(n, h, 1);
+    let m = moments(&pos, 2);
+    println!("periodic sums, one thread, eps {eps:.0e}, slab 20 um, phi 0.3: timings at N = {}, errors at N = {}", pos.len(), pos_e.len());
+    println!("  boundary  neighbours  rc [um]   warm [s]  mesh [s] layer [s] target [s]  rms err   max err   mesh, order, layer k");
+    for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
+        let geo_e = Periodicity::for_box(&bx_e, boundary)?.expect("periodic");
+        let geo = Periodicity::for_box(&bx, boundary)?.expect("periodic");
+        let mut refs = vec![DVec3::ZERO; pos_e.len()];
+        PeriodicSum::new(geo_e, 1e-9)?.fields(&pos_e, &m_e, &mut refs);
+        let all: Vec<usize> = (0..pos_e.len()).collect();
+        let density = pos.len() as f64 / (bx.lengths().x * bx.lengths().y * h);
+        for &k in neighbours {
+            let rc = (3.0 * k / (4.0 * std::f64::consts::PI * density)).cbrt();
+            let mut op_e = PeriodicSum::new(geo_e, eps)?.with_cutoff(rc)?;
+            let mut out_e = vec![DVec3::ZERO; pos_e.len()];
+            op_e.fields(&pos_e, &m_e, &mut out_e);
+            let (rms, max) = errors(&out_e, &all, &refs);
+            let mut op = PeriodicSum::new(geo, eps)?.with_cutoff(rc)?;
+            let mut out = vec![DVec3::ZERO; pos.len()];
+            op.fields(&pos, &m, &mut out);
+            let warm = time_min(if pos.len() <= 20_000 { 3 } else { 1 }, || {
+                op.fields(&pos, &m, &mut out)
+            });
+            let split = op.last_times();
+            let p = op.parameters().expect("evaluated");
+            println!(
+                "  {:<8} {k:>10.0} {:>8.2} {warm:>10.3} {:>9.3} {:>9.3} {:>10.3}  {rms:>9.2e} {max:>9.2e}   {:?} p {}, {}",
+                format!("{boundary}"),
+                rc * 1e6,
+                split.reciprocal,
+                split.layer_sums,
+                split.per_target,
+                p.mesh,
+                p.order,
+                p.layer_wave_vectors
+            );
+        }
+    }
+    Ok(())
+}
+
 fn slab_suspension(n: usize, h: f64, seed: u64) -> (Vec<DVec3>, mrfluid::SimBox) {
     let v = 4.0 / 3.0 * std::f64::consts::PI * RADIUS.powi(3);
     let l = (n as f64 * v / (0.3 * h)).sqrt();

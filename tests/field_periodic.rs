@@ -286,11 +286,19 @@ fn fast_method_meets_the_requested_accuracy() {
                     ef <= 10.0 * eps,
                     "{name} {geo:?} eps {eps}: force error {ef:.2e}"
                 );
-                // The field-only call (through the real-space pair cache) agrees with the
-                // field of the combined call to rounding.
+                // The field-only call agrees with the field of the combined call to
+                // rounding, and both (served by the real-space pair cache) agree with an
+                // operator without the cache, whose pair terms are computed per call: the
+                // same terms summed in the same order, so only the rounding of the cached
+                // 1/(4 pi) factors differs (1e-12 is far above it and far below eps).
                 let mut b2 = vec![DVec3::ZERO; n];
                 op.fields(&pos, &mom, &mut b2);
                 assert!(rms_rel(&b2, &b) < 1e-12);
+                let mut uncached = PeriodicSum::new(geo, eps).unwrap().with_pair_cache(0);
+                let (mut b3, mut f3) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+                uncached.fields_and_forces(&pos, &mom, &mut b3, &mut f3);
+                assert!(rms_rel(&b3, &b) < 1e-12, "{name} {geo:?}: cached field");
+                assert!(rms_rel(&f3, &f) < 1e-12, "{name} {geo:?}: cached forces");
             }
         }
     }

@@ -19,10 +19,13 @@ use glam::DVec3;
 
 use std::f64::consts::PI;
 
+/// Per-thread scratch of [`LayerCorrection::at`]: the phase tables and the exponentials.
+type Scratch = (Vec<C>, Vec<C>, Vec<f64>);
+
 thread_local! {
-    /// Per-thread phase tables of [`LayerCorrection::at`].
-    static PHASES: std::cell::RefCell<(Vec<C>, Vec<C>)> = const {
-        std::cell::RefCell::new((Vec::new(), Vec::new()))
+    /// Per-thread phase and exponential tables of [`LayerCorrection::at`].
+    static PHASES: std::cell::RefCell<Scratch> = const {
+        std::cell::RefCell::new((Vec::new(), Vec::new(), Vec::new()))
     };
 }
 
@@ -98,6 +101,10 @@ pub(crate) struct LayerCorrection {
     gs: Vec<(DVec3, f64)>,
     /// The integer indices $(n_1, n_2)$ of each wave vector.
     index: Vec<(usize, i64)>,
+    /// The distinct moduli $|\mathbf G|$ (many wave vectors share one), and which one each
+    /// wave vector has: one exponential $e^{G z}$ per distinct modulus and point.
+    moduli: Vec<f64>,
+    modulus_of: Vec<u32>,
     n1max: usize,
     n2max: i64,
     lx: f64,
@@ -134,9 +141,27 @@ impl LayerCorrection {
             gs.push((g, w / (a * g.z)));
             index.push(idx);
         }
+        // Distinct moduli, merged within a relative 1e-14 (equal up to rounding).
+        let mut sorted: Vec<f64> = gs.iter().map(|(g, _)| g.z).collect();
+        sorted.sort_by(f64::total_cmp);
+        let mut moduli: Vec<f64> = Vec::new();
+        for g in sorted {
+            if moduli.last().is_none_or(|&l| g > l * (1.0 + 1e-14)) {
+                moduli.push(g);
+            }
+        }
+        let modulus_of = gs
+            .iter()
+            .map(|(g, _)| {
+                let k = moduli.partition_point(|&l| l < g.z * (1.0 - 1e-14));
+                k.min(moduli.len() - 1) as u32
+            })
+            .collect();
         Self {
             gs,
             index,
+            moduli,
+            modulus_of,
             n1max: n1max as usize,
             n2max,
             lx,
@@ -189,14 +214,15 @@ impl LayerCorrection {
         self.s_minus.clear();
         self.s_plus.resize(self.gs.len(), C::default());
         self.s_minus.resize(self.gs.len(), C::default());
-        let (mut ex, mut ey) = (Vec::new(), Vec::new());
+        let (mut ex, mut ey, mut ez_of) = (Vec::new(), Vec::new(), Vec::new());
         let off = self.n2max.max(0);
         for (&r, &m) in positions.iter().zip(moments) {
             self.phases(r, &mut ex, &mut ey);
+            self.exponentials(r.z, &mut ez_of);
             for (k, (&(g, _), &(n1, n2))) in self.gs.iter().zip(&self.index).enumerate() {
                 let e = ex[n1].mul(ey[(n2 + off) as usize]);
                 let phase = C(e.0, -e.1);
-                let ez = (g.z * (r.z - self.z_centre)).exp();
+                let ez = ez_of[self.modulus_of[k] as usize];
                 self.s_plus[k] = self.s_plus[k].add(q_dot(g, -1.0, m).mul(phase).scale(ez));
                 self.s_minus[k] = self.s_minus[k].add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
             }
@@ -210,24 +236,33 @@ impl LayerCorrection {
         // it must not allocate.
         PHASES.with(|cell| {
             let mut tables = cell.borrow_mut();
-            let (ex, ey) = &mut *tables;
+            let (ex, ey, ez_of) = &mut *tables;
             self.phases(p, ex, ey);
-            self.at_with(p, m, grad, ex, ey)
+            self.exponentials(p.z, ez_of);
+            self.at_with(m, grad, ex, ey, ez_of)
         })
     }
 
-    fn at_with(&self, p: DVec3, m: DVec3, grad: bool, ex: &[C], ey: &[C]) -> (DVec3, DVec3) {
+    /// $e^{G(z - z_c)}$ for every distinct modulus $G$.
+    fn exponentials(&self, z: f64, out: &mut Vec<f64>) {
+        out.clear();
+        let dz = z - self.z_centre;
+        out.extend(self.moduli.iter().map(|&g| (g * dz).exp()));
+    }
+
+    fn at_with(&self, m: DVec3, grad: bool, ex: &[C], ey: &[C], ez_of: &[f64]) -> (DVec3, DVec3) {
         let mut h = DVec3::ZERO;
         let mut gr = DVec3::ZERO;
         let off = self.n2max.max(0);
-        for (((&(g, w), &sp), &sm), &(n1, n2)) in self
+        for ((((&(g, w), &sp), &sm), &(n1, n2)), &which) in self
             .gs
             .iter()
             .zip(&self.s_plus)
             .zip(&self.s_minus)
             .zip(&self.index)
+            .zip(&self.modulus_of)
         {
-            let ez = (g.z * (p.z - self.z_centre)).exp();
+            let ez = ez_of[which as usize];
             let phase = ex[n1].mul(ey[(n2 + off) as usize]);
             // Images below (q+, e^{-G z}) and above (q-, e^{+G z}).
             let tp = phase.mul(sp).scale(w / ez);

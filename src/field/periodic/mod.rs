@@ -374,7 +374,7 @@ impl Clone for PeriodicSum {
 }
 
 /// Default memory for the real-space pair cache \[bytes\]: 1 GiB (120 neighbours of about
-/// $1.9\cdot10^5$ particles, 48 bytes a pair).
+/// $1.6\cdot10^5$ particles, 56 bytes a pair).
 pub const DEFAULT_PAIR_CACHE: usize = 1 << 30;
 
 /// The mesh sum is asked for this multiple of the requested accuracy, relative to its own RMS
@@ -654,7 +654,7 @@ impl PeriodicSum {
             cutoff,
             n_src,
         } = self.layout(n);
-        let real = RealSpace::new(lo, lengths, alpha, cutoff);
+        let real = RealSpace::new(lo, lengths, alpha, cutoff, !exact);
         let (recip, mesh, order, nk) = if exact {
             let k = KSpace::new(lengths, alpha, 1e-17);
             let nk = k.len();
@@ -756,12 +756,13 @@ impl PeriodicSum {
             }
             l.load(&self.src_pos, &self.src_mom);
         }
-        // The real-space pair cache serves field-only calls at the particles (the
-        // iterations of a solve); forces and probe points are computed on the fly.
-        if points.is_none() && !grad && self.pair_cache_budget > 0 {
+        // The real-space pair cache serves every call at the particles while they stay put
+        // (the iterations of a solve, its tangent problem and the forces after it); probe
+        // points are computed on the fly.
+        if points.is_none() && self.pair_cache_budget > 0 {
             p.real.build_cache(n, self.pair_cache_budget, self.threads);
         }
-        let use_cache = points.is_none() && !grad && p.real.has_cache();
+        let use_cache = points.is_none() && p.real.has_cache();
         let t2 = std::time::Instant::now();
         let alpha = p.params.alpha;
         let self_coeff = alpha * alpha * alpha / (3.0 * PI * PI.sqrt());
@@ -781,7 +782,11 @@ impl PeriodicSum {
                 None => (src_pos[i], src_mom[i], Some(i)),
             };
             let (mut h, mut g) = if use_cache {
-                (p.real.cached_field(i, src_mom), DVec3::ZERO)
+                if grad {
+                    p.real.cached_field_and_gradient(i, m)
+                } else {
+                    (p.real.cached_field(i), DVec3::ZERO)
+                }
             } else {
                 p.real.at(pt, m, skip, grad)
             };

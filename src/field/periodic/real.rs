@@ -30,6 +30,92 @@ pub(crate) fn screened(alpha: f64, r2: f64) -> (f64, f64, f64) {
     (b1, b2, b3)
 }
 
+/// The screened radial functions in reduced form, $f_l(x) = B_l(r)\,r^{2l+1}/(2l-1)!!$ at
+/// $x = \alpha r$: smooth, $f_l(0) = 1$, decaying like $e^{-x^2}$, with
+/// $$ f_1 = \operatorname{erfc} x + \frac{2x}{\sqrt\pi}e^{-x^2},\quad
+/// f_2 = f_1 + \frac{4x^3}{3\sqrt\pi}e^{-x^2},\quad
+/// f_3 = f_2 + \frac{8x^5}{15\sqrt\pi}e^{-x^2} $$
+/// and derivatives $f_1^{\prime} = -\frac{4x^2}{\sqrt\pi}e^{-x^2}$,
+/// $f_2^{\prime} = -\frac{8x^4}{3\sqrt\pi}e^{-x^2}$, $f_3^{\prime} = -\frac{16x^6}{15\sqrt\pi}e^{-x^2}$.
+fn reduced(x: f64) -> ([f64; 3], [f64; 3]) {
+    let e = (-x * x).exp() / PI.sqrt();
+    let x2 = x * x;
+    let f1 = libm::erfc(x) + 2.0 * x * e;
+    let f2 = f1 + 4.0 / 3.0 * x * x2 * e;
+    let f3 = f2 + 8.0 / 15.0 * x * x2 * x2 * e;
+    let d1 = -4.0 * x2 * e;
+    let d2 = -8.0 / 3.0 * x2 * x2 * e;
+    let d3 = -16.0 / 15.0 * x2 * x2 * x2 * e;
+    ([f1, f2, f3], [d1, d2, d3])
+}
+
+/// Intervals per unit of $x = \alpha r$ of [`ScreenedTable`]: cubic Hermite interpolation
+/// of the $f_l$ on a spacing $\delta = 1/1024$ errs by at most
+/// $\delta^4 \max|f_l^{(4)}|/384 \approx 10^{-13}$ (checked against the closed form in the
+/// tests to $2\cdot10^{-13}$ absolute).
+const TABLE_PER_UNIT: f64 = 1024.0;
+
+/// Cubic Hermite tables of the reduced screened functions $f_1, f_2, f_3$ on
+/// $0 \le \alpha r \le x_{\max}$: about four times cheaper per pair than `erfc` and `exp`.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ScreenedTable {
+    alpha: f64,
+    inv_dx: f64,
+    /// Per interval, per function, the cubic's coefficients in the local offset
+    /// $t \in [0, 1)$: `[f1: c0..c3, f2: c0..c3, f3: c0..c3]`.
+    coeffs: Vec<[f64; 12]>,
+}
+
+impl ScreenedTable {
+    /// Tables for splitting parameter `alpha` \[1/m\] up to the distance `r_max` \[m\].
+    pub(crate) fn new(alpha: f64, r_max: f64) -> Self {
+        let x_max = alpha * r_max;
+        let n = ((x_max * TABLE_PER_UNIT).ceil() as usize).max(1) + 1;
+        let dx = 1.0 / TABLE_PER_UNIT;
+        let mut coeffs = Vec::with_capacity(n);
+        let (mut f0, mut d0) = reduced(0.0);
+        for k in 0..n {
+            let (f1, d1) = reduced((k + 1) as f64 * dx);
+            let mut c = [0.0; 12];
+            for l in 0..3 {
+                // Hermite cubic on t in [0, 1] with slopes scaled by dx.
+                let (a, b) = (f0[l], f1[l]);
+                let (sa, sb) = (d0[l] * dx, d1[l] * dx);
+                c[4 * l] = a;
+                c[4 * l + 1] = sa;
+                c[4 * l + 2] = 3.0 * (b - a) - 2.0 * sa - sb;
+                c[4 * l + 3] = 2.0 * (a - b) + sa + sb;
+            }
+            coeffs.push(c);
+            (f0, d0) = (f1, d1);
+        }
+        Self {
+            alpha,
+            inv_dx: TABLE_PER_UNIT,
+            coeffs,
+        }
+    }
+
+    /// $B_1, B_2, B_3$ at squared distance `r2` \[m²\] (within the tabulated range).
+    #[inline]
+    pub(crate) fn at(&self, r2: f64) -> (f64, f64, f64) {
+        let r = r2.sqrt();
+        let u = self.alpha * r * self.inv_dx;
+        let k = (u as usize).min(self.coeffs.len() - 1);
+        let t = u - k as f64;
+        let c = &self.coeffs[k];
+        let f1 = c[0] + t * (c[1] + t * (c[2] + t * c[3]));
+        let f2 = c[4] + t * (c[5] + t * (c[6] + t * c[7]));
+        let f3 = c[8] + t * (c[9] + t * (c[10] + t * c[11]));
+        let inv_r2 = 1.0 / r2;
+        let inv_r3 = inv_r2 / r;
+        let b1 = f1 * inv_r3;
+        let b2 = 3.0 * f2 * inv_r3 * inv_r2;
+        let b3 = 15.0 * f3 * inv_r3 * inv_r2 * inv_r2;
+        (b1, b2, b3)
+    }
+}
+
 /// Cell grid over a fully periodic box for the real-space sum.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct RealSpace {
@@ -54,9 +140,12 @@ pub(crate) struct RealSpace {
     cache: Vec<CachedPair>,
     cache_start: Vec<usize>,
     cache_valid: bool,
+    /// Tabulated radial functions (the fast method); `None`: `erfc` and `exp` per pair
+    /// (the exact reference).
+    table: Option<ScreenedTable>,
 }
 
-/// One cached real-space pair term: source index, separation \[m\] and the screened
+/// One cached real-space pair term: source index (in cell order), separation \[m\] and the screened
 /// radial functions divided by $4\pi$.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct CachedPair {
@@ -64,16 +153,21 @@ pub(crate) struct CachedPair {
     r: [f64; 3],
     b1: f64,
     b2: f64,
+    b3: f64,
 }
 
 impl RealSpace {
-    pub(crate) fn new(lo: DVec3, lengths: DVec3, alpha: f64, cutoff: f64) -> Self {
+    /// The grid for the box with corner `lo` \[m\] and edges `lengths` \[m\]; `tabulated`
+    /// selects [`ScreenedTable`] over the closed form per pair.
+    pub(crate) fn new(lo: DVec3, lengths: DVec3, alpha: f64, cutoff: f64, tabulated: bool) -> Self {
         let mut cells = [1usize; 3];
         let mut reach = [1i64; 3];
         for a in 0..3 {
             let l = lengths[a];
-            // Cells at least as wide as the cut-off, at most 256 per axis.
-            let n = ((l / cutoff).floor() as usize).clamp(1, 256);
+            // Cells at least half the cut-off wide (two cells of reach: with the cell-box
+            // distance test below, about a third fewer candidates than cut-off-wide cells), at
+            // most 256 per axis.
+            let n = ((2.0 * l / cutoff).floor() as usize).clamp(1, 256);
             cells[a] = n;
             reach[a] = (cutoff / (l / n as f64)).ceil().max(1.0) as i64;
         }
@@ -84,6 +178,7 @@ impl RealSpace {
             cutoff,
             cells,
             reach,
+            table: tabulated.then(|| ScreenedTable::new(alpha, cutoff)),
             ..Self::default()
         }
     }
@@ -160,11 +255,40 @@ impl RealSpace {
         let rc2 = self.cutoff * self.cutoff;
         let [nx, ny, nz] = self.cells;
         let [kx, ky, kz] = self.reach;
+        let w = DVec3::new(
+            self.lengths.x / nx as f64,
+            self.lengths.y / ny as f64,
+            self.lengths.z / nz as f64,
+        );
+        // Distance along one axis from the point to a cell `o` cells away (0 for its own).
+        let gap = |o: i64, u: f64, width: f64| -> f64 {
+            match o {
+                0 => 0.0,
+                o if o > 0 => ((o as f64) * width - u).max(0.0),
+                o => (u - (o as f64 + 1.0) * width).max(0.0),
+            }
+        };
+        // The point's offset inside its own cell.
+        let frac =
+            (pw - self.lo) - DVec3::new(c[0] as f64 * w.x, c[1] as f64 * w.y, c[2] as f64 * w.z);
         for oz in -kz..=kz {
             let (cz, sz) = wrap_index(c[2] as i64 + oz, nz);
+            let dz = gap(oz, frac.z, w.z);
+            if dz * dz >= rc2 {
+                continue;
+            }
             for oy in -ky..=ky {
                 let (cy, sy) = wrap_index(c[1] as i64 + oy, ny);
+                let dy = gap(oy, frac.y, w.y);
+                let dyz = dy * dy + dz * dz;
+                if dyz >= rc2 {
+                    continue;
+                }
                 for ox in -kx..=kx {
+                    let dx = gap(ox, frac.x, w.x);
+                    if dx * dx + dyz >= rc2 {
+                        continue;
+                    }
                     let (cx, sx) = wrap_index(c[0] as i64 + ox, nx);
                     let shift = DVec3::new(
                         sx as f64 * self.lengths.x,
@@ -205,7 +329,10 @@ impl RealSpace {
         let mut g = DVec3::ZERO;
         self.for_each_neighbour(p, skip, |s, r, r2| {
             let mj = self.sorted_mom[s];
-            let (b1, b2, b3) = screened(alpha, r2);
+            let (b1, b2, b3) = match &self.table {
+                Some(t) => t.at(r2),
+                None => screened(alpha, r2),
+            };
             let mj_r = mj.dot(r);
             h += b2 * mj_r * r - b1 * mj;
             if grad {
@@ -222,12 +349,16 @@ impl RealSpace {
     fn cache_target(&self, p: DVec3, i: usize, out: &mut Vec<CachedPair>) {
         let alpha = self.alpha;
         self.for_each_neighbour(p, Some(i), |s, r, r2| {
-            let (b1, b2, _) = screened(alpha, r2);
+            let (b1, b2, b3) = match &self.table {
+                Some(t) => t.at(r2),
+                None => screened(alpha, r2),
+            };
             out.push(CachedPair {
-                source: self.order[s] as u32,
+                source: s as u32,
                 r: [r.x, r.y, r.z],
                 b1: b1 / (4.0 * PI),
                 b2: b2 / (4.0 * PI),
+                b3: b3 / (4.0 * PI),
             });
         });
     }
@@ -250,41 +381,58 @@ impl RealSpace {
         if expected * std::mem::size_of::<CachedPair>() as f64 > budget as f64 {
             return;
         }
-        let targets: Vec<(usize, DVec3)> = (0..n_targets).map(|i| (i, self.built_for[i])).collect();
-        let build = |part: &[(usize, DVec3)]| {
-            let mut pairs = Vec::new();
-            let mut counts = Vec::with_capacity(part.len());
-            for &(i, p) in part {
+        // Targets in contiguous parts, each part's pairs in one pre-sized vector.
+        let per_target = expected / n_targets.max(1) as f64;
+        let mut reuse = std::mem::take(&mut self.cache);
+        let build = |range: std::ops::Range<usize>, mut pairs: Vec<CachedPair>| {
+            pairs.clear();
+            pairs.reserve((1.1 * per_target * range.len() as f64) as usize + 16);
+            let mut counts = Vec::with_capacity(range.len());
+            for i in range {
                 let before = pairs.len();
-                self.cache_target(p, i, &mut pairs);
+                self.cache_target(self.built_for[i], i, &mut pairs);
                 counts.push(pairs.len() - before);
             }
             (pairs, counts)
         };
-        let parts: Vec<(Vec<CachedPair>, Vec<usize>)> = {
+        let mut parts: Vec<(Vec<CachedPair>, Vec<usize>)> = {
             #[cfg(feature = "rayon")]
             {
                 use rayon::prelude::*;
                 if threads > 1 && n_targets > 64 {
                     let chunk = n_targets.div_ceil(threads);
-                    targets.par_chunks(chunk).map(build).collect()
+                    (0..n_targets.div_ceil(chunk))
+                        .into_par_iter()
+                        .map(|c| build(c * chunk..((c + 1) * chunk).min(n_targets), Vec::new()))
+                        .collect()
                 } else {
-                    vec![build(&targets)]
+                    vec![build(0..n_targets, std::mem::take(&mut reuse))]
                 }
             }
             #[cfg(not(feature = "rayon"))]
             {
                 let _ = threads;
-                vec![build(&targets)]
+                vec![build(0..n_targets, std::mem::take(&mut reuse))]
             }
         };
         self.cache_start.push(0);
-        for (pairs, counts) in parts {
-            for c in counts {
+        for (_, counts) in &parts {
+            for &c in counts {
                 let last = *self.cache_start.last().expect("non-empty");
                 self.cache_start.push(last + c);
             }
-            self.cache.extend_from_slice(&pairs);
+        }
+        if parts.len() == 1 {
+            // One part: its vector is the cache (no copy).
+            self.cache = std::mem::take(&mut parts[0].0);
+        } else {
+            self.cache = reuse;
+            self.cache.clear();
+            self.cache
+                .reserve(*self.cache_start.last().expect("non-empty"));
+            for (pairs, _) in &parts {
+                self.cache.extend_from_slice(pairs);
+            }
         }
         self.cache_valid = true;
     }
@@ -294,10 +442,30 @@ impl RealSpace {
         self.cache_valid
     }
 
-    /// Real-space $\mathbf H$ at target `i` from the cache, with the sources' `moments`
-    /// (original order).
+    /// Real-space $\mathbf H$ at target `i` from the cache and $\nabla(\mathbf m_i\cdot\mathbf H)$
+    /// for its moment `mi`, with the moments of the last [`load`](Self::load) (kept in cell
+    /// order, so that neighbours are near in memory).
     #[inline]
-    pub(crate) fn cached_field(&self, i: usize, moments: &[DVec3]) -> DVec3 {
+    pub(crate) fn cached_field_and_gradient(&self, i: usize, mi: DVec3) -> (DVec3, DVec3) {
+        let moments = &self.sorted_mom;
+        let mut h = DVec3::ZERO;
+        let mut g = DVec3::ZERO;
+        for c in &self.cache[self.cache_start[i]..self.cache_start[i + 1]] {
+            let r = DVec3::from_array(c.r);
+            let mj = moments[c.source as usize];
+            let mj_r = mj.dot(r);
+            let mi_r = mi.dot(r);
+            h += c.b2 * mj_r * r - c.b1 * mj;
+            g += c.b2 * (mi.dot(mj) * r + mi_r * mj + mj_r * mi) - c.b3 * mi_r * mj_r * r;
+        }
+        (h, g)
+    }
+
+    /// Real-space $\mathbf H$ at target `i` from the cache (see
+    /// [`cached_field_and_gradient`](Self::cached_field_and_gradient)).
+    #[inline]
+    pub(crate) fn cached_field(&self, i: usize) -> DVec3 {
+        let moments = &self.sorted_mom;
         let mut h = DVec3::ZERO;
         for c in &self.cache[self.cache_start[i]..self.cache_start[i + 1]] {
             let r = DVec3::from_array(c.r);
@@ -325,4 +493,47 @@ fn wrap_index(c: i64, n: usize) -> (usize, i64) {
     let n = n as i64;
     let w = c.rem_euclid(n);
     (w as usize, (c - w) / n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tables against the closed form `screened` over the whole tabulated range,
+    /// compared in reduced form $B_l r^{2l+1}/(2l-1)!!$ (values in $[0, 1]$): the Hermite
+    /// error bound is about 1e-13 (see `TABLE_PER_UNIT`); 2e-13 leaves room for rounding.
+    #[test]
+    fn table_matches_closed_form() {
+        let alpha = 1.3e6; // 1/m
+        let rc = 6.3 / alpha; // the exact reference's alpha r_c
+        let t = ScreenedTable::new(alpha, rc);
+        let mut worst: f64 = 0.0;
+        for k in 1..=20_000 {
+            // Irrational steps so the samples fall everywhere inside the intervals.
+            let r = rc * (k as f64 * 0.618_033_988_749_895).fract().max(1e-6);
+            let r2 = r * r;
+            let (a1, a2, a3) = t.at(r2);
+            let (e1, e2, e3) = screened(alpha, r2);
+            let s = [r.powi(3), r.powi(5) / 3.0, r.powi(7) / 15.0];
+            for (a, e, s) in [(a1, e1, s[0]), (a2, e2, s[1]), (a3, e3, s[2])] {
+                worst = worst.max(((a - e) * s).abs());
+            }
+        }
+        assert!(worst < 2e-13, "largest reduced error {worst:e}");
+    }
+
+    /// The reduced derivatives used by the Hermite tables against a central difference of
+    /// the reduced functions (step 1e-5: truncation about 1e-10, rounding about 1e-11).
+    #[test]
+    fn reduced_derivatives() {
+        for &x in &[0.1, 0.7, 1.5, 2.5, 4.0] {
+            let (_, d) = reduced(x);
+            let (fp, _) = reduced(x + 1e-5);
+            let (fm, _) = reduced(x - 1e-5);
+            for l in 0..3 {
+                let fd = (fp[l] - fm[l]) / 2e-5;
+                assert!((fd - d[l]).abs() < 1e-9, "x {x}, l {l}: {fd} vs {}", d[l]);
+            }
+        }
+    }
 }

@@ -386,6 +386,10 @@ const PME_TARGET_FACTOR: f64 = 4.0;
 /// alpha, coarser mesh) pays (measured in docs/performance.md).
 const NEIGHBOURS: f64 = 120.0;
 
+/// Vacuum padding of the slab's 3D-periodic cell in units of the larger lateral period (at
+/// least the gap itself).
+const SLAB_PADDING: f64 = 0.3;
+
 /// Smallest accuracy accepted by [`PeriodicSum::new`].
 pub const MIN_ACCURACY: f64 = 1e-12;
 
@@ -486,7 +490,7 @@ impl PeriodicSum {
     /// Memory the real-space pair cache may use \[bytes\] (default [`DEFAULT_PAIR_CACHE`]; 0
     /// turns it off). While the positions stay fixed, as within a self-consistent solve,
     /// the cache holds each pair's separation and screened radial functions, so that a
-    /// field evaluation only multiplies and adds; about 40 bytes per neighbour. Results
+    /// field evaluation only multiplies and adds; 56 bytes per neighbour. Results
     /// with and without the cache agree to rounding.
     pub fn with_pair_cache(mut self, bytes: usize) -> Self {
         self.pair_cache_budget = bytes;
@@ -545,12 +549,15 @@ impl PeriodicSum {
                 )
             }
             Periodicity::Slab { lx, ly, z_lo, z_hi } => {
-                // Vacuum padding of at least the gap and a fifth of the lateral period: the
-                // image layers are then far enough that the layer correction needs about
-                // 150 wave vectors or fewer however wide the cell (their number grows as
-                // (L / padding)^2, the mesh only linearly with the padding).
+                // Vacuum padding of at least the gap and 0.3 of the lateral period: the image
+                // layers are then far enough that the layer correction needs about 120 wave
+                // vectors or fewer however wide the cell (their number grows as
+                // (L / padding)^2, the mesh only linearly with the padding). Measured at
+                // N = 1e5, eps = 1e-5 in a 93 um x 93 um x 20 um cell (docs/performance.md):
+                // 0.2 L gives 252 wave vectors and a 15 % slower evaluation, 0.45 L a larger
+                // mesh and 8 % slower.
                 let h = z_hi - z_lo;
-                let gap = h.max(0.2 * lx.max(ly));
+                let gap = h.max(SLAB_PADDING * lx.max(ly));
                 (
                     DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
                     DVec3::new(lx, ly, h + gap),
@@ -617,11 +624,11 @@ impl PeriodicSum {
             )
         };
         let points = mesh.iter().map(|&k| k as f64).product::<f64>();
-        // Three real meshes and two half-spectrum complex buffers: about 40 bytes a point.
-        if points * 40.0 > MAX_MESH_BYTES as f64 {
+        // One real mesh and two half-spectrum complex buffers: about 24 bytes a point.
+        if points * 24.0 > MAX_MESH_BYTES as f64 {
             return Err(ParameterError::OutOfRange {
                 name: "mesh memory of the periodic sum [bytes] (accuracy, cell size and cut-off)",
-                value: points * 40.0,
+                value: points * 24.0,
                 range: "at most MAX_MESH_BYTES = 8 GiB: lower the accuracy, set a longer cut-off \
                         (PeriodicSum::with_cutoff) or use a smaller cell",
             });

@@ -18,31 +18,42 @@
 //! $\mathbf G_i = \nabla_{\mathbf r_i} (\mathbf m_i \cdot \mathbf H_{\mathrm{rec}})(\mathbf r_i)$
 //! \[N/μ0\] is returned (with the sources held fixed); the force is $\mu_0 \mathbf G_i$.
 //!
-//! # Method (Essmann et al., J. Chem. Phys. 103, 8577, 1995)
+//! # Method (Essmann et al., J. Chem. Phys. 103, 8577, 1995), multipoles by derivatives
 //!
 //! With scaled coordinates $u = K (r - r_{\mathrm{lo}}) / L$ per axis ($K$ mesh points),
 //! the Euler exponential spline
 //! $e^{2 \pi i m u / K} \approx b(m) \sum_{g} M_p(u - g) e^{2 \pi i m g / K}$
-//! with cardinal B-splines $M_p$ of order $p$ turns $S$ into the discrete Fourier
-//! transform of the moment density $Q$ spread onto the mesh, and the field into the
-//! interpolation of a mesh field $\Phi$:
+//! with cardinal B-splines $M_p$ of order $p$ approximates every structure factor by the
+//! discrete Fourier transform of a mesh quantity. The field is the gradient of a scalar:
+//! $\mathbf H_{\mathrm{rec}} = -\nabla\psi$ with
+//! $\hat\psi \propto -i\,\mathbf k\cdot S(\mathbf k)$, and
+//! $-i\,\mathbf k\cdot\mathbf m_j e^{-i\mathbf k\cdot\mathbf r_j} = \mathbf m_j\cdot\nabla_j e^{-i\mathbf k\cdot\mathbf r_j}$,
+//! so a dipole spreads as the derivative of its weights (as multipoles do in the
+//! particle-mesh Ewald of Sagui, Pedersen and Darden, J. Chem. Phys. 120, 73, 2004). One
+//! scalar source density, one forward and one inverse transform, and the field by the
+//! analytic gradient of the interpolation:
 //!
-//! $$ \Phi = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
-//! \left| b_1 b_2 b_3 \right|^2 \mathbf k \left(\mathbf k \cdot \hat Q\right) \right],
-//! \qquad \mathbf H_i = \sum_g W_i(g) \Phi(g), $$
+//! $$ \rho(g) = \sum_j \mathbf m_j\cdot\nabla W_j(g), \qquad
+//! P = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
+//! \left| b_1 b_2 b_3 \right|^2 \hat\rho \right],
+//! \qquad \mathbf H_i = \sum_g \nabla W_i(g)\, P(g), $$
 //!
-//! where $W_i(g)$ is the product of the three B-spline weights of particle $i$. The
-//! gradient $\mathbf G_i = \sum_g \nabla W_i(g) (\mathbf m_i \cdot \Phi(g))$ uses the
-//! analytic derivative of the B-splines, so only the three field meshes are needed.
+//! where $W_i(g)$ is the product of the three B-spline weights of particle $i$ and
+//! $\nabla$ acts on the particle position. The force quantity is
+//! $\mathbf G_i = \sum_g \left(\nabla\nabla W_i(g)\cdot\mathbf m_i\right) P(g)$, with the
+//! second derivatives of the B-splines. Two transforms per evaluation instead of the six
+//! of a field computed by differentiation in Fourier space ($\mathbf k(\mathbf k\cdot\hat Q)$
+//! on three moment meshes); at the same mesh and order the field error is about twice as
+//! large (measured by the tests: random and chained scenes, orders 4 to 10), which the
+//! calibration table absorbs.
 //!
-//! Modes at the Nyquist index of an even mesh are dropped (the operator
-//! $\mathbf k \mathbf k^{T}$ is not Hermitian-consistent there, and for odd $p$ the spline
-//! modulus $b$ has a pole there); the mesh is chosen so that those modes carry a
-//! negligible weight anyway.
+//! Modes at the Nyquist index of an even mesh are dropped (for odd $p$ the spline modulus
+//! $b$ has a pole there); the mesh is chosen so that those modes carry a negligible weight
+//! anyway.
 //!
-//! The three moment components are spread onto real meshes, transformed with a real-to-
-//! complex FFT along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence
-//! function, transformed back and interpolated.
+//! The source density is spread onto one real mesh, transformed with a real-to-complex FFT
+//! along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence function,
+//! transformed back and interpolated.
 //!
 //! # Determinism
 //!
@@ -115,11 +126,11 @@ pub(crate) struct Pme {
     kz: Vec<f64>,
     /// Scalar influence function in layout `[kx][y][z]`, zero for excluded modes.
     influence: Vec<f64>,
-    /// Real meshes, layout `[z][component][y][x]`: moment density, then field $\Phi$.
+    /// Real mesh, layout `[z][y][x]`: source density $\rho$, then potential $P$.
     real: Vec<f64>,
-    /// Complex half meshes, layout `[z][component][kx][y]`.
+    /// Complex half mesh, layout `[z][kx][y]`.
     half_a: Vec<Complex64>,
-    /// Complex half meshes, layout `[kx][component][y][z]`.
+    /// Complex half mesh, layout `[kx][y][z]`.
     half_b: Vec<Complex64>,
     /// Per-part scratch.
     scratch: Vec<Scratch>,
@@ -135,6 +146,8 @@ pub(crate) struct Pme {
     weights: Vec<f64>,
     /// Derivatives of the weights with respect to the scaled coordinate $u$, same layout.
     dweights: Vec<f64>,
+    /// Second derivatives of the weights, same layout.
+    ddweights: Vec<f64>,
     /// Particle indices sorted (stably) by their first $z$ plane, then first $y$ row.
     z_order: Vec<u32>,
     /// Bucket starts into `z_order` per cell `z * K_y + y`, length $K_z K_y + 1$.
@@ -162,16 +175,27 @@ impl fmt::Debug for Pme {
 
 /// B-spline weights of order `p` at fractional offset `w` in $[0, 1)$.
 ///
-/// Writes `wt[t]` $= M_p(w + p - 1 - t)$ and `dwt[t]` $= M_p^{\prime}(w + p - 1 - t)$ for
-/// `t` in `0..p`: the weights of mesh points `floor(u) - p + 1 + t` for $u = $ `floor(u)`
-/// $+ w$.
-fn bspline(w: f64, p: usize, wt: &mut [f64], dwt: &mut [f64]) {
+/// Writes `wt[t]` $= M_p(w + p - 1 - t)$, `dwt[t]` $= M_p^{\prime}(w + p - 1 - t)$ and
+/// `ddwt[t]` $= M_p^{\prime\prime}(w + p - 1 - t)$ (zero for $p = 2$) for `t` in `0..p`: the
+/// weights of mesh points `floor(u) - p + 1 + t` for $u = $ `floor(u)` $+ w$.
+fn bspline(w: f64, p: usize, wt: &mut [f64], dwt: &mut [f64], ddwt: &mut [f64]) {
     debug_assert!((MIN_ORDER..=MAX_ORDER).contains(&p));
     // c[j] = M_n(w + j), j = 0..n, built up from M_1 (the indicator of [0, 1)).
     let mut c = [0.0; MAX_ORDER];
     c[0] = 1.0;
     let mut d = [0.0; MAX_ORDER];
+    let mut dd = [0.0; MAX_ORDER];
     for n in 2..=p {
+        if n == p - 1 {
+            // M_p''(x) = M_{p-2}(x) - 2 M_{p-2}(x - 1) + M_{p-2}(x - 2); c holds M_{p-2}.
+            for j in 0..p {
+                let at = |k: usize| if k < p { c[k] } else { 0.0 };
+                let c0 = at(j);
+                let c1 = if j >= 1 { at(j - 1) } else { 0.0 };
+                let c2 = if j >= 2 { at(j - 2) } else { 0.0 };
+                dd[j] = c0 - 2.0 * c1 + c2;
+            }
+        }
         if n == p {
             // M_p'(x) = M_{p-1}(x) - M_{p-1}(x - 1).
             d[0] = c[0];
@@ -191,6 +215,7 @@ fn bspline(w: f64, p: usize, wt: &mut [f64], dwt: &mut [f64]) {
     for t in 0..p {
         wt[t] = c[p - 1 - t];
         dwt[t] = d[p - 1 - t];
+        ddwt[t] = dd[p - 1 - t];
     }
 }
 
@@ -201,7 +226,8 @@ fn bspline_moduli(k: usize, p: usize) -> Vec<Option<f64>> {
     // Values M_p(j) at the integers j = 1..p-1.
     let mut wt = [0.0; MAX_ORDER];
     let mut dwt = [0.0; MAX_ORDER];
-    bspline(0.0, p, &mut wt, &mut dwt);
+    let mut ddwt = [0.0; MAX_ORDER];
+    bspline(0.0, p, &mut wt, &mut dwt, &mut ddwt);
     // wt[t] = M_p(p - 1 - t), so M_p(j) = wt[p - 1 - j].
     (0..k)
         .map(|m| {
@@ -269,12 +295,15 @@ const CAL_TARGETS: [f64; 9] = [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1
 /// sampled spacing, the larger of the two relative RMS errors is at most *half* the
 /// target (margin 2). The error behaves like $(c \alpha h)^p$ with $c \approx 0.6$, as the
 /// aliasing of the B-spline interpolation predicts; the chains are the harder case.
+/// Re-measured for the spreading by derivatives (two transforms; errors about twice those
+/// of the earlier six-transform scheme at the same mesh, so the spacings are about 7 %
+/// finer at order 10).
 const CAL_ALPHA_H: [[f64; 9]; 4] = [
-    [0.313, 0.203, 0.105, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    [0.419, 0.337, 0.234, 0.163, 0.122, 0.0, 0.0, 0.0, 0.0],
-    [0.450, 0.389, 0.313, 0.252, 0.203, 0.152, 0.122, 0.091, 0.0],
+    [0.252, 0.141, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    [0.419, 0.291, 0.188, 0.141, 0.105, 0.0, 0.0, 0.0, 0.0],
+    [0.450, 0.362, 0.291, 0.234, 0.188, 0.141, 0.113, 0.0, 0.0],
     [
-        0.484, 0.419, 0.362, 0.313, 0.252, 0.218, 0.175, 0.141, 0.113,
+        0.484, 0.419, 0.362, 0.291, 0.252, 0.188, 0.163, 0.122, 0.113,
     ],
 ];
 
@@ -380,15 +409,16 @@ impl Pme {
             ky: unwrap(fy),
             kz: unwrap(fz),
             influence,
-            real: vec![0.0; 3 * k1 * k2 * k3],
-            half_a: vec![Complex64::default(); 3 * kh * k2 * k3],
-            half_b: vec![Complex64::default(); 3 * kh * k2 * k3],
+            real: vec![0.0; k1 * k2 * k3],
+            half_a: vec![Complex64::default(); kh * k2 * k3],
+            half_b: vec![Complex64::default(); kh * k2 * k3],
             scratch: Vec::new(),
             cached_positions: Vec::new(),
             cache_valid: false,
             base: Vec::new(),
             weights: Vec::new(),
             dweights: Vec::new(),
+            ddweights: Vec::new(),
             z_order: Vec::new(),
             z_start: vec![0; k3 * k2 + 1],
             keys: Vec::new(),
@@ -514,7 +544,7 @@ impl Pme {
             + self.scratch.capacity() * size_of::<Scratch>()
             + self.cached_positions.capacity() * size_of::<DVec3>()
             + self.base.capacity() * size_of::<[u32; 3]>()
-            + (self.weights.capacity() + self.dweights.capacity()) * f
+            + (self.weights.capacity() + self.dweights.capacity() + self.ddweights.capacity()) * f
             + (self.z_order.capacity() + self.z_start.capacity()) * size_of::<u32>()
             + (self.sorted_h.capacity() + self.sorted_g.capacity()) * size_of::<DVec3>()
             + (self.sorted_m.capacity() * size_of::<DVec3>())
@@ -587,12 +617,18 @@ impl Pme {
         self.ensure_scratch(parts);
         self.update_cache(positions);
         self.sorted_m.clear();
+        // Moments in mesh units: the spreading uses derivatives with respect to u.
+        let scale = DVec3::new(
+            self.mesh[0] as f64 / self.lengths.x,
+            self.mesh[1] as f64 / self.lengths.y,
+            self.mesh[2] as f64 / self.lengths.z,
+        );
         self.sorted_m
-            .extend(self.z_order.iter().map(|&j| moments[j as usize]));
+            .extend(self.z_order.iter().map(|&j| moments[j as usize] * scale));
         let [k1, k2, k3] = self.mesh;
         let kh = self.kh;
-        let real_plane = 3 * k1 * k2;
-        let half_plane = 3 * kh * k2;
+        let real_plane = k1 * k2;
+        let half_plane = kh * k2;
 
         // Pass 1: spread per z plane, real-to-complex along x, FFT along y.
         let zchunk = k3.div_ceil(parts.min(k3));
@@ -602,6 +638,7 @@ impl Pme {
             order: self.order,
             base: &self.base,
             weights: &self.weights,
+            dweights: &self.dweights,
             moments: &self.sorted_m,
             z_start: &self.z_start,
             r2c: &*self.r2c,
@@ -624,14 +661,11 @@ impl Pme {
             kh,
             half_a: &self.half_a,
             influence: &self.influence,
-            kx: &self.kx,
-            ky: &self.ky,
-            kz: &self.kz,
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
         };
         run_chunks1(
             &mut self.half_b,
-            xchunk * 3 * k2 * k3,
+            xchunk * k2 * k3,
             &mut self.scratch,
             parts,
             |ci, b, s| middle.run(ci * xchunk, b, s),
@@ -709,6 +743,7 @@ impl Pme {
         self.base.resize(n, [0; 3]);
         self.weights.resize(n * 3 * p, 0.0);
         self.dweights.resize(n * 3 * p, 0.0);
+        self.ddweights.resize(n * 3 * p, 0.0);
         let parts = self.parts().min(n.max(1));
         let chunk = n.div_ceil(parts).max(1);
         let order = &self.z_order;
@@ -720,7 +755,8 @@ impl Pme {
                 .zip(self.base.par_chunks_mut(chunk))
                 .zip(self.weights.par_chunks_mut(chunk * 3 * p))
                 .zip(self.dweights.par_chunks_mut(chunk * 3 * p))
-                .for_each(|(((o, b), w), d)| geometry.fill(positions, o, b, w, d));
+                .zip(self.ddweights.par_chunks_mut(chunk * 3 * p))
+                .for_each(|((((o, b), w), d), dd)| geometry.fill(positions, o, b, w, d, dd));
         } else {
             geometry.fill(
                 positions,
@@ -728,6 +764,7 @@ impl Pme {
                 &mut self.base,
                 &mut self.weights,
                 &mut self.dweights,
+                &mut self.ddweights,
             );
         }
         #[cfg(not(feature = "rayon"))]
@@ -739,6 +776,7 @@ impl Pme {
                 &mut self.base,
                 &mut self.weights,
                 &mut self.dweights,
+                &mut self.ddweights,
             );
         }
         self.cache_valid = true;
@@ -780,6 +818,7 @@ impl Pme {
             base: &self.base,
             weights: &self.weights,
             dweights: &self.dweights,
+            ddweights: &self.ddweights,
             moments: &self.sorted_m,
         };
         let (sh, sg) = (&mut self.sorted_h, &mut self.sorted_g);
@@ -805,12 +844,14 @@ impl Pme {
             let _ = chunk;
             ctx.gather_cached(&cache, 0, sh, want_g.then_some(&mut sg[..]));
         }
+        // Back from mesh units: one derivative with respect to u per factor K/L.
+        let scale = ctx.geometry.scale();
         for (k, &j) in self.z_order.iter().enumerate() {
-            h[j as usize] = sh[k];
+            h[j as usize] = sh[k] * scale;
         }
         if let Some(g) = g {
             for (k, &j) in self.z_order.iter().enumerate() {
-                g[j as usize] = sg[k];
+                g[j as usize] = sg[k] * scale;
             }
         }
     }
@@ -916,6 +957,17 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// Mesh points per unit length per axis, $K_a / L_a$ \[1/m\]: the factor of each
+    /// derivative with respect to $u$.
+    #[inline]
+    fn scale(&self) -> DVec3 {
+        DVec3::new(
+            self.mesh[0] as f64 / self.lengths.x,
+            self.mesh[1] as f64 / self.lengths.y,
+            self.mesh[2] as f64 / self.lengths.z,
+        )
+    }
+
     /// First mesh index of the support and fractional offset along `axis` for scaled
     /// coordinate `s` (box units).
     #[inline]
@@ -941,7 +993,14 @@ impl Geometry {
     /// First mesh index and weights (and derivatives with respect to $u$) per axis for a
     /// point `r`, wrapped into the box.
     #[inline]
-    fn splines(&self, r: DVec3, base: &mut [u32; 3], wt: &mut [f64], dwt: &mut [f64]) {
+    fn splines(
+        &self,
+        r: DVec3,
+        base: &mut [u32; 3],
+        wt: &mut [f64],
+        dwt: &mut [f64],
+        ddwt: &mut [f64],
+    ) {
         let p = self.order;
         let s = (r - self.lo) / self.lengths;
         for axis in 0..3 {
@@ -952,6 +1011,7 @@ impl Geometry {
                 p,
                 &mut wt[axis * p..(axis + 1) * p],
                 &mut dwt[axis * p..(axis + 1) * p],
+                &mut ddwt[axis * p..(axis + 1) * p],
             );
         }
     }
@@ -964,6 +1024,7 @@ impl Geometry {
         base: &mut [[u32; 3]],
         wts: &mut [f64],
         dwts: &mut [f64],
+        ddwts: &mut [f64],
     ) {
         let q = 3 * self.order;
         for (k, &j) in order.iter().enumerate() {
@@ -972,12 +1033,14 @@ impl Geometry {
                 &mut base[k],
                 &mut wts[k * q..(k + 1) * q],
                 &mut dwts[k * q..(k + 1) * q],
+                &mut ddwts[k * q..(k + 1) * q],
             );
         }
     }
 }
 
-/// Forward pass: spreading, real-to-complex FFT along $x$, FFT along $y$ per $z$ plane.
+/// Forward pass: spreading of the source density, real-to-complex FFT along $x$, FFT along
+/// $y$ per $z$ plane.
 struct Forward<'a> {
     /// Mesh size.
     pme_mesh: [usize; 3],
@@ -989,7 +1052,9 @@ struct Forward<'a> {
     base: &'a [[u32; 3]],
     /// Cached weights.
     weights: &'a [f64],
-    /// Moments of the sources per sorted slot.
+    /// Cached derivatives of the weights.
+    dweights: &'a [f64],
+    /// Moments of the sources per sorted slot, in mesh units ($m_a K_a / L_a$).
     moments: &'a [DVec3],
     /// Bucket starts.
     z_start: &'a [u32],
@@ -1008,49 +1073,39 @@ impl Forward<'_> {
         let comp = k1 * k2;
         let hcomp = kh * k2;
         for (dz, (rp, hp)) in real
-            .chunks_mut(3 * comp)
-            .zip(half.chunks_mut(3 * hcomp))
+            .chunks_mut(comp)
+            .zip(half.chunks_mut(hcomp))
             .enumerate()
         {
             let z = z0 + dz;
             rp.fill(0.0);
-            // Spread: every particle whose support covers plane z, in a fixed order.
+            // Spread rho = sum_j m_j . grad W_j: every particle whose support covers plane
+            // z, in a fixed order.
             for t in 0..p {
                 let bucket = (z + k3 * p - t) % k3;
                 let range =
                     self.z_start[bucket * k2] as usize..self.z_start[(bucket + 1) * k2] as usize;
                 for j in range {
                     let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
+                    let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];
                     let b = self.base[j];
-                    let mz = self.moments[j] * w[2 * p + t];
+                    let m = self.moments[j];
+                    let (wz, dzt) = (w[2 * p + t], d[2 * p + t]);
                     let (bx, by) = (b[0] as usize, b[1] as usize);
+                    let (wx, dx) = (&w[..p], &d[..p]);
                     for ty in 0..p {
                         let mut y = by + ty;
                         if y >= k2 {
                             y -= k2;
                         }
-                        let my = mz * w[p + ty];
-                        let row = y * k1;
-                        let (r0, rest) = rp.split_at_mut(comp);
-                        let (r1, r2) = rest.split_at_mut(comp);
-                        let (r0, r1, r2) = (
-                            &mut r0[row..row + k1],
-                            &mut r1[row..row + k1],
-                            &mut r2[row..row + k1],
-                        );
+                        let (wy, dy) = (w[p + ty], d[p + ty]);
+                        // rho(x) = a dW_x(x) + c W_x(x) on this row.
+                        let a = m.x * wy * wz;
+                        let c = m.y * dy * wz + m.z * wy * dzt;
+                        let row = &mut rp[y * k1..(y + 1) * k1];
                         if bx + p <= k1 {
-                            // No wrap along x: straight runs, no index checks in the loop.
-                            let run = bx..bx + p;
-                            for (((a, b), c), &wx) in r0[run.clone()]
-                                .iter_mut()
-                                .zip(&mut r1[run.clone()])
-                                .zip(&mut r2[run])
-                                .zip(&w[..p])
-                            {
-                                let v = my * wx;
-                                *a += v.x;
-                                *b += v.y;
-                                *c += v.z;
+                            for ((r, &wxt), &dxt) in row[bx..bx + p].iter_mut().zip(wx).zip(dx) {
+                                *r += a * dxt + c * wxt;
                             }
                         } else {
                             for tx in 0..p {
@@ -1058,31 +1113,24 @@ impl Forward<'_> {
                                 if x >= k1 {
                                     x -= k1;
                                 }
-                                let v = my * w[tx];
-                                r0[x] += v.x;
-                                r1[x] += v.y;
-                                r2[x] += v.z;
+                                row[x] += a * dx[tx] + c * wx[tx];
                             }
                         }
                     }
                 }
             }
-            for c in 0..3 {
-                let rc = &mut rp[c * comp..(c + 1) * comp];
-                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
-                for (rrow, hrow) in rc.chunks_mut(k1).zip(hc.chunks_mut(kh)) {
-                    let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
-                    assert!(res.is_ok(), "Pme: r2c lengths");
-                }
-                // (y, kx) -> (kx, y), FFT along y.
-                for y in 0..k2 {
-                    for x in 0..kh {
-                        s.plane[x * k2 + y] = hc[y * kh + x];
-                    }
-                }
-                self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
-                hc.copy_from_slice(&s.plane);
+            for (rrow, hrow) in rp.chunks_mut(k1).zip(hp.chunks_mut(kh)) {
+                let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
+                assert!(res.is_ok(), "Pme: r2c lengths");
             }
+            // (y, kx) -> (kx, y), FFT along y.
+            for y in 0..k2 {
+                for x in 0..kh {
+                    s.plane[x * k2 + y] = hp[y * kh + x];
+                }
+            }
+            self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
+            hp.copy_from_slice(&s.plane);
         }
     }
 }
@@ -1093,16 +1141,10 @@ struct Middle<'a> {
     mesh: [usize; 3],
     /// Half length along $x$.
     kh: usize,
-    /// Spectrum after pass 1, layout `[z][c][kx][y]`.
+    /// Spectrum after pass 1, layout `[z][kx][y]`.
     half_a: &'a [Complex64],
     /// Scalar influence function, layout `[kx][y][z]`.
     influence: &'a [f64],
-    /// Wave-vector tables.
-    kx: &'a [f64],
-    /// See `kx`.
-    ky: &'a [f64],
-    /// See `kx`.
-    kz: &'a [f64],
     /// Forward and inverse plans along $z$.
     fft_z: [&'a dyn Fft<f64>; 2],
 }
@@ -1113,36 +1155,22 @@ impl Middle<'_> {
         let [_, k2, k3] = self.mesh;
         let kh = self.kh;
         let comp = k2 * k3;
-        for (dx, bp) in half_b.chunks_mut(3 * comp).enumerate() {
+        for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
             let ix = x0 + dx;
-            for c in 0..3 {
-                let bc = &mut bp[c * comp..(c + 1) * comp];
-                for z in 0..k3 {
-                    let src = &self.half_a[((z * 3 + c) * kh + ix) * k2..][..k2];
-                    for (y, &v) in src.iter().enumerate() {
-                        bc[y * k3 + z] = v;
-                    }
-                }
-                self.fft_z[0].process_with_scratch(bc, &mut s.fft);
-            }
-            let kx = self.kx[ix];
-            let infl = &self.influence[ix * comp..(ix + 1) * comp];
-            let (b0, rest) = bp.split_at_mut(comp);
-            let (b1, b2) = rest.split_at_mut(comp);
-            for y in 0..k2 {
-                let ky = self.ky[y];
-                for z in 0..k3 {
-                    let i = y * k3 + z;
-                    let kz = self.kz[z];
-                    let ks = (b0[i] * kx + b1[i] * ky + b2[i] * kz) * infl[i];
-                    b0[i] = ks * kx;
-                    b1[i] = ks * ky;
-                    b2[i] = ks * kz;
+            for z in 0..k3 {
+                let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                for (y, &v) in src.iter().enumerate() {
+                    bc[y * k3 + z] = v;
                 }
             }
-            for c in 0..3 {
-                self.fft_z[1].process_with_scratch(&mut bp[c * comp..(c + 1) * comp], &mut s.fft);
+            self.fft_z[0].process_with_scratch(bc, &mut s.fft);
+            for (b, &g) in bc
+                .iter_mut()
+                .zip(&self.influence[ix * comp..(ix + 1) * comp])
+            {
+                *b *= g;
             }
+            self.fft_z[1].process_with_scratch(bc, &mut s.fft);
         }
     }
 }
@@ -1153,7 +1181,7 @@ struct Backward<'a> {
     mesh: [usize; 3],
     /// Half length along $x$.
     kh: usize,
-    /// Spectrum after pass 2, layout `[kx][c][y][z]`.
+    /// Spectrum after pass 2, layout `[kx][y][z]`.
     half_b: &'a [Complex64],
     /// Plan along $x$.
     c2r: &'a dyn ComplexToReal<f64>,
@@ -1162,7 +1190,7 @@ struct Backward<'a> {
 }
 
 impl Backward<'_> {
-    /// Processes the planes from `z0`, writing $\Phi$ into `real`.
+    /// Processes the planes from `z0`, writing the potential $P$ into `real`.
     fn run(&self, z0: usize, real: &mut [f64], half: &mut [Complex64], s: &mut Scratch) {
         let [k1, k2, k3] = self.mesh;
         let kh = self.kh;
@@ -1170,38 +1198,32 @@ impl Backward<'_> {
         let hcomp = kh * k2;
         let bcomp = k2 * k3;
         // Transpose back for all planes of the chunk at once: contiguous runs in z.
-        let nz = real.len() / (3 * comp);
+        let nz = real.len() / comp;
         debug_assert!(z0 + nz <= k3);
-        for c in 0..3 {
-            for ix in 0..kh {
-                let src = &self.half_b[(ix * 3 + c) * bcomp..][..bcomp];
-                for y in 0..k2 {
-                    let run = &src[y * k3 + z0..y * k3 + z0 + nz];
-                    for (dz, &v) in run.iter().enumerate() {
-                        half[(dz * 3 + c) * hcomp + ix * k2 + y] = v;
-                    }
+        for ix in 0..kh {
+            let src = &self.half_b[ix * bcomp..][..bcomp];
+            for y in 0..k2 {
+                let run = &src[y * k3 + z0..y * k3 + z0 + nz];
+                for (dz, &v) in run.iter().enumerate() {
+                    half[dz * hcomp + ix * k2 + y] = v;
                 }
             }
         }
-        for (rp, hp) in real.chunks_mut(3 * comp).zip(half.chunks_mut(3 * hcomp)) {
-            for c in 0..3 {
-                let hc = &mut hp[c * hcomp..(c + 1) * hcomp];
-                self.ifft_y.process_with_scratch(hc, &mut s.fft);
-                for y in 0..k2 {
-                    for x in 0..kh {
-                        s.plane[y * kh + x] = hc[x * k2 + y];
-                    }
-                    // Exactly real by symmetry (up to rounding): the DC (and Nyquist) bins.
-                    s.plane[y * kh].im = 0.0;
-                    if k1.is_multiple_of(2) {
-                        s.plane[y * kh + kh - 1].im = 0.0;
-                    }
+        for (rp, hp) in real.chunks_mut(comp).zip(half.chunks_mut(hcomp)) {
+            self.ifft_y.process_with_scratch(hp, &mut s.fft);
+            for y in 0..k2 {
+                for x in 0..kh {
+                    s.plane[y * kh + x] = hp[x * k2 + y];
                 }
-                let rc = &mut rp[c * comp..(c + 1) * comp];
-                for (hrow, rrow) in s.plane.chunks_mut(kh).zip(rc.chunks_mut(k1)) {
-                    let res = self.c2r.process_with_scratch(hrow, rrow, &mut s.fft);
-                    assert!(res.is_ok(), "Pme: c2r lengths");
+                // Exactly real by symmetry (up to rounding): the DC (and Nyquist) bins.
+                s.plane[y * kh].im = 0.0;
+                if k1.is_multiple_of(2) {
+                    s.plane[y * kh + kh - 1].im = 0.0;
                 }
+            }
+            for (hrow, rrow) in s.plane.chunks_mut(kh).zip(rp.chunks_mut(k1)) {
+                let res = self.c2r.process_with_scratch(hrow, rrow, &mut s.fft);
+                assert!(res.is_ok(), "Pme: c2r lengths");
             }
         }
     }
@@ -1215,23 +1237,33 @@ struct Cached<'a> {
     weights: &'a [f64],
     /// Derivatives of the weights.
     dweights: &'a [f64],
-    /// Moments per sorted slot.
+    /// Second derivatives of the weights.
+    ddweights: &'a [f64],
+    /// Moments per sorted slot, in mesh units.
     moments: &'a [DVec3],
 }
 
-/// Interpolation of the mesh field.
+/// Interpolation of the mesh potential.
 struct Gather<'a> {
     /// Geometry.
     geometry: Geometry,
-    /// Mesh field $\Phi$, layout `[z][c][y][x]`.
+    /// Mesh potential $P$, layout `[z][y][x]`.
     real: &'a [f64],
 }
 
 impl Gather<'_> {
-    /// Field and optionally the moment-contracted gradient at one point from its spline
-    /// data.
+    /// Field $\sum_g \nabla W(g) P(g)$ and, with the moment `m` (in mesh units), the
+    /// moment-contracted Hessian $\sum_g (\nabla\nabla W(g)\cdot\mathbf m) P(g)$ at one point from
+    /// its spline data, both in mesh units (derivatives with respect to $u$).
     #[inline]
-    fn interpolate(&self, b: [u32; 3], w: &[f64], dw: &[f64], m: Option<DVec3>) -> (DVec3, DVec3) {
+    fn interpolate(
+        &self,
+        b: [u32; 3],
+        w: &[f64],
+        dw: &[f64],
+        ddw: &[f64],
+        m: Option<DVec3>,
+    ) -> (DVec3, DVec3) {
         let [k1, k2, k3] = self.geometry.mesh;
         let p = self.geometry.order;
         let comp = k1 * k2;
@@ -1242,72 +1274,61 @@ impl Gather<'_> {
             ys[t] = (b[1] as usize + t) % k2;
         }
         let (wx, wy, wz) = (&w[..p], &w[p..2 * p], &w[2 * p..3 * p]);
+        let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
+        let (ddx, ddy, ddz) = (&ddw[..p], &ddw[p..2 * p], &ddw[2 * p..3 * p]);
         let bx = b[0] as usize;
         let wrap = bx + p > k1;
-        let mut buf = [[0.0f64; MAX_ORDER]; 3];
+        let mut buf = [0.0f64; MAX_ORDER];
         let mut h = DVec3::ZERO;
-        let mut grad = DVec3::ZERO;
-        let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
+        let mut g = DVec3::ZERO;
         for tz in 0..p {
             let z = (b[2] as usize + tz) % k3;
-            let plane = &self.real[z * 3 * comp..(z + 1) * 3 * comp];
-            let mut hz = DVec3::ZERO;
-            // Sums over (x, y) of s = m . phi weighted by (dx wy, wx dy, wx wy).
-            let (mut sz_x, mut sz_y, mut sz) = (0.0, 0.0, 0.0);
+            let plane = &self.real[z * comp..(z + 1) * comp];
+            // Sums over y of the x-line sums (s0 = sum P wx, sx = sum P dx, sxx = sum P ddx)
+            // weighted by wy, dy or ddy.
+            let (mut y_x, mut y_d, mut y_0) = (0.0, 0.0, 0.0);
+            let (mut y_xx, mut y_xd, mut y_dd) = (0.0, 0.0, 0.0);
             for ty in 0..p {
                 let row = ys[ty] * k1;
-                // The p values along x of the three components (copied when they wrap).
-                let (r0, r1, r2): (&[f64], &[f64], &[f64]) = if wrap {
+                let line: &[f64] = if wrap {
                     for tx in 0..p {
-                        let i = row + xs[tx];
-                        buf[0][tx] = plane[i];
-                        buf[1][tx] = plane[comp + i];
-                        buf[2][tx] = plane[2 * comp + i];
+                        buf[tx] = plane[row + xs[tx]];
                     }
-                    (&buf[0][..p], &buf[1][..p], &buf[2][..p])
+                    &buf[..p]
                 } else {
-                    let i = row + bx;
-                    (
-                        &plane[i..i + p],
-                        &plane[comp + i..comp + i + p],
-                        &plane[2 * comp + i..2 * comp + i + p],
-                    )
+                    &plane[row + bx..row + bx + p]
                 };
-                let mut hy = DVec3::ZERO;
-                match m {
-                    None => {
-                        for (((&a, &b), &c), &w) in r0.iter().zip(r1).zip(r2).zip(wx) {
-                            hy += DVec3::new(a, b, c) * w;
-                        }
-                    }
-                    Some(m) => {
-                        let (mut sy, mut dsy) = (0.0, 0.0);
-                        for ((((&a, &b), &c), &w), &d) in r0.iter().zip(r1).zip(r2).zip(wx).zip(dx)
-                        {
-                            let phi = DVec3::new(a, b, c);
-                            hy += phi * w;
-                            let sm = m.dot(phi);
-                            sy += sm * w;
-                            dsy += sm * d;
-                        }
-                        sz_x += dsy * wy[ty];
-                        sz_y += sy * dy[ty];
-                        sz += sy * wy[ty];
-                    }
+                let (mut s0, mut sx) = (0.0, 0.0);
+                for ((&v, &a), &d) in line.iter().zip(wx).zip(dx) {
+                    s0 += v * a;
+                    sx += v * d;
                 }
-                hz += hy * wy[ty];
+                y_x += sx * wy[ty];
+                y_d += s0 * dy[ty];
+                y_0 += s0 * wy[ty];
+                if m.is_some() {
+                    let mut sxx = 0.0;
+                    for (&v, &dd) in line.iter().zip(ddx) {
+                        sxx += v * dd;
+                    }
+                    y_xx += sxx * wy[ty];
+                    y_xd += sx * dy[ty];
+                    y_dd += s0 * ddy[ty];
+                }
             }
-            h += hz * wz[tz];
-            grad += DVec3::new(sz_x * wz[tz], sz_y * wz[tz], sz * dz[tz]);
+            h += DVec3::new(y_x * wz[tz], y_d * wz[tz], y_0 * dz[tz]);
+            if let Some(m) = m {
+                g += DVec3::new(
+                    y_xx * wz[tz] * m.x + y_xd * wz[tz] * m.y + y_x * dz[tz] * m.z,
+                    y_xd * wz[tz] * m.x + y_dd * wz[tz] * m.y + y_d * dz[tz] * m.z,
+                    y_x * dz[tz] * m.x + y_d * dz[tz] * m.y + y_0 * ddz[tz] * m.z,
+                );
+            }
         }
-        if m.is_some() {
-            let g = &self.geometry;
-            grad *= DVec3::new(k1 as f64, k2 as f64, k3 as f64) / g.lengths;
-        }
-        (h, grad)
+        (h, g)
     }
 
-    /// Field at the cached particles of sorted slots `start..start + h.len()`.
+    /// Field at the cached particles of sorted slots `start..start + h.len()` (mesh units).
     fn gather_cached(
         &self,
         cache: &Cached<'_>,
@@ -1316,35 +1337,42 @@ impl Gather<'_> {
         g: Option<&mut [DVec3]>,
     ) {
         let q = 3 * self.geometry.order;
+        let at = |j: usize, m: Option<DVec3>| {
+            self.interpolate(
+                cache.base[j],
+                &cache.weights[j * q..(j + 1) * q],
+                &cache.dweights[j * q..(j + 1) * q],
+                &cache.ddweights[j * q..(j + 1) * q],
+                m,
+            )
+        };
         match g {
             Some(g) => {
                 for (k, (hi, gi)) in h.iter_mut().zip(g.iter_mut()).enumerate() {
                     let j = start + k;
-                    let w = &cache.weights[j * q..(j + 1) * q];
-                    let dw = &cache.dweights[j * q..(j + 1) * q];
-                    (*hi, *gi) = self.interpolate(cache.base[j], w, dw, Some(cache.moments[j]));
+                    (*hi, *gi) = at(j, Some(cache.moments[j]));
                 }
             }
             None => {
                 for (k, hi) in h.iter_mut().enumerate() {
-                    let j = start + k;
-                    let w = &cache.weights[j * q..(j + 1) * q];
-                    let dw = &cache.dweights[j * q..(j + 1) * q];
-                    *hi = self.interpolate(cache.base[j], w, dw, None).0;
+                    *hi = at(start + k, None).0;
                 }
             }
         }
     }
 
-    /// Field at arbitrary points (weights computed on the fly).
+    /// Field at arbitrary points (weights computed on the fly), in A/m.
     fn gather_points(&self, points: &[DVec3], out: &mut [DVec3]) {
         let mut w = [0.0; 3 * MAX_ORDER];
         let mut dw = [0.0; 3 * MAX_ORDER];
+        let mut ddw = [0.0; 3 * MAX_ORDER];
         let mut b = [0u32; 3];
         let q = 3 * self.geometry.order;
+        let scale = self.geometry.scale();
         for (o, &r) in out.iter_mut().zip(points) {
-            self.geometry.splines(r, &mut b, &mut w[..q], &mut dw[..q]);
-            *o = self.interpolate(b, &w[..q], &dw[..q], None).0;
+            self.geometry
+                .splines(r, &mut b, &mut w[..q], &mut dw[..q], &mut ddw[..q]);
+            *o = self.interpolate(b, &w[..q], &dw[..q], &ddw[..q], None).0 * scale;
         }
     }
 }
@@ -1561,7 +1589,8 @@ mod tests {
             for &w in &[0.0, 0.1, 0.5, 0.93] {
                 let mut wt = [0.0; MAX_ORDER];
                 let mut dw = [0.0; MAX_ORDER];
-                bspline(w, p, &mut wt, &mut dw);
+                let mut ddw = [0.0; MAX_ORDER];
+                bspline(w, p, &mut wt, &mut dw, &mut ddw);
                 let s: f64 = wt[..p].iter().sum();
                 let ds: f64 = dw[..p].iter().sum();
                 // Partition of unity and zero total derivative, to rounding.
@@ -1571,13 +1600,28 @@ mod tests {
                 let e = 1e-6;
                 let (mut a, mut b, mut tmp) =
                     ([0.0; MAX_ORDER], [0.0; MAX_ORDER], [0.0; MAX_ORDER]);
-                bspline(w + e, p, &mut a, &mut tmp);
+                let (mut da, mut db, mut tmp2) =
+                    ([0.0; MAX_ORDER], [0.0; MAX_ORDER], [0.0; MAX_ORDER]);
+                bspline(w + e, p, &mut a, &mut da, &mut tmp);
                 if w >= e {
-                    bspline(w - e, p, &mut b, &mut tmp);
+                    bspline(w - e, p, &mut b, &mut db, &mut tmp2);
                     for t in 0..p {
                         let fd = (a[t] - b[t]) / (2.0 * e);
                         assert!((fd - dw[t]).abs() < 1e-8, "p {p} t {t}: {fd} vs {}", dw[t]);
+                        // Second derivative: the difference of the first (p >= 3; M_2 has
+                        // a kink, its second derivative is a sum of deltas, reported as 0).
+                        if p >= 3 {
+                            let fdd = (da[t] - db[t]) / (2.0 * e);
+                            assert!(
+                                (fdd - ddw[t]).abs() < 1e-7,
+                                "p {p} t {t}: {fdd} vs {}",
+                                ddw[t]
+                            );
+                        }
                     }
+                    // The second derivatives sum to zero (partition of unity).
+                    let dds: f64 = ddw[..p].iter().sum();
+                    assert!(dds.abs() < 1e-12, "p {p} w {w} ddsum {dds}");
                 }
             }
         }
@@ -1604,12 +1648,14 @@ mod tests {
                 assert!(eh < 0.5 * last, "{name}: no convergence with the order");
                 last = eh;
             }
-            // Fine mesh, order 8: below 1e-9 relative for H and G (the direct sum is
-            // converged to ~1e-16 by its cut-off; rounding in both is ~1e-14).
+            // Fine mesh, order 8: below 1e-9 relative for H and 1e-8 for G (the direct sum
+            // is converged to ~1e-16 by its cut-off; rounding in both is ~1e-14; G takes
+            // second derivatives of the B-splines and is about an order less accurate:
+            // measured 9e-12 / 6e-10 random, 4e-11 / 3e-9 chains).
             let (eh, eg) = errors(case, mesh_for(case, FINE_ALPHA_H), 8);
             eprintln!("{name}: p 8 alpha h {FINE_ALPHA_H}: H {eh:.2e} G {eg:.2e}");
             assert!(
-                eh < 1e-9 && eg < 1e-9,
+                eh < 1e-9 && eg < 1e-8,
                 "{name}: fine mesh H {eh:e} G {eg:e}"
             );
         }

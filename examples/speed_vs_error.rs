@@ -410,13 +410,41 @@ fn main() -> Result<(), Box<dyn Error>> {
     let large = args.iter().any(|a| a == "--large");
     if let Some(bad) = args
         .iter()
-        .take_while(|a| !matches!(a.as_str(), "--dem" | "--periodic" | "--periodic-cutoff"))
+        .take_while(|a| {
+            !matches!(
+                a.as_str(),
+                "--dem"
+                    | "--periodic"
+                    | "--periodic-cutoff"
+                    | "--periodic-scaling"
+                    | "--peer-config"
+            )
+        })
         .find(|a| !matches!(a.as_str(), "--quick" | "--large"))
     {
         eprintln!(
-            "unknown argument {bad}; use --quick, --large, --dem, --periodic or --periodic-cutoff"
+            "unknown argument {bad}; use --quick, --large, --dem, --periodic, --periodic-cutoff \
+             or --periodic-scaling"
         );
         std::process::exit(2);
+    }
+    if let Some(k) = args.iter().position(|a| a == "--peer-config") {
+        let file = args
+            .get(k + 1)
+            .ok_or("--peer-config FILE [LAMMPS_FORCES...]")?;
+        return peer_config(file, &args[k + 2..]);
+    }
+    if let Some(k) = args.iter().position(|a| a == "--periodic-scaling") {
+        let nums: Vec<f64> = args[k + 1..]
+            .iter()
+            .map(|a| a.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("--periodic-scaling EPS N...: {e}"))?;
+        if nums.len() < 2 {
+            return Err("--periodic-scaling EPS N... (e.g. 1e-5 100000 1000000)".into());
+        }
+        let sizes: Vec<usize> = nums[1..].iter().map(|&n| n as usize).collect();
+        return periodic_scaling(nums[0], &sizes);
     }
     if let Some(k) = args.iter().position(|a| a == "--periodic-cutoff") {
         let nums: Vec<f64> = args[k + 1..]
@@ -650,6 +678,192 @@ fn periodic_cutoff(n: usize, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn
                 p.layer_wave_vectors
             );
         }
+    }
+    Ok(())
+}
+
+/// The mrfluid side of the LAMMPS comparison (`benches/peers/lammps_dipole.py`): reads a
+/// configuration written by its `--generate` (first line `lx ly z_lo z_hi` in m, then
+/// `x y z mx my mz` per particle in m and A m²), and times one evaluation of fields and
+/// forces after a move (what a DEM step pays; the set-up, the first call, is timed apart)
+/// of the fully periodic sum (box height = gap, as LAMMPS's `p p p`) and the slab at several
+/// accuracies, one thread. Force errors: RMS over particles of |F - F_ref| over the RMS
+/// force, against the same sum at 1e-9. Each LAMMPS force file given (columns fx fy fz in N)
+/// is compared with that reference the same way.
+fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
+    use mrfluid::{PeriodicSum, Periodicity};
+    let text = std::fs::read_to_string(file)?;
+    let mut lines = text.lines();
+    let head: Vec<f64> = lines
+        .next()
+        .ok_or("empty configuration")?
+        .split_whitespace()
+        .map(str::parse)
+        .collect::<Result<_, _>>()?;
+    let (mut pos, mut mom) = (Vec::new(), Vec::new());
+    for l in lines {
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()?;
+        if v.len() == 6 {
+            pos.push(DVec3::new(v[0], v[1], v[2]));
+            mom.push(DVec3::new(v[3], v[4], v[5]));
+        }
+    }
+    let n = pos.len();
+    let (lx, ly, z_lo, z_hi) = (head[0], head[1], head[2], head[3]);
+    println!(
+        "{file}: N = {n}, cell {:.2} x {:.2} x {:.2} um, one thread",
+        lx * 1e6,
+        ly * 1e6,
+        (z_hi - z_lo) * 1e6
+    );
+    let rms =
+        |f: &[DVec3]| (f.iter().map(|v| v.length_squared()).sum::<f64>() / f.len() as f64).sqrt();
+    let err = |f: &[DVec3], r: &[DVec3]| {
+        let d: Vec<DVec3> = f.iter().zip(r).map(|(a, b)| *a - *b).collect();
+        rms(&d) / rms(r)
+    };
+    let geos = [
+        (
+            "fully periodic",
+            Periodicity::Full {
+                lo: DVec3::new(0.0, 0.0, z_lo),
+                lengths: DVec3::new(lx, ly, z_hi - z_lo),
+            },
+        ),
+        ("slab", Periodicity::Slab { lx, ly, z_lo, z_hi }),
+    ];
+    for (name, geo) in geos {
+        let mut b = vec![DVec3::ZERO; n];
+        let mut f_ref = vec![DVec3::ZERO; n];
+        PeriodicSum::new(geo, 1e-9)?.fields_and_forces(&pos, &mom, &mut b, &mut f_ref);
+        println!("  {name}: RMS force of the reference {:.3e} N", rms(&f_ref));
+        if name == "fully periodic" {
+            for path in lammps {
+                let forces: Vec<DVec3> = std::fs::read_to_string(path)?
+                    .lines()
+                    .filter(|l| !l.starts_with('#'))
+                    .filter_map(|l| {
+                        let v: Vec<f64> = l
+                            .split_whitespace()
+                            .filter_map(|x| x.parse().ok())
+                            .collect();
+                        (v.len() >= 3).then(|| DVec3::new(v[0], v[1], v[2]))
+                    })
+                    .collect();
+                if forces.len() == n {
+                    println!(
+                        "    LAMMPS {path}: force error {:.2e} against this reference",
+                        err(&forces, &f_ref)
+                    );
+                } else {
+                    println!("    LAMMPS {path}: {} rows, expected {n}", forces.len());
+                }
+            }
+        }
+        for eps in [1e-3, 3e-4, 1e-4, 1e-5] {
+            let mut op = PeriodicSum::new(geo, eps)?;
+            let mut f = vec![DVec3::ZERO; n];
+            let t = Instant::now();
+            op.fields_and_forces(&pos, &mom, &mut b, &mut f);
+            let setup = t.elapsed().as_secs_f64();
+            let e = err(&f, &f_ref);
+            // Per step: positions moved (by 1e-15 m, below every physical scale), then a
+            // field solve's worth of work is not included: one evaluation with forces.
+            let mut moved = pos.clone();
+            let mut times = Vec::new();
+            for rep in 0..3 {
+                for p in moved.iter_mut() {
+                    p.x += 1e-15 * (rep as f64 + 1.0);
+                }
+                let (t, c) = (Instant::now(), cpu_seconds());
+                op.fields_and_forces(&moved, &mom, &mut b, &mut f);
+                times.push((t.elapsed().as_secs_f64(), cpu_seconds() - c));
+            }
+            times.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (w, c) = times[1];
+            println!(
+                "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu (median of 3)"
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Seconds of CPU time used by this process so far (user + system, from /proc; 0 where
+/// unavailable): robust against other jobs on the machine for a one-thread run.
+fn cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            let f: Vec<String> = s
+                .rsplit(')')
+                .next()?
+                .split_whitespace()
+                .map(String::from)
+                .collect();
+            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+            Some(ticks / 100.0)
+        })
+        .unwrap_or(0.0)
+}
+
+/// The periodic sums against the open multipole method as N grows, one thread, at accuracy
+/// `eps`: one warm field evaluation (median of three, wall and CPU time) with the default
+/// settings and with the pair cache off, in the 20 um slab at phi = 0.3.
+fn periodic_scaling(eps: f64, sizes: &[usize]) -> Result<(), Box<dyn Error>> {
+    use mrfluid::{MagneticBoundary, PeriodicSum, Periodicity};
+    println!("periodic sums against N, one thread, eps {eps:.0e}, slab 20 um, phi 0.3; warm evaluation, median of 3");
+    println!("  method                     N     wall [s]   cpu [s]   mesh, order, layer k, MB");
+    let median = |mut v: Vec<(f64, f64)>| {
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        v[v.len() / 2]
+    };
+    for &n in sizes {
+        let (pos, bx) = slab_suspension(n, 20e-6, 1);
+        let m = moments(&pos, 2);
+        let mut out = vec![DVec3::ZERO; pos.len()];
+        let timed = |f: &mut dyn FnMut()| {
+            f();
+            median(
+                (0..3)
+                    .map(|_| {
+                        let (t, c) = (Instant::now(), cpu_seconds());
+                        f();
+                        (t.elapsed().as_secs_f64(), cpu_seconds() - c)
+                    })
+                    .collect(),
+            )
+        };
+        for boundary in [MagneticBoundary::Poles, MagneticBoundary::Slab] {
+            let geo = Periodicity::for_box(&bx, boundary)?.expect("periodic");
+            for cache in [true, false] {
+                let mut op = PeriodicSum::new(geo, eps)?;
+                if !cache {
+                    op = op.with_pair_cache(0);
+                }
+                let (w, c) = timed(&mut || op.fields(&pos, &m, &mut out));
+                let p = op.parameters().expect("evaluated");
+                println!(
+                    "  {:<22} {:>8} {w:>10.3} {c:>9.2}   {:?} p {}, {}, {:.0} MB",
+                    format!("{boundary} pme{}", if cache { "" } else { " no cache" }),
+                    pos.len(),
+                    p.mesh,
+                    p.order,
+                    p.layer_wave_vectors,
+                    op.memory_bytes() as f64 / 1e6
+                );
+            }
+        }
+        let mut fmm = FastMultipole::new(eps)?;
+        let (w, c) = timed(&mut || fmm.fields(&pos, &m, &mut out));
+        println!(
+            "  {:<22} {:>8} {w:>10.3} {c:>9.2}   (open boundary)",
+            "open fmm",
+            pos.len()
+        );
     }
     Ok(())
 }

@@ -334,6 +334,9 @@ pub struct PeriodicSum {
     /// Per-source reciprocal field and gradient scratch (mesh method).
     rec_h: Vec<DVec3>,
     rec_g: Vec<DVec3>,
+    /// Per-call results in target (cell) order before they are scattered.
+    slot_h: Vec<DVec3>,
+    slot_g: Vec<DVec3>,
     times: EvaluationTimes,
     pair_cache_budget: usize,
     /// The layer correction currently covers probe points beyond the walls.
@@ -366,6 +369,8 @@ impl Clone for PeriodicSum {
             src_mom: Vec::new(),
             rec_h: Vec::new(),
             rec_g: Vec::new(),
+            slot_h: Vec::new(),
+            slot_g: Vec::new(),
             times: EvaluationTimes::default(),
             pair_cache_budget: self.pair_cache_budget,
             layer_for_points: false,
@@ -420,6 +425,8 @@ impl PeriodicSum {
             src_mom: Vec::new(),
             rec_h: Vec::new(),
             rec_g: Vec::new(),
+            slot_h: Vec::new(),
+            slot_g: Vec::new(),
             times: EvaluationTimes::default(),
             pair_cache_budget: DEFAULT_PAIR_CACHE,
             layer_for_points: false,
@@ -770,6 +777,11 @@ impl PeriodicSum {
             p.real.build_cache(n, self.pair_cache_budget, self.threads);
         }
         let use_cache = points.is_none() && p.real.has_cache();
+        // Targets at the particles run in cell order (memory locality), probe points in
+        // their own order.
+        if points.is_none() {
+            p.real.target_order(n);
+        }
         let t2 = std::time::Instant::now();
         let alpha = p.params.alpha;
         let self_coeff = alpha * alpha * alpha / (3.0 * PI * PI.sqrt());
@@ -783,16 +795,18 @@ impl PeriodicSum {
         let (src_pos, src_mom) = (&self.src_pos, &self.src_mom);
         let (rec_h, rec_g) = (&self.rec_h, &self.rec_g);
         let p = &*p;
-        let one = |i: usize| -> (DVec3, DVec3) {
+        let order: Option<&[usize]> = points.is_none().then(|| p.real.targets());
+        let one = |k: usize| -> (DVec3, DVec3) {
+            let i = order.map_or(k, |o| o[k]);
             let (pt, m, skip) = match points {
                 Some(pts) => (pts[i], DVec3::ZERO, None),
                 None => (src_pos[i], src_mom[i], Some(i)),
             };
             let (mut h, mut g) = if use_cache {
                 if grad {
-                    p.real.cached_field_and_gradient(i, m)
+                    p.real.cached_field_and_gradient(k, m)
                 } else {
-                    (p.real.cached_field(i), DVec3::ZERO)
+                    (p.real.cached_field(k), DVec3::ZERO)
                 }
             } else {
                 p.real.at(pt, m, skip, grad)
@@ -823,7 +837,23 @@ impl PeriodicSum {
         };
         let m_targets = h_out.len();
         let threads = self.threads;
-        run_targets(threads, m_targets, h_out, g_out.as_deref_mut(), &one);
+        match order {
+            None => run_targets(threads, m_targets, h_out, g_out.as_deref_mut(), &one),
+            Some(order) => {
+                let (sh, sg) = (&mut self.slot_h, &mut self.slot_g);
+                sh.resize(m_targets, DVec3::ZERO);
+                sg.resize(if grad { m_targets } else { 0 }, DVec3::ZERO);
+                run_targets(threads, m_targets, sh, grad.then_some(&mut sg[..]), &one);
+                for (k, &i) in order.iter().enumerate() {
+                    h_out[i] = sh[k];
+                }
+                if let Some(g) = g_out.as_deref_mut() {
+                    for (k, &i) in order.iter().enumerate() {
+                        g[i] = sg[k];
+                    }
+                }
+            }
+        }
         let t3 = std::time::Instant::now();
         self.times = EvaluationTimes {
             reciprocal: (t1 - t0).as_secs_f64(),

@@ -1080,11 +1080,12 @@ impl Forward<'_> {
             let z = z0 + dz;
             rp.fill(0.0);
             // Spread rho = sum_j m_j . grad W_j: every particle whose support covers plane
-            // z, in a fixed order.
-            for t in 0..p {
+            // z, in a fixed order: by first row, then by first plane, then by index, so that
+            // the rows being written stay in cache however large the plane.
+            for (c, t) in (0..k2).flat_map(|c| (0..p).map(move |t| (c, t))) {
                 let bucket = (z + k3 * p - t) % k3;
-                let range =
-                    self.z_start[bucket * k2] as usize..self.z_start[(bucket + 1) * k2] as usize;
+                let range = self.z_start[bucket * k2 + c] as usize
+                    ..self.z_start[bucket * k2 + c + 1] as usize;
                 for j in range {
                     let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
                     let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];

@@ -143,6 +143,11 @@ pub(crate) struct RealSpace {
     /// Tabulated radial functions (the fast method); `None`: `erfc` and `exp` per pair
     /// (the exact reference).
     table: Option<ScreenedTable>,
+    /// The targets (sources with index below `targets_for`) in cell order: visited in this
+    /// order, neighbouring targets read the same source cells (memory locality at large N).
+    targets: Vec<usize>,
+    /// Target count `targets` was built for (`usize::MAX`: stale).
+    targets_for: usize,
 }
 
 /// One cached real-space pair term: source index (in cell order), separation \[m\] and the screened
@@ -234,10 +239,22 @@ impl RealSpace {
             self.built_for.clear();
             self.built_for.extend_from_slice(positions);
             self.cache_valid = false;
+            self.targets_for = usize::MAX;
         }
         self.sorted_mom.clear();
         self.sorted_mom
             .extend(self.order.iter().map(|&i| moments[i]));
+    }
+
+    /// The first `n_targets` sources in cell order (see `targets`), after [`load`](Self::load).
+    pub(crate) fn target_order(&mut self, n_targets: usize) -> &[usize] {
+        if self.targets_for != n_targets {
+            self.targets.clear();
+            self.targets
+                .extend(self.order.iter().copied().filter(|&i| i < n_targets));
+            self.targets_for = n_targets;
+        }
+        &self.targets
     }
 
     /// Calls `visit(s, r)` for every source image within the cut-off of `p` (`s` the
@@ -364,12 +381,14 @@ impl RealSpace {
     }
 
     /// Builds (or keeps, if the sources are unchanged) the pair cache of the first
-    /// `n_targets` sources as targets, if it fits in `budget` bytes. Parallel over `threads`
+    /// `n_targets` sources as targets (CSR by slot in [`target_order`](Self::target_order)),
+    /// if it fits in `budget` bytes. Parallel over `threads`
     /// contiguous parts; the cache is the same for every thread count.
     pub(crate) fn build_cache(&mut self, n_targets: usize, budget: usize, threads: usize) {
         if self.cache_valid && self.cache_start.len() == n_targets + 1 {
             return;
         }
+        self.target_order(n_targets);
         self.cache_valid = false;
         self.cache.clear();
         self.cache_start.clear();
@@ -388,7 +407,8 @@ impl RealSpace {
             pairs.clear();
             pairs.reserve((1.1 * per_target * range.len() as f64) as usize + 16);
             let mut counts = Vec::with_capacity(range.len());
-            for i in range {
+            for k in range {
+                let i = self.targets[k];
                 let before = pairs.len();
                 self.cache_target(self.built_for[i], i, &mut pairs);
                 counts.push(pairs.len() - before);
@@ -437,20 +457,26 @@ impl RealSpace {
         self.cache_valid = true;
     }
 
+    /// The target order of the last [`target_order`](Self::target_order) call.
+    pub(crate) fn targets(&self) -> &[usize] {
+        &self.targets
+    }
+
     /// Whether the pair cache holds the current geometry.
     pub(crate) fn has_cache(&self) -> bool {
         self.cache_valid
     }
 
-    /// Real-space $\mathbf H$ at target `i` from the cache and $\nabla(\mathbf m_i\cdot\mathbf H)$
+    /// Real-space $\mathbf H$ at the target of slot `k` (of
+    /// [`target_order`](Self::target_order)) from the cache and $\nabla(\mathbf m_i\cdot\mathbf H)$
     /// for its moment `mi`, with the moments of the last [`load`](Self::load) (kept in cell
     /// order, so that neighbours are near in memory).
     #[inline]
-    pub(crate) fn cached_field_and_gradient(&self, i: usize, mi: DVec3) -> (DVec3, DVec3) {
+    pub(crate) fn cached_field_and_gradient(&self, k: usize, mi: DVec3) -> (DVec3, DVec3) {
         let moments = &self.sorted_mom;
         let mut h = DVec3::ZERO;
         let mut g = DVec3::ZERO;
-        for c in &self.cache[self.cache_start[i]..self.cache_start[i + 1]] {
+        for c in &self.cache[self.cache_start[k]..self.cache_start[k + 1]] {
             let r = DVec3::from_array(c.r);
             let mj = moments[c.source as usize];
             let mj_r = mj.dot(r);
@@ -461,13 +487,13 @@ impl RealSpace {
         (h, g)
     }
 
-    /// Real-space $\mathbf H$ at target `i` from the cache (see
+    /// Real-space $\mathbf H$ at the target of slot `k` from the cache (see
     /// [`cached_field_and_gradient`](Self::cached_field_and_gradient)).
     #[inline]
-    pub(crate) fn cached_field(&self, i: usize) -> DVec3 {
+    pub(crate) fn cached_field(&self, k: usize) -> DVec3 {
         let moments = &self.sorted_mom;
         let mut h = DVec3::ZERO;
-        for c in &self.cache[self.cache_start[i]..self.cache_start[i + 1]] {
+        for c in &self.cache[self.cache_start[k]..self.cache_start[k + 1]] {
             let r = DVec3::from_array(c.r);
             let mj = moments[c.source as usize];
             h += c.b2 * mj.dot(r) * r - c.b1 * mj;

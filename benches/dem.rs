@@ -25,11 +25,11 @@
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use mrfluid::consts::{sphere_volume, IRON_DENSITY};
 use mrfluid::glam::DVec3;
-use mrfluid::integrate::{overdamped_drift, TimeStep, TimeStepScales};
+use mrfluid::integrate::{MobileParticles, TimeStep, TimeStepScales};
 use mrfluid::neighbour::NeighbourList;
 use mrfluid::{
-    DipoleForce, DirectSum, FieldOperator, ForceContext, ForceField, Hertz, Material, Overdamped,
-    SimBox, Stokes, System, Tanh, MU0,
+    ContactLaw, DipoleForce, DirectSum, FieldOperator, ForceContext, Hertz, Integrator, Material,
+    Overdamped, SimBox, Stokes, System, Tanh, MU0,
 };
 
 const R: f64 = 0.5e-6;
@@ -60,12 +60,12 @@ fn time_step() -> f64 {
     let load = 3.0 * MU0 * (1.5 * m_iso).powi(2) / (2.0 * std::f64::consts::PI * (2.0 * R).powi(4));
     let scales = TimeStepScales::new(R, IRON_DENSITY)
         .unwrap()
-        .with_contacts(&Hertz::new(YOUNG, POISSON).unwrap())
+        .with_contacts(Hertz::new(YOUNG, POISSON).unwrap())
         .with_viscosity(ETA)
         .unwrap()
         .with_force(load)
         .unwrap();
-    TimeStep::estimate(&scales, Overdamped::new().into())
+    TimeStep::estimate(&scales, &Overdamped::new())
         .unwrap()
         .recommended()
 }
@@ -85,9 +85,9 @@ fn dem_system(pos: &[DVec3], sim_box: mrfluid::SimBox) -> System {
         .applied_field(DVec3::new(0.0, 0.0, B))
         .sim_box(sim_box)
         .walls(2.0 * R_WALL, R_WALL)
-        .force(DipoleForce::new())
-        .force(Hertz::new(YOUNG, POISSON).unwrap())
-        .force(Stokes::new(ETA).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(YOUNG, POISSON).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
         .integrator(Overdamped::new())
         .build()
         .expect("valid benchmark system")
@@ -118,7 +118,8 @@ fn bench_dem(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("step", n), &n, |b, _| {
             b.iter(|| black_box(sys.step(dt).expect("stable step")))
         });
-        let (contacts, overlap) = sys.contacts();
+        let summary = sys.contacts();
+        let (contacts, overlap) = (summary.count, summary.max_relative_overlap);
         eprintln!(
             "dem/{n}: after the step runs t = {:.3e} s, {contacts} contacts, largest overlap {overlap:.3} R",
             sys.time()
@@ -178,16 +179,16 @@ fn bench_dem(c: &mut Criterion) {
         let mut list = NeighbourList::new(skin).unwrap();
         list.rebuild(&positions, &radii, n_mobile, &sim_box);
         let velocities = vec![DVec3::ZERO; positions.len()];
-        let mut hertz = Hertz::new(YOUNG, POISSON).unwrap();
+        let hertz = Hertz::new(YOUNG, POISSON).unwrap();
         let mut all_forces = vec![DVec3::ZERO; positions.len()];
         group.bench_with_input(BenchmarkId::new("hertz", n), &n, |b, _| {
             b.iter(|| {
                 all_forces.fill(DVec3::ZERO);
-                let mut ctx = ForceContext::new(&positions, &velocities, &radii)
+                let ctx = ForceContext::new(&positions, &velocities, &radii)
                     .with_box(&sim_box)
                     .with_mobile(n_mobile)
                     .with_neighbours(&list);
-                hertz.add_forces(&mut ctx, &mut all_forces);
+                hertz.add_forces(&ctx, &mut all_forces);
                 black_box(all_forces[0])
             })
         });
@@ -205,10 +206,13 @@ fn bench_dem(c: &mut Criterion) {
         let mut x = positions[..n_mobile].to_vec();
         let mut v = vec![DVec3::ZERO; n_mobile];
         let f = sys.forces()[..n_mobile].to_vec();
+        let inv_mass = vec![1.0; n_mobile];
         group.bench_with_input(BenchmarkId::new("stokes_integrate", n), &n, |b, _| {
             b.iter(|| {
                 stokes.fluid_velocities(&x, 0.0, &mut fluid);
-                overdamped_drift(&mut x, &mut v, &f, &fluid, &drag, dt);
+                let mut p =
+                    MobileParticles::new(&mut x, &mut v, &f, &inv_mass).with_drag(&drag, &fluid);
+                Overdamped::new().drift(&mut p, dt);
                 black_box(x[0])
             })
         });

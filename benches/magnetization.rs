@@ -90,7 +90,7 @@ fn bench(c: &mut Criterion) {
                 bch.iter(|| {
                     let mut acc = 0.0;
                     for &h in black_box(sweep) {
-                        acc += material.solve(h, f64::NAN).0;
+                        acc += material.solve(h, f64::NAN).magnetization;
                     }
                     acc
                 })

@@ -203,9 +203,9 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         .sim_box(SimBox::slab(l, l, 0.0, gap)?)
         .magnetic_boundary(opts.boundary)
         .walls(2.0 * R_WALL, R_WALL)
-        .force(DipoleForce::new())
-        .force(hertz)
-        .force(Stokes::new(ETA)?)
+        .dipoles(DipoleForce::new())
+        .contacts(hertz)
+        .drag(Stokes::new(ETA)?)
         .integrator(Overdamped::new())
         .build()?;
 
@@ -214,12 +214,13 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     let m_iso = iron.magnetization(B / MU0) * v_part;
     let load = 3.0 * MU0 * (1.5 * m_iso).powi(2) / (2.0 * std::f64::consts::PI * (2.0 * R).powi(4));
     let scales = TimeStepScales::new(R, mrfluid::consts::IRON_DENSITY)?
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_viscosity(ETA)?
         .with_force(load)?;
-    let dt = TimeStep::estimate(&scales, Overdamped::new().into())?.recommended();
+    let dt = TimeStep::estimate(&scales, &Overdamped::new())?.recommended();
 
-    let (lower, upper) = sys.wall_ranges();
+    let walls = sys.wall_ranges();
+    let (lower, upper) = (walls.lower, walls.upper);
     println!(
         "chain formation: {n} magnetic spheres (R = {:.2} um) at phi = {:.3}, box {:.1} x {:.1} x \
          {:.1} um, {} wall spheres; mu0 H = {B} T along z; magnetic boundary {} ({}); dt = \
@@ -260,7 +261,8 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     frame_k += 1;
     let first = (sys.scaled_magnetization(), aligned_fraction(&sys, n));
     let mut sample = |sys: &System, evals: usize, steps: u64| -> Result<[f64; 3], Box<dyn Error>> {
-        let (contacts, overlap) = sys.contacts();
+        let summary = sys.contacts();
+        let (contacts, overlap) = (summary.count, summary.max_relative_overlap);
         let scaled = sys.scaled_magnetization();
         let aligned = aligned_fraction(sys, n);
         table.row(&[

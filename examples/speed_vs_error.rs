@@ -322,12 +322,15 @@ fn dem_cost(
         .applied_field(DVec3::new(0.0, 0.0, 0.42))
         .sim_box(SimBox::slab(l, l, 0.0, gap)?)
         .walls(2.0 * r_wall, r_wall)
-        .force(DipoleForce::new())
-        .force(Hertz::new(3e7, 0.3)?)
-        .force(Stokes::new(0.1)?)
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(3e7, 0.3)?)
+        .drag(Stokes::new(0.1)?)
         .integrator(Overdamped::new())
         .solver(Anderson::new(tol, 20, 200)?)
-        .moment_predictor(predictor)
+        .run_parameters(mrfluid::RunParameters {
+            moment_predictor: predictor,
+            ..Default::default()
+        })
         .magnetic_boundary(boundary)
         .field_method(method);
     #[cfg(feature = "rayon")]

@@ -297,7 +297,10 @@ impl<'a> Snapshot<'a> {
     /// ```
     #[must_use]
     pub fn from_system(system: &'a crate::System) -> Self {
-        let (lower_wall, upper_wall) = system.wall_ranges();
+        let crate::system::Walls {
+            lower: lower_wall,
+            upper: upper_wall,
+        } = system.wall_ranges();
         Self {
             positions: system.positions(),
             radii: system.radii(),

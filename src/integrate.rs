@@ -21,19 +21,139 @@
 //! the overdamped scheme with $\Delta t \gg \tau$ is the natural choice for MR fluids;
 //! velocity Verlet is needed to resolve collisions, or to check the overdamped results.
 //!
-//! The functions below are the schemes' building blocks, called by the system on the
-//! slices of the mobile particles (indices `0..n_mobile`), allocation-free. One velocity
-//! Verlet step is [`verlet_drift`], a force evaluation, then [`verlet_kick`]; one overdamped
-//! step is a force evaluation without drag, then [`overdamped_drift`].
+//! Both are implementations of the [`Integrator`] trait, which holds a scheme as two halves
+//! around the force evaluation of a step: [`Integrator::drift`] (before it) and
+//! [`Integrator::kick`] (after it), both on the slices of the mobile particles
+//! ([`MobileParticles`], indices `0..n_mobile`), allocation-free, and says which steps it
+//! tolerates ([`Integrator::step_bounds`]). The system calls, per step: drift, moving walls,
+//! moment solve, force evaluation, kick.
 //!
-//! [`TimeStep::estimate`] turns the scene's scales (radius, density, contact stiffness,
-//! viscosity, force and velocity scales) into the relevant times, a recommended step and a
-//! stability limit; [`TimeStep::check`] rejects a step above that limit.
+//! [`TimeStep::estimate`] turns the scene's scales (radius, density, contact law, drag,
+//! force and velocity scales) into the relevant times ([`CharacteristicTimes`]), asks the
+//! integrator for its bounds, and keeps the recommended step and the stability limit;
+//! [`TimeStep::check`] rejects a step above that limit. The contact mechanics behind the
+//! times are methods of the [`ContactLaw`] (for Hertz: [`crate::Hertz::collision_time`],
+//! [`crate::Hertz::stiffness`]).
+
+use std::fmt::Debug;
+use std::sync::Arc;
 
 use glam::DVec3;
 
 use crate::error::{ParameterError, StepError};
-use crate::force::Hertz;
+use crate::force::ContactLaw;
+
+/// The mobile particles as an integrator sees them (indices `0..n_mobile` of the system),
+/// all slices of one length. Built by the system for each half step.
+#[derive(Debug)]
+#[non_exhaustive]
+pub struct MobileParticles<'a> {
+    /// Positions \[m\], updated in place.
+    pub positions: &'a mut [DVec3],
+    /// Velocities [m/s], updated in place.
+    pub velocities: &'a mut [DVec3],
+    /// Forces \[N\] of the last evaluation (without the drag when the integrator
+    /// [is overdamped](Integrator::is_overdamped)).
+    pub forces: &'a [DVec3],
+    /// Inverse masses $1/m_i$ [1/kg].
+    pub inv_mass: &'a [f64],
+    /// Drag coefficients $\gamma_i$ [kg/s] (empty without a drag).
+    pub drag_coefficients: &'a [f64],
+    /// Fluid velocities [m/s] at the particles at the start of the step (empty unless the
+    /// integrator is overdamped).
+    pub fluid_velocities: &'a [DVec3],
+}
+
+impl<'a> MobileParticles<'a> {
+    /// Particles with positions \[m\], velocities [m/s], forces \[N\] and inverse masses
+    /// [1/kg] (equal lengths), no drag.
+    pub fn new(
+        positions: &'a mut [DVec3],
+        velocities: &'a mut [DVec3],
+        forces: &'a [DVec3],
+        inv_mass: &'a [f64],
+    ) -> Self {
+        debug_assert!(positions.len() == velocities.len() && velocities.len() == forces.len());
+        debug_assert_eq!(forces.len(), inv_mass.len());
+        Self {
+            positions,
+            velocities,
+            forces,
+            inv_mass,
+            drag_coefficients: &[],
+            fluid_velocities: &[],
+        }
+    }
+
+    /// Sets the drag coefficients [kg/s] and the fluid velocities [m/s] at the particles
+    /// (the overdamped mobility).
+    pub fn with_drag(
+        mut self,
+        drag_coefficients: &'a [f64],
+        fluid_velocities: &'a [DVec3],
+    ) -> Self {
+        self.drag_coefficients = drag_coefficients;
+        self.fluid_velocities = fluid_velocities;
+        self
+    }
+}
+
+/// The characteristic times of a scene ([`TimeStep::estimate`] computes them from the
+/// [`TimeStepScales`]); each is `None` where the scales do not define it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub struct CharacteristicTimes {
+    /// Duration $t_c$ \[s\] of a collision at the impact speed.
+    pub collision_time: Option<f64>,
+    /// Angular frequency $\omega_\mathrm{max} = \sqrt{k(\xi_\mathrm{max})/m_\mathrm{eff}}$
+    /// [1/s] of the contact at the largest overlap of that collision.
+    pub collision_frequency: Option<f64>,
+    /// Period $2\pi\sqrt{m_\mathrm{eff}/k}$ \[s\] of the contact linearised at the force scale.
+    pub contact_period: Option<f64>,
+    /// Overdamped relaxation time $\gamma/(2k)$ \[s\] of a contact at the force scale.
+    pub contact_relaxation: Option<f64>,
+    /// Relaxation time $\tau = m/\gamma$ \[s\] of a particle's velocity in the fluid.
+    pub stokes_relaxation: Option<f64>,
+}
+
+/// One bound on the time step: a recommended step, a stability limit, and why.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepBound {
+    /// Recommended step \[s\].
+    pub recommended: f64,
+    /// Largest stable step \[s\].
+    pub limit: f64,
+    /// What goes wrong above the limit (the message of [`StepError::TimeStepTooLarge`]).
+    pub reason: &'static str,
+}
+
+/// A time integration scheme for the mobile particles. Implementable outside the crate.
+///
+/// A step of the system is [`drift`](Self::drift), then the walls move, the moments are
+/// re-solved and the forces evaluated at the new positions, then [`kick`](Self::kick).
+pub trait Integrator: Debug + Send + Sync {
+    /// Short name for reports.
+    fn name(&self) -> &'static str;
+
+    /// Whether inertia is neglected: the scene's drag is then the mobility (its coefficients
+    /// and fluid velocities are in [`MobileParticles`]) and not a force; the system refuses
+    /// to build such a scene without a drag (default `false`).
+    fn is_overdamped(&self) -> bool {
+        false
+    }
+
+    /// The part of a step before the force evaluation, with the forces of the current
+    /// positions, over the step `dt` \[s\].
+    fn drift(&self, particles: &mut MobileParticles<'_>, dt: f64);
+
+    /// The part of a step after the force evaluation at the new positions, over the step
+    /// `dt` \[s\] (default: nothing).
+    fn kick(&self, _particles: &mut MobileParticles<'_>, _dt: f64) {}
+
+    /// The scheme's bounds on the step for the scene's times, pushed to `bounds`.
+    /// [`TimeStep::estimate`] adds the displacement bound, which holds for every scheme.
+    fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>);
+}
 
 /// Velocity Verlet (kick-drift-kick) for Newton's equation (Eq. 1); see the
 /// [module docs](self) for its accuracy with drag. One step with forces
@@ -44,12 +164,20 @@ use crate::force::Hertz;
 ///
 /// then $\mathbf F^{n+1} = \mathbf F(\mathbf r^{n+1}, \mathbf v^{n+1/2})$ and
 /// $\mathbf v^{n+1} = \mathbf v^{n+1/2} + \mathbf F^{n+1}\Delta t/(2m)$
-/// ([`verlet_drift`], [`verlet_kick`]).
+/// ([`drift`](Integrator::drift), [`kick`](Integrator::kick)).
 ///
 /// ```
-/// use mrfluid::{Integrator, VelocityVerlet};
-/// let integrator: Integrator = VelocityVerlet::new().into();
-/// assert!(!integrator.is_overdamped());
+/// use mrfluid::{glam::DVec3, integrate::MobileParticles, Integrator, VelocityVerlet};
+/// let (mut x, mut v) = ([DVec3::ZERO], [DVec3::X]);
+/// // a 2 kg particle under 4 N along x, 0.5 s: x = 0.5 + 0.25, v = 1 + 0.5
+/// let f = [DVec3::new(4.0, 0.0, 0.0)];
+/// VelocityVerlet::new().drift(&mut MobileParticles::new(&mut x, &mut v, &f, &[0.5]), 0.5);
+/// assert_eq!((x[0].x, v[0].x), (0.75, 1.5));
+/// // the second half with the new forces: v += F dt / 2m
+/// let f = [DVec3::new(0.0, 2.0, 0.0)];
+/// VelocityVerlet::new().kick(&mut MobileParticles::new(&mut x, &mut v, &f, &[0.5]), 2.0);
+/// assert_eq!(v[0].y, 1.0);
+/// assert!(!VelocityVerlet::new().is_overdamped());
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[non_exhaustive]
@@ -62,18 +190,66 @@ impl VelocityVerlet {
     }
 }
 
+impl Integrator for VelocityVerlet {
+    fn name(&self) -> &'static str {
+        "velocity-verlet"
+    }
+
+    fn drift(&self, p: &mut MobileParticles<'_>, dt: f64) {
+        verlet_drift(p.positions, p.velocities, p.forces, p.inv_mass, dt);
+    }
+
+    fn kick(&self, p: &mut MobileParticles<'_>, dt: f64) {
+        verlet_kick(p.velocities, p.forces, p.inv_mass, dt);
+    }
+
+    fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>) {
+        if let (Some(t), Some(omega)) = (times.collision_time, times.collision_frequency) {
+            bounds.push(StepBound {
+                recommended: t / 50.0,
+                limit: 2.0 / omega,
+                reason: "velocity Verlet is unstable for the Hertz collision",
+            });
+        }
+        if let Some(t) = times.contact_period {
+            bounds.push(StepBound {
+                recommended: t / 50.0,
+                limit: t / std::f64::consts::PI,
+                reason: "velocity Verlet is unstable for the loaded Hertz contact",
+            });
+        }
+        if let Some(tau) = times.stokes_relaxation {
+            bounds.push(StepBound {
+                recommended: tau / 10.0,
+                limit: 2.0 * tau,
+                reason: "explicit Stokes drag in velocity Verlet is unstable above 2 tau; \
+                         use the overdamped integrator",
+            });
+        }
+    }
+}
+
 /// Overdamped (inertia-free) dynamics, explicit Euler in the positions: with the forces
 /// $\mathbf F_i$ *without* drag,
 ///
-/// $$ \mathbf v_i = \mathbf v_\mathrm{fluid}(\mathbf r_i) + \frac{\mathbf F_i}{6\pi\eta R_i},
-///    \qquad \mathbf r_i^{n+1} = \mathbf r_i^n + \mathbf v_i\Delta t $$
+/// $$ \mathbf v_i = \mathbf v_\mathrm{fluid}(\mathbf r_i) + \frac{\mathbf F_i}{\gamma_i},
+///    \qquad \mathbf r_i^{n+1} = \mathbf r_i^n + \mathbf v_i\Delta t, $$
 ///
-/// ([`overdamped_drift`]). The Stokes law (Eq. 5) is the mobility, so the scene needs a
-/// [`crate::Stokes`]; valid for $\Delta t \gg \tau$ (see the [module docs](self)).
+/// with $\gamma_i$ the drag coefficient of the scene's [`crate::Drag`] (Stokes, Eq. 5:
+/// $6\pi\eta R_i$), so the scene needs a drag; valid for $\Delta t \gg \tau$ (see the
+/// [module docs](self)). The velocities are written for output and for the rebuild test of
+/// the neighbour list.
 ///
 /// ```
-/// use mrfluid::{Integrator, Overdamped};
-/// assert!(Integrator::from(Overdamped::new()).is_overdamped());
+/// use mrfluid::{glam::DVec3, integrate::MobileParticles, Integrator, Overdamped};
+/// let (mut x, mut v) = ([DVec3::ZERO], [DVec3::ZERO]);
+/// // 1 N against 2 kg/s in a fluid moving at 1 m/s along y, for 0.5 s
+/// let (f, gamma, fluid) = ([DVec3::X], [2.0], [DVec3::Y]);
+/// let mut p = MobileParticles::new(&mut x, &mut v, &f, &[1.0]).with_drag(&gamma, &fluid);
+/// Overdamped::new().drift(&mut p, 0.5);
+/// assert_eq!(v[0], DVec3::new(0.5, 1.0, 0.0));
+/// assert_eq!(x[0], DVec3::new(0.25, 0.5, 0.0));
+/// assert!(Overdamped::new().is_overdamped());
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[non_exhaustive]
@@ -86,47 +262,41 @@ impl Overdamped {
     }
 }
 
-/// The integration scheme of a scene.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[non_exhaustive]
-pub enum Integrator {
-    /// Newtonian dynamics, [`VelocityVerlet`].
-    VelocityVerlet(VelocityVerlet),
-    /// Inertia-free dynamics, [`Overdamped`].
-    Overdamped(Overdamped),
-}
-
-impl Default for Integrator {
-    /// [`Overdamped`], the usual choice for micron-sized particles in oil.
-    fn default() -> Self {
-        Self::Overdamped(Overdamped)
+impl Integrator for Overdamped {
+    fn name(&self) -> &'static str {
+        "overdamped"
     }
-}
 
-impl From<VelocityVerlet> for Integrator {
-    fn from(v: VelocityVerlet) -> Self {
-        Self::VelocityVerlet(v)
+    fn is_overdamped(&self) -> bool {
+        true
     }
-}
 
-impl From<Overdamped> for Integrator {
-    fn from(o: Overdamped) -> Self {
-        Self::Overdamped(o)
+    fn drift(&self, p: &mut MobileParticles<'_>, dt: f64) {
+        debug_assert_eq!(p.drag_coefficients.len(), p.positions.len());
+        debug_assert_eq!(p.fluid_velocities.len(), p.positions.len());
+        overdamped_drift(
+            p.positions,
+            p.velocities,
+            p.forces,
+            p.fluid_velocities,
+            p.drag_coefficients,
+            dt,
+        );
     }
-}
 
-impl Integrator {
-    /// Short name for reports.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::VelocityVerlet(_) => "velocity-verlet",
-            Self::Overdamped(_) => "overdamped",
+    fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>) {
+        if let Some(t) = times.contact_relaxation {
+            // Explicit Euler on one linearised contact is stable below 2 tau_c, but a
+            // particle with z contacts relaxes z times faster: chains (z = 2) fail near
+            // 1.6 tau_c. The limit is tau_c; dense clusters may need less, which the step's
+            // overlap check catches (with rollback).
+            bounds.push(StepBound {
+                recommended: t / 5.0,
+                limit: t,
+                reason: "the overdamped contact relaxation is unstable (limit: the contact \
+                         relaxation time gamma / 2k)",
+            });
         }
-    }
-
-    /// Whether inertia is neglected (the drag is the mobility, not a force).
-    pub fn is_overdamped(&self) -> bool {
-        matches!(self, Self::Overdamped(_))
     }
 }
 
@@ -138,15 +308,7 @@ impl Integrator {
 ///
 /// Positions \[m\] and velocities [m/s] are updated in place; afterwards the velocities
 /// are the half-step ones. All slices have the same length.
-///
-/// ```
-/// use mrfluid::{glam::DVec3, integrate::verlet_drift};
-/// let (mut x, mut v) = ([DVec3::ZERO], [DVec3::X]);
-/// // a 2 kg particle under 4 N along x, 0.5 s: x = 0.5 + 0.25, v = 1 + 0.5
-/// verlet_drift(&mut x, &mut v, &[DVec3::new(4.0, 0.0, 0.0)], &[0.5], 0.5);
-/// assert_eq!((x[0].x, v[0].x), (0.75, 1.5));
-/// ```
-pub fn verlet_drift(
+pub(crate) fn verlet_drift(
     pos: &mut [DVec3],
     vel: &mut [DVec3],
     force: &[DVec3],
@@ -169,14 +331,7 @@ pub fn verlet_drift(
 /// Second half of a velocity Verlet step: $\mathbf v \mathrel{+}= \mathbf F\Delta t/(2m)$
 /// with the forces `force` \[N\] at the new positions, inverse masses `inv_mass` [1/kg]
 /// and step `dt` \[s\]; velocities [m/s] in place.
-///
-/// ```
-/// use mrfluid::{glam::DVec3, integrate::verlet_kick};
-/// let mut v = [DVec3::ZERO];
-/// verlet_kick(&mut v, &[DVec3::new(0.0, 2.0, 0.0)], &[0.5], 2.0);
-/// assert_eq!(v[0].y, 1.0);
-/// ```
-pub fn verlet_kick(vel: &mut [DVec3], force: &[DVec3], inv_mass: &[f64], dt: f64) {
+pub(crate) fn verlet_kick(vel: &mut [DVec3], force: &[DVec3], inv_mass: &[f64], dt: f64) {
     debug_assert!(vel.len() == force.len() && force.len() == inv_mass.len());
     let half = 0.5 * dt;
     for (v, (&f, &w)) in vel.iter_mut().zip(force.iter().zip(inv_mass)) {
@@ -184,25 +339,16 @@ pub fn verlet_kick(vel: &mut [DVec3], force: &[DVec3], inv_mass: &[f64], dt: f64
     }
 }
 
-/// One overdamped step: with the forces `force_without_drag` \[N\] (everything but Stokes),
-/// the fluid velocities `fluid_vel` [m/s] at the particles, the drag coefficients
-/// `drag_coeff` $= 6\pi\eta R_i$ [kg/s] and the step `dt` \[s\],
+/// One overdamped step: with the forces `force_without_drag` \[N\] (everything but the
+/// drag), the fluid velocities `fluid_vel` [m/s] at the particles, the drag coefficients
+/// `drag_coeff` $\gamma_i$ [kg/s] and the step `dt` \[s\],
 ///
-/// $$ \mathbf v = \mathbf v_\mathrm{fluid} + \frac{\mathbf F}{6\pi\eta R},\qquad
+/// $$ \mathbf v = \mathbf v_\mathrm{fluid} + \frac{\mathbf F}{\gamma},\qquad
 ///    \mathbf r \mathrel{+}= \mathbf v\\,\Delta t. $$
 ///
-/// The velocities are written to `vel_out` (for output and for the rebuild test of the
-/// neighbour list); positions \[m\] are updated in place. All slices have the same length.
-///
-/// ```
-/// use mrfluid::{glam::DVec3, integrate::overdamped_drift};
-/// let (mut x, mut v) = ([DVec3::ZERO], [DVec3::ZERO]);
-/// // 1 N against 2 kg/s in a fluid moving at 1 m/s along y, for 0.5 s
-/// overdamped_drift(&mut x, &mut v, &[DVec3::X], &[DVec3::Y], &[2.0], 0.5);
-/// assert_eq!(v[0], DVec3::new(0.5, 1.0, 0.0));
-/// assert_eq!(x[0], DVec3::new(0.25, 0.5, 0.0));
-/// ```
-pub fn overdamped_drift(
+/// The velocities are written to `vel_out`; positions \[m\] are updated in place. All
+/// slices have the same length.
+pub(crate) fn overdamped_drift(
     pos: &mut [DVec3],
     vel_out: &mut [DVec3],
     force_without_drag: &[DVec3],
@@ -259,73 +405,16 @@ pub fn stokes_relaxation_time(radius: f64, density: f64, viscosity: f64) -> f64 
     2.0 * density * radius * radius / (9.0 * viscosity)
 }
 
-/// $\int_0^1 (1 - u^{5/2})^{-1/2}\\,\mathrm du = \Gamma(7/5)\sqrt\pi/\Gamma(9/10)$, the
-/// dimensionless half-duration of a Hertz collision.
-const HERTZ_DURATION_INTEGRAL: f64 = 1.471_637_592_162_353;
-
-/// Effective value $1/(1/a + 1/b)$ (reduced mass, effective radius); an infinite `b` (a
-/// fixed or flat partner) gives `a`.
-#[inline]
-fn reduced(a: f64, b: f64) -> f64 {
-    1.0 / (1.0 / a + 1.0 / b)
-}
-
-/// Largest overlap \[m\] of an elastic Hertz collision of spheres with radii `r_i`, `r_j`
-/// \[m\] and masses `m_i`, `m_j` \[kg\] (infinite for a fixed partner) at normal impact speed
-/// `speed` [m/s]. Energy balance $\tfrac12 m_\mathrm{eff}v^2 = \tfrac25 K\xi_\mathrm{max}^{5/2}$
-/// with $F = K\xi^{3/2}$, $K = \tfrac23 E^\prime\sqrt{R_\mathrm{eff}}$:
-///
-/// $$ \xi_\mathrm{max} = \left(\frac{5 m_\mathrm{eff} v^2}{4K}\right)^{2/5}. $$
-pub fn hertz_max_overlap(hertz: &Hertz, r_i: f64, r_j: f64, m_i: f64, m_j: f64, speed: f64) -> f64 {
-    let k = 2.0 / 3.0 * hertz.modulus() * reduced(r_i, r_j).sqrt();
-    (1.25 * reduced(m_i, m_j) * speed * speed / k).powf(0.4)
-}
-
-/// Duration \[s\] of an elastic Hertz collision (same arguments as
-/// [`hertz_max_overlap`]), from integrating $m_\mathrm{eff}\ddot\xi = -K\xi^{3/2}$:
-///
-/// $$ t_c = 2\\,\frac{\xi_\mathrm{max}}{v}\int_0^1\frac{\mathrm du}{\sqrt{1-u^{5/2}}}
-///    = 2.9433\\,\frac{\xi_\mathrm{max}}{v}
-///    = 3.2181\left(\frac{m_\mathrm{eff}^2}{K^2 v}\right)^{1/5}. $$
-///
-/// ```
-/// use mrfluid::{integrate::hertz_collision_time, Hertz};
-/// let h = Hertz::new(200e9, 0.29)?;
-/// let m = 4.12e-15; // 1 um iron sphere [kg]
-/// let t = hertz_collision_time(&h, 0.5e-6, 0.5e-6, m, m, 1e-3);
-/// assert!(t > 1.2e-8 && t < 1.3e-8); // 12 ns, 4 pm largest overlap
-/// // slower impacts last longer: t ~ v^(-1/5)
-/// let t2 = hertz_collision_time(&h, 0.5e-6, 0.5e-6, m, m, 1e-3 / 32.0);
-/// assert!((t2 / t - 2.0).abs() < 1e-12);
-/// # Ok::<(), mrfluid::ParameterError>(())
-/// ```
-pub fn hertz_collision_time(
-    hertz: &Hertz,
-    r_i: f64,
-    r_j: f64,
-    m_i: f64,
-    m_j: f64,
-    speed: f64,
-) -> f64 {
-    2.0 * HERTZ_DURATION_INTEGRAL * hertz_max_overlap(hertz, r_i, r_j, m_i, m_j, speed) / speed
-}
-
-/// Linearised stiffness $k = \mathrm dF/\mathrm d\xi = \tfrac32 K\xi^{1/2}$ [N/m] of a
-/// Hertz contact loaded by the force `force` \[N\].
-fn hertz_stiffness_at_force(hertz: &Hertz, r_i: f64, r_j: f64, force: f64) -> f64 {
-    let k = 2.0 / 3.0 * hertz.modulus() * reduced(r_i, r_j).sqrt();
-    1.5 * k * hertz.overlap_at_force(r_i, r_j, force).sqrt()
-}
-
 /// The scales of a scene that bound its time step; build with [`TimeStepScales::new`] and
 /// the `with_*` methods, then pass to [`TimeStep::estimate`]. The estimates assume the
 /// closest case of two equal mobile spheres (reduced mass $m/2$, $R_\mathrm{eff} = R/2$).
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct TimeStepScales {
     radius: f64,
     density: f64,
-    hertz: Option<Hertz>,
+    contacts: Option<Arc<dyn ContactLaw>>,
     viscosity: Option<f64>,
+    drag_coefficient: Option<f64>,
     impact_speed: Option<f64>,
     force: Option<f64>,
     displacement: Option<(f64, f64)>,
@@ -349,30 +438,48 @@ impl TimeStepScales {
         Ok(Self {
             radius: positive("radius [m]", radius)?,
             density: positive("density [kg/m^3]", density)?,
-            hertz: None,
+            contacts: None,
             viscosity: None,
+            drag_coefficient: None,
             impact_speed: None,
             force: None,
             displacement: None,
         })
     }
 
-    /// The contact law.
-    pub fn with_contacts(mut self, hertz: &Hertz) -> Self {
-        self.hertz = Some(*hertz);
+    /// The contact law (any [`ContactLaw`]: its stiffness and collision enter the estimate).
+    pub fn with_contacts(self, law: impl ContactLaw + 'static) -> Self {
+        self.with_shared_contacts(Arc::new(law))
+    }
+
+    /// The contact law, shared (as the system holds it).
+    pub(crate) fn with_shared_contacts(mut self, law: Arc<dyn ContactLaw>) -> Self {
+        self.contacts = Some(law);
         self
     }
 
-    /// The viscosity \[Pa s\] of the fluid (Stokes drag).
+    /// The viscosity \[Pa s\] of the fluid (Stokes drag, $\gamma = 6\pi\eta R$).
     ///
     /// # Errors
     /// [`ParameterError::NotPositive`] for a non-positive or non-finite value.
     pub fn with_viscosity(mut self, viscosity: f64) -> Result<Self, ParameterError> {
         self.viscosity = Some(positive("viscosity [Pa s]", viscosity)?);
+        self.drag_coefficient = None;
         Ok(self)
     }
 
-    /// The normal impact speed [m/s] of colliding particles (Hertz collision duration).
+    /// The drag coefficient $\gamma$ [kg/s] of a particle of the scales' radius (any
+    /// [`crate::Drag`]; replaces a viscosity). The Stokes relaxation time is then $m/\gamma$.
+    ///
+    /// # Errors
+    /// [`ParameterError::NotPositive`] for a non-positive or non-finite value.
+    pub fn with_drag_coefficient(mut self, gamma: f64) -> Result<Self, ParameterError> {
+        self.drag_coefficient = Some(positive("drag coefficient [kg/s]", gamma)?);
+        self.viscosity = None;
+        Ok(self)
+    }
+
+    /// The normal impact speed [m/s] of colliding particles (collision duration).
     ///
     /// # Errors
     /// [`ParameterError::NotPositive`] for a non-positive or non-finite value.
@@ -383,7 +490,7 @@ impl TimeStepScales {
 
     /// The force \[N\] that loads the contacts (for MR fluids the dipole attraction of
     /// touching particles, e.g. 3e-7 N for saturated 1 µm iron spheres): the contacts are
-    /// linearised at the overlap where the Hertz force equals it.
+    /// linearised at the overlap where the contact force equals it.
     ///
     /// # Errors
     /// [`ParameterError::NotPositive`] for a non-positive or non-finite value.
@@ -413,18 +520,59 @@ impl TimeStepScales {
     pub fn mass(&self) -> f64 {
         self.density * crate::consts::sphere_volume(self.radius)
     }
+
+    /// The characteristic times these scales define (the table of [`TimeStep`]).
+    pub fn times(&self) -> CharacteristicTimes {
+        let r = self.radius;
+        let m = self.mass();
+        let gamma = match (self.drag_coefficient, self.viscosity) {
+            (Some(g), _) => Some(g),
+            (None, Some(eta)) => Some(6.0 * std::f64::consts::PI * eta * r),
+            (None, None) => None,
+        };
+        let law = self.contacts.as_deref();
+        let collision = match (law, self.impact_speed) {
+            (Some(law), Some(v)) => law.collision(r, r, m, m, v).map(|c| {
+                let k = law.stiffness(r, r, c.max_overlap);
+                (c.duration, (k / (0.5 * m)).sqrt())
+            }),
+            _ => None,
+        };
+        let stiffness = match (law, self.force) {
+            (Some(law), Some(f)) => Some(law.stiffness(r, r, law.overlap_at_force(r, r, f))),
+            _ => None,
+        };
+        let contact_period = stiffness.map(|k| 2.0 * std::f64::consts::PI * (0.5 * m / k).sqrt());
+        let contact_relaxation = match (stiffness, gamma) {
+            (Some(k), Some(g)) => Some(g / (2.0 * k)),
+            _ => None,
+        };
+        let stokes_relaxation = match (self.viscosity, gamma) {
+            (Some(eta), _) => Some(stokes_relaxation_time(r, self.density, eta)),
+            (None, Some(g)) => Some(m / g),
+            (None, None) => None,
+        };
+        CharacteristicTimes {
+            collision_time: collision.map(|c| c.0),
+            collision_frequency: collision.map(|c| c.1),
+            contact_period,
+            contact_relaxation,
+            stokes_relaxation,
+        }
+    }
 }
 
 /// Characteristic times of a scene and the time step they allow.
 ///
-/// Candidates, each used where the inputs allow and the integrator needs it:
+/// Candidates, each used where the inputs allow and the integrator needs it (the
+/// integrator's [`step_bounds`](Integrator::step_bounds)):
 ///
 /// | time | formula | velocity Verlet | overdamped |
 /// |---|---|---|---|
-/// | Hertz collision duration $t_c$ | [`hertz_collision_time`] | $\Delta t \le t_c/50$; limit $2/\omega_\mathrm{max}$ | - |
-/// | linearised contact period $T$ | $2\pi\sqrt{m_\mathrm{eff}/k}$, $k = \mathrm dF/\mathrm d\xi$ at the force scale | $\Delta t \le T/50$; limit $T/\pi$ | - |
-/// | overdamped contact relaxation $\tau_c$ | $\gamma/(2k)$, $\gamma = 6\pi\eta R$ | - | $\Delta t \le \tau_c/5$; limit $\tau_c$ (contacts in series relax faster) |
-/// | Stokes relaxation $\tau$ | [`stokes_relaxation_time`] | $\Delta t \le \tau/10$; limit $2\tau$ | validity needs $\Delta t \gg \tau$ |
+/// | collision duration $t_c$ | [`ContactLaw::collision`], e.g. [`crate::Hertz::collision_time`] | $\Delta t \le t_c/50$; limit $2/\omega_\mathrm{max}$ | - |
+/// | linearised contact period $T$ | $2\pi\sqrt{m_\mathrm{eff}/k}$, $k = \mathrm dF/\mathrm d\xi$ at the force scale ([`ContactLaw::stiffness`]) | $\Delta t \le T/50$; limit $T/\pi$ | - |
+/// | overdamped contact relaxation $\tau_c$ | $\gamma/(2k)$, $\gamma = 6\pi\eta R$ or the drag coefficient | - | $\Delta t \le \tau_c/5$; limit $\tau_c$ (contacts in series relax faster) |
+/// | Stokes relaxation $\tau$ | [`stokes_relaxation_time`], or $m/\gamma$ | $\Delta t \le \tau/10$; limit $2\tau$ | validity needs $\Delta t \gg \tau$ |
 /// | displacement time | $\delta_\mathrm{max}/v$ | $\Delta t \le \delta_\mathrm{max}/v$; limit $10\times$ | same |
 ///
 /// The limits are the stability bounds of the schemes on the linearised problem (explicit
@@ -434,14 +582,14 @@ impl TimeStepScales {
 /// use mrfluid::{integrate::{TimeStep, TimeStepScales}, Hertz, Overdamped, VelocityVerlet};
 /// // 1 um iron spheres, a softened contact (Y = 10 MPa), 0.1 Pa s oil, 0.3 uN contact loads
 /// let scales = TimeStepScales::new(0.5e-6, 7874.0)?
-///     .with_contacts(&Hertz::new(1e7, 0.3)?)
+///     .with_contacts(Hertz::new(1e7, 0.3)?)
 ///     .with_viscosity(0.1)?
 ///     .with_force(3e-7)?;
-/// let od = TimeStep::estimate(&scales, Overdamped::new().into())?;
+/// let od = TimeStep::estimate(&scales, &Overdamped::new())?;
 /// let dt = od.recommended();
 /// assert!(od.check(dt).is_ok() && od.check(3.0 * od.limit()).is_err());
 /// assert!(dt > od.stokes_relaxation.unwrap()); // overdamped is valid here
-/// let vv = TimeStep::estimate(&scales, VelocityVerlet::new().into())?;
+/// let vv = TimeStep::estimate(&scales, &VelocityVerlet::new())?;
 /// assert!(vv.recommended() < od.recommended());
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
@@ -454,10 +602,10 @@ impl TimeStepScales {
 /// ```
 /// use mrfluid::{integrate::{TimeStep, TimeStepScales}, Hertz, Overdamped};
 /// let iron = TimeStepScales::new(0.5e-6, 7874.0)?
-///     .with_contacts(&Hertz::new(200e9, 0.29)?)
+///     .with_contacts(Hertz::new(200e9, 0.29)?)
 ///     .with_viscosity(0.1)?
 ///     .with_force(3e-7)?;
-/// let ts = TimeStep::estimate(&iron, Overdamped::new().into())?;
+/// let ts = TimeStep::estimate(&iron, &Overdamped::new())?;
 /// let (tc, tau) = (ts.contact_relaxation.unwrap(), ts.stokes_relaxation.unwrap());
 /// assert!(tc > 2e-10 && tc < 4e-10 && tc < tau);
 /// # Ok::<(), mrfluid::ParameterError>(())
@@ -465,9 +613,9 @@ impl TimeStepScales {
 #[derive(Debug, Clone, Copy, PartialEq)]
 #[non_exhaustive]
 pub struct TimeStep {
-    /// The scheme the step is meant for.
-    pub integrator: Integrator,
-    /// Hertz collision duration $t_c$ \[s\] at the impact speed.
+    /// Name of the scheme the step is meant for ([`Integrator::name`]).
+    pub integrator: &'static str,
+    /// Collision duration $t_c$ \[s\] at the impact speed.
     pub collision_time: Option<f64>,
     /// Period $2\pi\sqrt{m_\mathrm{eff}/k}$ \[s\] of the contact linearised at the force scale.
     pub contact_period: Option<f64>,
@@ -490,87 +638,22 @@ impl TimeStep {
     /// integrator (e.g. overdamped contacts without a viscosity or a force scale).
     pub fn estimate(
         scales: &TimeStepScales,
-        integrator: Integrator,
+        integrator: &dyn Integrator,
     ) -> Result<Self, ParameterError> {
-        let r = scales.radius;
-        let m = scales.mass();
-        let gamma = scales
-            .viscosity
-            .map(|eta| 6.0 * std::f64::consts::PI * eta * r);
-        let collision = match (scales.hertz, scales.impact_speed) {
-            (Some(h), Some(v)) => {
-                let t = hertz_collision_time(&h, r, r, m, m, v);
-                let xi = hertz_max_overlap(&h, r, r, m, m, v);
-                let k = 2.0 / 3.0 * h.modulus() * (0.5 * r).sqrt() * 1.5 * xi.sqrt();
-                Some((t, 2.0 / (k / (0.5 * m)).sqrt()))
-            }
-            _ => None,
-        };
-        let stiffness = match (scales.hertz, scales.force) {
-            (Some(h), Some(f)) => Some(hertz_stiffness_at_force(&h, r, r, f)),
-            _ => None,
-        };
-        let contact_period = stiffness.map(|k| 2.0 * std::f64::consts::PI * (0.5 * m / k).sqrt());
-        let contact_relaxation = match (stiffness, gamma) {
-            (Some(k), Some(g)) => Some(g / (2.0 * k)),
-            _ => None,
-        };
-        let stokes_relaxation = scales
-            .viscosity
-            .map(|eta| stokes_relaxation_time(r, scales.density, eta));
+        let times = scales.times();
         let displacement_time = scales.displacement.map(|(d, v)| d / v);
-
-        // (recommended, limit, reason) candidates
-        let mut candidates: [Option<(f64, f64, &'static str)>; 4] = [None; 4];
-        match integrator {
-            Integrator::VelocityVerlet(_) => {
-                candidates[0] = collision.map(|(t, lim)| {
-                    (
-                        t / 50.0,
-                        lim,
-                        "velocity Verlet is unstable for the Hertz collision",
-                    )
-                });
-                candidates[1] = contact_period.map(|t| {
-                    (
-                        t / 50.0,
-                        t / std::f64::consts::PI,
-                        "velocity Verlet is unstable for the loaded Hertz contact",
-                    )
-                });
-                candidates[2] = stokes_relaxation.map(|tau| {
-                    (
-                        tau / 10.0,
-                        2.0 * tau,
-                        "explicit Stokes drag in velocity Verlet is unstable above 2 tau; \
-                         use the overdamped integrator",
-                    )
-                });
-            }
-            Integrator::Overdamped(_) => {
-                candidates[0] = contact_relaxation.map(|t| {
-                    // Explicit Euler on one linearised contact is stable below 2 tau_c, but a
-                    // particle with z contacts relaxes z times faster: chains (z = 2) fail
-                    // near 1.6 tau_c. The limit is tau_c; dense clusters may need less, which
-                    // the step's overlap check catches (with rollback).
-                    (
-                        t / 5.0,
-                        t,
-                        "the overdamped contact relaxation is unstable (limit: the contact \
-                         relaxation time gamma / 2k)",
-                    )
-                });
-            }
+        let mut bounds = Vec::with_capacity(4);
+        integrator.step_bounds(&times, &mut bounds);
+        if let Some(t) = displacement_time {
+            bounds.push(StepBound {
+                recommended: t,
+                limit: 10.0 * t,
+                reason: "particles move more than 10 times the largest displacement per step",
+            });
         }
-        candidates[3] = displacement_time.map(|t| {
-            (
-                t,
-                10.0 * t,
-                "particles move more than 10 times the largest displacement per step",
-            )
-        });
         let mut best: Option<(f64, f64, &'static str)> = None;
-        for (rec, lim, why) in candidates.into_iter().flatten() {
+        for b in bounds {
+            let (rec, lim, why) = (b.recommended, b.limit, b.reason);
             best = Some(match best {
                 None => (rec, lim, why),
                 Some((r0, l0, _)) if lim < l0 => (r0.min(rec), lim, why),
@@ -586,11 +669,11 @@ impl TimeStep {
             });
         };
         Ok(Self {
-            integrator,
-            collision_time: collision.map(|c| c.0),
-            contact_period,
-            contact_relaxation,
-            stokes_relaxation,
+            integrator: integrator.name(),
+            collision_time: times.collision_time,
+            contact_period: times.contact_period,
+            contact_relaxation: times.contact_relaxation,
+            stokes_relaxation: times.stokes_relaxation,
             displacement_time,
             recommended,
             limit,

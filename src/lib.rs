@@ -81,14 +81,18 @@ pub use field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 pub use field::tree::{FastMultipole, TreeStats};
 pub use field::{DirectSum, FieldOperator};
 pub use force::{
-    DipoleForce, FluidVelocity, ForceContext, ForceField, Hertz, Requirements, Stokes,
+    ContactLaw, DipoleForce, Drag, FluidVelocity, ForceContext, ForceField, Hertz, Requirements,
+    Stokes,
 };
 pub use geometry::SimBox;
 pub use integrate::{Integrator, Overdamped, VelocityVerlet};
-pub use magnetization::{FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh};
+pub use magnetization::{
+    Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
+};
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{
-    CurveRow, FarFieldFit, FieldMethod, MomentPolicy, StepReport, SweepError, System, SystemBuilder,
+    ContactSummary, CurveRow, FarFieldFit, FieldMethod, MomentPolicy, RunParameters, StepReport,
+    SweepError, System, SystemBuilder, Walls,
 };
 
 /// The README's code examples, compiled and run as doctests.

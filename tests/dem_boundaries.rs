@@ -36,8 +36,8 @@ fn straddling_pair(young: f64, xi0: f64, flow: f64, dt: f64, steps: u64) -> (Sys
     let mut sys = System::builder()
         .non_magnetic_particles(&pos, R)
         .sim_box(sim_box)
-        .force(Hertz::new(young, NU).unwrap())
-        .force(
+        .contacts(Hertz::new(young, NU).unwrap())
+        .drag(
             Stokes::new(ETA)
                 .unwrap()
                 .with_flow(FluidVelocity::Uniform(DVec3::new(-flow, 0.0, 0.0)))
@@ -109,11 +109,12 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
         .non_magnetic_particles(&[DVec3::new(1e-6, 1e-6, 2e-6)], R)
         .sim_box(sim_box)
         .walls(spacing, r_wall)
-        .force(Hertz::new(young, NU).unwrap())
-        .force(Stokes::new(ETA).unwrap())
+        .contacts(Hertz::new(young, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
         .build()
         .unwrap();
-    let (lower, upper) = probe.wall_ranges();
+    let walls = probe.wall_ranges();
+    let (lower, upper) = (walls.lower, walls.upper);
     assert!(!lower.is_empty() && upper.len() == lower.len());
     let w = probe.positions();
     let s = w[lower.start + 1].x - w[lower.start].x; // actual lattice spacing
@@ -131,8 +132,8 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
         .non_magnetic_particles(&[start], R)
         .sim_box(sim_box)
         .walls(spacing, r_wall)
-        .force(Hertz::new(young, NU).unwrap())
-        .force(
+        .contacts(Hertz::new(young, NU).unwrap())
+        .drag(
             Stokes::new(ETA)
                 .unwrap()
                 .with_flow(FluidVelocity::Uniform(DVec3::new(0.0, 0.0, -v_flow)))
@@ -158,8 +159,9 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
     sys.run(600, dt, |_| {}).unwrap();
     let p = sys.positions()[0];
     assert!(p.z > z_lo && p.z < z_hi);
-    assert_eq!(sys.contacts().0, 4);
-    let (f_lo, f_hi) = sys.wall_forces();
+    assert_eq!(sys.contacts().count, 4);
+    let walls = sys.wall_forces();
+    let (f_lo, f_hi) = (walls.lower, walls.upper);
     eprintln!(
         "height {:.6e} m (ref {:.6e}), overlap {:.3e} m, lower wall force {:?} N, drag {drag:.4e} N",
         p.z - z_lo,
@@ -177,7 +179,8 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
     assert!(f_lo.x.abs() < 1e-9 * drag && f_lo.y.abs() < 1e-9 * drag);
     assert_eq!(f_hi, DVec3::ZERO);
     // normal stress = wall force / area
-    let (s_lo, s_hi) = sys.wall_stresses();
+    let walls = sys.wall_stresses();
+    let (s_lo, s_hi) = (walls.lower, walls.upper);
     let area = lx * ly;
     assert!((s_lo.z - f_lo.z / area).abs() < 1e-15 * (drag / area));
     assert_eq!(s_hi, DVec3::ZERO);

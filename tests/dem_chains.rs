@@ -51,9 +51,9 @@ fn field_turns_a_random_suspension_into_chains() {
         .applied_field(DVec3::new(0.0, 0.0, B))
         .sim_box(SimBox::slab(l, l, 0.0, gap).unwrap())
         .walls(2.0 * r_wall, r_wall)
-        .force(DipoleForce::new())
-        .force(hertz)
-        .force(Stokes::new(ETA).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(hertz)
+        .drag(Stokes::new(ETA).unwrap())
         .integrator(Overdamped::new())
         .build()
         .unwrap();
@@ -70,12 +70,12 @@ fn field_turns_a_random_suspension_into_chains() {
     let load = coaxial_dipole_force(1.5 * m_iso, 2.0 * R);
     let scales = TimeStepScales::new(R, 7874.0)
         .unwrap()
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_viscosity(ETA)
         .unwrap()
         .with_force(load)
         .unwrap();
-    let dt = TimeStep::estimate(&scales, Overdamped::new().into())
+    let dt = TimeStep::estimate(&scales, &Overdamped::new())
         .unwrap()
         .recommended();
 
@@ -85,11 +85,12 @@ fn field_turns_a_random_suspension_into_chains() {
     for _ in 0..steps {
         let report = sys.step(dt).unwrap();
         evaluations += report.field_evaluations;
-        worst_overlap = worst_overlap.max(sys.contacts().1);
+        worst_overlap = worst_overlap.max(sys.contacts().max_relative_overlap);
     }
     let m_chains = sys.magnetization().z;
     let s_chains = aligned_fraction(&sys, n, R, TOUCH, ANGLE);
-    let (contacts, _) = sys.contacts();
+    let summary = sys.contacts();
+    let (contacts, _) = (summary.count, summary.max_relative_overlap);
     eprintln!(
         "N = {n}, phi = {phi:.4}, dt = {dt:.3e} s, {steps} steps ({:.3e} s), \
          {:.2} field evaluations per step, {:.2} s",

@@ -8,7 +8,7 @@ mod dem_common;
 use dem_common::{iron, R};
 use mrfluid::consts::{sphere_volume, IRON_DENSITY};
 use mrfluid::glam::DVec3;
-use mrfluid::integrate::{hertz_collision_time, TimeStep, TimeStepScales};
+use mrfluid::integrate::{TimeStep, TimeStepScales};
 use mrfluid::{DipoleForce, Hertz, System, VelocityVerlet};
 
 const Y: f64 = 1e8;
@@ -27,7 +27,7 @@ fn cradle(per_collision: u32) -> (f64, [f64; 3]) {
     // elastic energy of the pressed pair, U = 2/5 F xi (the potential of Eq. 6)
     let u0 = 0.4 * dem_common::hertz(Y, NU, R, R, XI0) * XI0;
     let v = (u0 / m).sqrt();
-    let tc = hertz_collision_time(&hertz, R, R, m, m, 2.0 * v);
+    let tc = hertz.collision_time(R, R, m, m, 2.0 * v);
     let dt = tc / f64::from(per_collision);
     // B moves less than v tc/2 while it is pushed off A (its speed grows from 0 to v in
     // about tc/2), so with this gap it leaves A at least tc/4 before it touches C: the two
@@ -40,7 +40,7 @@ fn cradle(per_collision: u32) -> (f64, [f64; 3]) {
     ];
     let mut sys = System::builder()
         .non_magnetic_particles(&pos, R)
-        .force(hertz)
+        .contacts(hertz)
         .integrator(VelocityVerlet::new())
         .build()
         .unwrap();
@@ -58,7 +58,7 @@ fn cradle(per_collision: u32) -> (f64, [f64; 3]) {
         worst = worst.max((e - e0).abs() / e0);
     }
     assert!(hit_c, "B never reached C");
-    assert_eq!(sys.contacts().0, 0, "still in contact at the end");
+    assert_eq!(sys.contacts().count, 0, "still in contact at the end");
     let vel = sys.velocities();
     (worst, [vel[0].x / v, vel[1].x / v, vel[2].x / v])
 }
@@ -102,18 +102,18 @@ fn free_cloud_keeps_zero_total_momentum() {
     let mut sys = System::builder()
         .magnetic_particles(&pos, R, iron())
         .applied_field(DVec3::new(0.0, 0.0, b))
-        .force(DipoleForce::new())
-        .force(hertz)
+        .dipoles(DipoleForce::new())
+        .contacts(hertz)
         .integrator(VelocityVerlet::new())
         .build()
         .unwrap();
     // Verlet limit from the loaded contact (touching pair force at 0.42 T ~ 1e-7 N)
     let scales = TimeStepScales::new(R, IRON_DENSITY)
         .unwrap()
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_force(3e-7)
         .unwrap();
-    let dt = TimeStep::estimate(&scales, VelocityVerlet::new().into())
+    let dt = TimeStep::estimate(&scales, &VelocityVerlet::new())
         .unwrap()
         .recommended();
     let m = IRON_DENSITY * sphere_volume(R);
@@ -136,7 +136,7 @@ fn free_cloud_keeps_zero_total_momentum() {
         "{n} particles, dt = {dt:.3e} s, largest displacement {:.3} R, contacts {}, \
          max |P| / sum m|v| = {max_p_rel:.2e}",
         moved / R,
-        sys.contacts().0
+        sys.contacts().count
     );
     // the dipoles did something: particles moved a visible distance
     assert!(moved > 0.01 * R);

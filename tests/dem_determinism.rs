@@ -37,9 +37,9 @@ fn run_with(seed: u64, threads: Option<usize>) -> Trajectory {
         .applied_field(DVec3::new(0.0, 0.0, 0.42))
         .sim_box(SimBox::slab(lx, ly, 0.0, gap).unwrap())
         .walls(2.0 * r_wall, r_wall)
-        .force(DipoleForce::new())
-        .force(Hertz::new(Y_SOFT, NU).unwrap())
-        .force(Stokes::new(ETA).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
         .integrator(Overdamped::new());
     #[cfg(feature = "rayon")]
     let sys = match threads {
@@ -156,9 +156,9 @@ fn periodic_sums_give_the_same_trajectory_on_any_thread_count() {
             .sim_box(SimBox::slab(lx, ly, 0.0, gap).unwrap())
             .magnetic_boundary(boundary)
             .walls(2.0 * r_wall, r_wall)
-            .force(DipoleForce::new())
-            .force(Hertz::new(Y_SOFT, NU).unwrap())
-            .force(Stokes::new(ETA).unwrap())
+            .dipoles(DipoleForce::new())
+            .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+            .drag(Stokes::new(ETA).unwrap())
             .integrator(Overdamped::new())
             .threads(threads)
             .build()

@@ -22,11 +22,14 @@ fn pair(check_time_step: bool) -> System {
         .magnetic_particles(&pos, R, iron())
         .applied_field(DVec3::new(0.0, 0.0, B))
         .fluid_volume(1e-15)
-        .force(DipoleForce::new())
-        .force(Hertz::new(Y_SOFT, NU).unwrap())
-        .force(Stokes::new(ETA).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
         .integrator(Overdamped::new())
-        .check_time_step(check_time_step)
+        .run_parameters(mrfluid::RunParameters {
+            check_time_step,
+            ..Default::default()
+        })
         .build()
         .unwrap()
 }
@@ -35,12 +38,12 @@ fn pair(check_time_step: bool) -> System {
 fn good_dt() -> f64 {
     let scales = TimeStepScales::new(R, 7874.0)
         .unwrap()
-        .with_contacts(&Hertz::new(Y_SOFT, NU).unwrap())
+        .with_contacts(Hertz::new(Y_SOFT, NU).unwrap())
         .with_viscosity(ETA)
         .unwrap()
         .with_force(1e-7)
         .unwrap();
-    TimeStep::estimate(&scales, Overdamped::new().into())
+    TimeStep::estimate(&scales, &Overdamped::new())
         .unwrap()
         .recommended()
 }
@@ -152,8 +155,8 @@ fn particle_through_a_wall_is_unstable_and_rolled_back() {
             .non_magnetic_particles(&[start], R)
             .sim_box(SimBox::slab(lx, ly, 0.0, gap).unwrap())
             .walls(0.5e-6, 0.25e-6)
-            .force(Hertz::new(Y_SOFT, NU).unwrap())
-            .force(
+            .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+            .drag(
                 Stokes::new(ETA)
                     .unwrap()
                     .with_flow(FluidVelocity::Uniform(DVec3::new(0.0, 0.0, -v)))
@@ -226,9 +229,9 @@ fn time_step_check_follows_a_field_switched_on_after_build() {
             .magnetic_particles(&pos, R, iron())
             .applied_field(DVec3::new(0.0, 0.0, b))
             .fluid_volume(1e-15)
-            .force(DipoleForce::new())
-            .force(Hertz::new(Y_SOFT, NU).unwrap())
-            .force(Stokes::new(ETA).unwrap())
+            .dipoles(DipoleForce::new())
+            .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+            .drag(Stokes::new(ETA).unwrap())
             .integrator(Overdamped::new())
             .build()
             .unwrap()

@@ -15,20 +15,23 @@ fn equal_spheres_exchange_velocities_in_a_head_on_collision() {
     let mut sys = System::builder()
         .non_magnetic_particles(&pos, r)
         .initial_velocities(&[DVec3::new(v, 0.0, 0.0), DVec3::new(-v, 0.0, 0.0)])
-        .force(Hertz::new(1e8, 0.3).unwrap())
+        .contacts(Hertz::new(1e8, 0.3).unwrap())
         .integrator(VelocityVerlet::new())
-        .check_time_step(false)
+        .run_parameters(mrfluid::RunParameters {
+            check_time_step: false,
+            ..Default::default()
+        })
         .build()
         .unwrap();
-    // Contact after 5e-9 s; the Hertz collision lasts t_c (integrate::hertz_collision_time);
+    // Contact after 5e-9 s; the Hertz collision lasts t_c (Hertz::collision_time);
     // dt resolves it with ~1000 steps, and the run lasts until the spheres separate again.
     let m = 7874.0 * mrfluid::consts::sphere_volume(r);
     let hertz = Hertz::new(1e8, 0.3).unwrap();
-    let t_c = mrfluid::integrate::hertz_collision_time(&hertz, r, r, m, m, 2.0 * v);
+    let t_c = hertz.collision_time(r, r, m, m, 2.0 * v);
     let dt = t_c / 1000.0;
     let steps = ((5e-9 + 1.5 * t_c) / dt) as u64;
     sys.run(steps, dt, |_| {}).unwrap();
-    assert_eq!(sys.contacts().0, 0, "the spheres must have separated");
+    assert_eq!(sys.contacts().count, 0, "the spheres must have separated");
     let vel = sys.velocities();
     // Velocity Verlet with a contact resolved in ~1000 steps: velocities exchanged to 1e-4
     // relative (energy error O((dt/t_c)^2) ~ 1e-6, asserted loosely).

@@ -16,18 +16,22 @@ fn upper_wall_moves_rigidly_and_stresses_are_forces_over_area() {
         .sim_box(SimBox::slab(lx, ly, 0.0, gap).unwrap())
         .walls(2.0 * rw, rw)
         .wall_velocities(DVec3::ZERO, v)
-        .force(Hertz::new(1e8, 0.3).unwrap())
-        .force(
+        .contacts(Hertz::new(1e8, 0.3).unwrap())
+        .drag(
             Stokes::new(0.1)
                 .unwrap()
                 .with_flow(mrfluid::FluidVelocity::Uniform(DVec3::new(0.0, 0.0, -0.02)))
                 .unwrap(),
         )
         .integrator(Overdamped::new())
-        .check_time_step(false)
+        .run_parameters(mrfluid::RunParameters {
+            check_time_step: false,
+            ..Default::default()
+        })
         .build()
         .unwrap();
-    let (lower, upper) = sys.wall_ranges();
+    let walls = sys.wall_ranges();
+    let (lower, upper) = (walls.lower, walls.upper);
     assert!(!lower.is_empty() && upper.len() == lower.len());
     let start: Vec<DVec3> = sys.positions().to_vec();
     let dt = 1e-7;
@@ -53,14 +57,16 @@ fn upper_wall_moves_rigidly_and_stresses_are_forces_over_area() {
         assert_eq!(sys.velocities()[i], DVec3::ZERO);
     }
     // the sphere rests on the lower wall: the flow's drag 6 pi eta R u is carried by it
-    let (f_lo, f_hi) = sys.wall_forces();
+    let walls = sys.wall_forces();
+    let (f_lo, f_hi) = (walls.lower, walls.upper);
     let drag = 6.0 * std::f64::consts::PI * 0.1 * 0.5e-6 * 0.02;
     assert!(
         (f_lo.z + drag).abs() < 1e-6 * drag,
         "lower wall force {f_lo}, drag {drag}"
     );
     assert_eq!(f_hi, DVec3::ZERO);
-    let (s_lo, s_hi) = sys.wall_stresses();
+    let walls = sys.wall_stresses();
+    let (s_lo, s_hi) = (walls.lower, walls.upper);
     assert!((s_lo - f_lo / (lx * ly)).length() <= 1e-15 * s_lo.length());
     assert_eq!(s_hi, DVec3::ZERO);
 }

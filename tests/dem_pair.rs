@@ -35,12 +35,12 @@ fn pair_comes_to_rest_where_hertz_balances_the_dipole_attraction() {
     let hertz_law = Hertz::new(Y_SOFT, NU).unwrap();
     let scales = TimeStepScales::new(R, 7874.0)
         .unwrap()
-        .with_contacts(&hertz_law)
+        .with_contacts(hertz_law)
         .with_viscosity(ETA)
         .unwrap()
         .with_force(f_eq)
         .unwrap();
-    let dt = TimeStep::estimate(&scales, Overdamped::new().into())
+    let dt = TimeStep::estimate(&scales, &Overdamped::new())
         .unwrap()
         .recommended();
 
@@ -53,9 +53,9 @@ fn pair_comes_to_rest_where_hertz_balances_the_dipole_attraction() {
         .magnetic_particles(&pos, R, iron())
         .applied_field(DVec3::new(0.0, 0.0, B))
         .fluid_volume(1e-15)
-        .force(DipoleForce::new())
-        .force(hertz_law)
-        .force(Stokes::new(ETA).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(hertz_law)
+        .drag(Stokes::new(ETA).unwrap())
         .integrator(Overdamped::new())
         .build()
         .unwrap();
@@ -66,7 +66,7 @@ fn pair_comes_to_rest_where_hertz_balances_the_dipole_attraction() {
     let mut touched_at = None;
     for step in 0..1500u64 {
         sys.step(dt).unwrap();
-        if touched_at.is_none() && sys.contacts().0 == 1 {
+        if touched_at.is_none() && sys.contacts().count == 1 {
             touched_at = Some(step);
         }
     }
@@ -108,7 +108,8 @@ fn pair_comes_to_rest_where_hertz_balances_the_dipole_attraction() {
     // (docs/reference.md section 2: 0.54954 vs 0.469293 of Ms at 0.42 T, touching)
     let m_iso = iron().magnetization(B / mrfluid::MU0) * dem_common::volume(R);
     assert!(m_ref > 1.15 * m_iso && m_ref < 1.20 * m_iso);
-    let (count, max_rel) = sys.contacts();
+    let summary = sys.contacts();
+    let (count, max_rel) = (summary.count, summary.max_relative_overlap);
     assert_eq!(count, 1);
     assert!((max_rel - xi_sim / R).abs() < 1e-12);
 }

@@ -31,16 +31,19 @@ fn scene(spacing: f64, b: f64, flow: FluidVelocity) -> SystemBuilder {
         .magnetic_particles(&cube(spacing), R, iron())
         .applied_field(DVec3::new(0.0, 0.0, b))
         .fluid_volume(1e-15)
-        .force(DipoleForce::new())
-        .force(Hertz::new(Y_SOFT, NU).unwrap())
-        .force(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
         .integrator(Overdamped::new())
 }
 
 #[test]
 fn every_k_steps_solves_on_every_fifth_step_only() {
     let mut sys = scene(3.0 * R, 0.42, FluidVelocity::Rest)
-        .moment_policy(MomentPolicy::EveryKSteps(5))
+        .run_parameters(mrfluid::RunParameters {
+            moment_policy: MomentPolicy::EveryKSteps(5),
+            ..Default::default()
+        })
         .build()
         .unwrap();
     let mut held = sys.moments().to_vec();
@@ -78,10 +81,13 @@ fn displacement_policy_solves_after_the_threshold_displacement() {
         0.42,
         FluidVelocity::Uniform(DVec3::new(v, 0.0, 0.0)),
     )
-    .moment_policy(MomentPolicy::Displacement(3.5 * v * dt))
     // the spheres never touch here (5 R apart, carried by the flow), so the contact-based
     // stability limit of dt does not apply
-    .check_time_step(false)
+    .run_parameters(mrfluid::RunParameters {
+        moment_policy: MomentPolicy::Displacement(3.5 * v * dt),
+        check_time_step: false,
+        ..Default::default()
+    })
     .build()
     .unwrap();
     let mut solved = Vec::new();
@@ -106,7 +112,10 @@ fn mean_evaluations(predictor: bool, steps: u64) -> f64 {
         v_hi: DVec3::new(0.05, 0.0, 0.0),
     };
     let mut sys = scene(3.0 * R, 0.14, flow)
-        .moment_predictor(predictor)
+        .run_parameters(mrfluid::RunParameters {
+            moment_predictor: predictor,
+            ..Default::default()
+        })
         .build()
         .unwrap();
     let dt = 0.01 * R / 0.05;
@@ -119,7 +128,7 @@ fn mean_evaluations(predictor: bool, steps: u64) -> f64 {
         }
     }
     assert_eq!(
-        sys.contacts().0,
+        sys.contacts().count,
         0,
         "the trajectory must stay smooth (no contacts)"
     );

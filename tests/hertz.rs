@@ -1,28 +1,28 @@
 //! Hertz contacts (paper Eq. 6): closed form, energy consistency, unequal radii, the
 //! neighbour-list path, fixed particles and damping.
 
+use mrfluid::force::ContactStats;
 use mrfluid::force::{hertz_energy, hertz_force};
 use mrfluid::glam::DVec3;
 use mrfluid::neighbour::NeighbourList;
 use mrfluid::rng::Rng;
-use mrfluid::{ForceContext, ForceField, Hertz, ParameterError, SimBox};
+use mrfluid::{ContactLaw, ForceContext, Hertz, ParameterError, SimBox};
 
 const Y: f64 = 200e9;
 const NU: f64 = 0.29;
 
-/// Forces from `hertz` on all particles (no neighbour list: the O(N^2) path).
-fn forces(hertz: &mut Hertz, pos: &[DVec3], radii: &[f64]) -> Vec<DVec3> {
+/// Forces from `hertz` on all particles (no neighbour list: the O(N^2) path) and the
+/// statistics of the evaluation.
+fn forces(hertz: &Hertz, pos: &[DVec3], radii: &[f64]) -> (Vec<DVec3>, ContactStats) {
     let vel = vec![DVec3::ZERO; pos.len()];
     let mut f = vec![DVec3::ZERO; pos.len()];
-    hertz.add_forces(&mut ForceContext::new(pos, &vel, radii), &mut f);
-    f
+    let stats = hertz.add_forces(&ForceContext::new(pos, &vel, radii), &mut f);
+    (f, stats)
 }
 
-fn energy(hertz: &mut Hertz, pos: &[DVec3], radii: &[f64]) -> f64 {
+fn energy(hertz: &Hertz, pos: &[DVec3], radii: &[f64]) -> f64 {
     let vel = vec![DVec3::ZERO; pos.len()];
-    hertz
-        .energy(&mut ForceContext::new(pos, &vel, radii))
-        .unwrap()
+    hertz.energy(&ForceContext::new(pos, &vel, radii))
 }
 
 /// Eq. 6 written out independently: (2/3) Y/(1-nu^2) sqrt(R1 R2/(R1+R2)) xi^(3/2).
@@ -32,11 +32,11 @@ fn eq6(r1: f64, r2: f64, xi: f64) -> f64 {
 
 #[test]
 fn force_matches_closed_form_at_given_overlaps() {
-    let mut hertz = Hertz::new(Y, NU).unwrap();
+    let hertz = Hertz::new(Y, NU).unwrap();
     let r = 0.5e-6;
     for xi in [1e-10, 1e-9, 1e-8, 5e-8] {
         let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * r - xi)];
-        let f = forces(&mut hertz, &pos, &[r, r]);
+        let (f, s) = forces(&hertz, &pos, &[r, r]);
         let expect = eq6(r, r, xi);
         // The overlap is recovered as 2r - (2r - xi), exact to a few ulp of 1e-6 m
         // (~1e-21 m); the force error is 1.5 times that relative to xi: < 2e-11 at 1e-10 m.
@@ -45,7 +45,6 @@ fn force_matches_closed_form_at_given_overlaps() {
         // along the line of centres, pushing apart, equal and opposite
         assert_eq!(f[1].x, 0.0);
         assert_eq!(f[0], -f[1]);
-        let s = hertz.stats();
         assert_eq!(s.contacts, 1);
         assert!((s.max_overlap - xi).abs() < 1e-20);
         assert!((s.max_relative_overlap - xi / r).abs() < 1e-14);
@@ -54,24 +53,24 @@ fn force_matches_closed_form_at_given_overlaps() {
         assert!((g - f[1].z).abs() <= 1e-14 * g);
     }
     // a separated pair feels nothing and is not counted
-    let f = forces(&mut hertz, &[DVec3::ZERO, DVec3::X * 1.0000001e-6], &[r, r]);
+    let (f, s) = forces(&hertz, &[DVec3::ZERO, DVec3::X * 1.0000001e-6], &[r, r]);
     assert_eq!(f, vec![DVec3::ZERO; 2]);
-    assert_eq!(hertz.stats().contacts, 0);
-    assert_eq!(hertz.stats().max_overlap, 0.0);
+    assert_eq!(s.contacts, 0);
+    assert_eq!(s.max_overlap, 0.0);
 }
 
 #[test]
 fn force_is_minus_gradient_of_energy() {
     // three spheres of different radii, two contacts, displaced along a generic direction
-    let mut hertz = Hertz::new(1e9, 0.3).unwrap();
+    let hertz = Hertz::new(1e9, 0.3).unwrap();
     let radii = [0.5e-6, 0.3e-6, 0.8e-6];
     let pos = vec![
         DVec3::new(0.0, 0.0, 0.0),
         DVec3::new(0.79e-6, 0.05e-6, 0.0),
         DVec3::new(-0.6e-6, -0.9e-6, 0.3e-6),
     ];
-    let f = forces(&mut hertz, &pos, &radii);
-    assert_eq!(hertz.stats().contacts, 2);
+    let (f, s) = forces(&hertz, &pos, &radii);
+    assert_eq!(s.contacts, 2);
     let h = 1e-13;
     for i in 0..3 {
         for axis in [DVec3::X, DVec3::Y, DVec3::Z] {
@@ -80,8 +79,7 @@ fn force_is_minus_gradient_of_energy() {
             minus[i] -= h * axis;
             // the step actually taken (positions round to ulps of ~1e-6 m)
             let step = (plus[i] - minus[i]).dot(axis);
-            let fd =
-                -(energy(&mut hertz, &plus, &radii) - energy(&mut hertz, &minus, &radii)) / step;
+            let fd = -(energy(&hertz, &plus, &radii) - energy(&hertz, &minus, &radii)) / step;
             let fa = f[i].dot(axis);
             // central difference: truncation ~ F'' h^2 / 6 ~ 1e-17 N, energy rounding
             // ~1e-31 J / 2e-13 m ~ 1e-18 N; against forces of ~1e-7 N: 1e-8 relative is
@@ -100,11 +98,11 @@ fn force_is_minus_gradient_of_energy() {
 
 #[test]
 fn unequal_radii_and_wall_limit() {
-    let mut hertz = Hertz::new(Y, NU).unwrap();
+    let hertz = Hertz::new(Y, NU).unwrap();
     let (r1, r2, xi) = (0.3e-6, 1.2e-6, 2e-9);
     let dir = DVec3::new(1.0, 2.0, -2.0) / 3.0;
     let pos = [DVec3::ZERO, dir * (r1 + r2 - xi)];
-    let f = forces(&mut hertz, &pos, &[r1, r2]);
+    let (f, _) = forces(&hertz, &pos, &[r1, r2]);
     // R_eff = 0.36e-6 / 1.5e-6 = 0.24 um
     let expect = (2.0 / 3.0) * (Y / (1.0 - NU * NU)) * 0.24e-6f64.sqrt() * xi.powf(1.5);
     // overlap recovered to ~1e-21 m out of 2e-9 m: 1e-12 relative is ample
@@ -112,10 +110,10 @@ fn unequal_radii_and_wall_limit() {
     assert!((f[1].normalize() - dir).length() < 1e-12);
     assert!((f[0] + f[1]).length() < 1e-12 * expect);
     // order does not matter
-    let g = forces(&mut hertz, &[pos[1], pos[0]], &[r2, r1]);
+    let (g, s) = forces(&hertz, &[pos[1], pos[0]], &[r2, r1]);
     assert!((g[0] - f[1]).length() < 1e-12 * expect);
     // relative overlap uses the smaller radius
-    assert!((hertz.stats().max_relative_overlap - xi / r1).abs() < 1e-12);
+    assert!((s.max_relative_overlap - xi / r1).abs() < 1e-12);
     // a flat wall is the limit R_j -> infinity: R_eff = R_i
     let e = Y / (1.0 - NU * NU);
     let flat = hertz_force(e, r1, f64::INFINITY, xi);
@@ -146,25 +144,24 @@ fn neighbour_list_path_equals_all_pairs_path() {
     let mut list = NeighbourList::new(0.05e-6).unwrap();
     list.rebuild(&pos, &radii, n_mobile, &sim_box);
 
-    let mut hertz = Hertz::new(1e9, 0.3).unwrap();
+    let hertz = Hertz::new(1e9, 0.3).unwrap();
     let mut with_list = vec![DVec3::ZERO; n];
-    let mut ctx = ForceContext::new(&pos, &vel, &radii)
+    let ctx = ForceContext::new(&pos, &vel, &radii)
         .with_box(&sim_box)
         .with_mobile(n_mobile)
         .with_neighbours(&list);
-    hertz.add_forces(&mut ctx, &mut with_list);
-    let e_list = hertz.energy(&mut ctx).unwrap();
-    let stats_list = hertz.stats();
+    let stats_list = hertz.add_forces(&ctx, &mut with_list);
+    let e_list = hertz.energy(&ctx);
 
     let mut brute = vec![DVec3::ZERO; n];
-    let mut ctx = ForceContext::new(&pos, &vel, &radii)
+    let ctx = ForceContext::new(&pos, &vel, &radii)
         .with_box(&sim_box)
         .with_mobile(n_mobile);
-    hertz.add_forces(&mut ctx, &mut brute);
-    let e_brute = hertz.energy(&mut ctx).unwrap();
+    let stats_brute = hertz.add_forces(&ctx, &mut brute);
+    let e_brute = hertz.energy(&ctx);
 
     assert!(stats_list.contacts > 50, "test needs many contacts");
-    assert_eq!(stats_list, hertz.stats());
+    assert_eq!(stats_list, stats_brute);
     let scale = with_list.iter().map(|f| f.length()).fold(0.0, f64::max);
     for (a, b) in with_list.iter().zip(&brute) {
         // same pair terms summed in a different order: rounding only
@@ -178,7 +175,7 @@ fn neighbour_list_path_equals_all_pairs_path() {
 
 #[test]
 fn fixed_pairs_are_skipped_but_wall_loads_are_added() {
-    let mut hertz = Hertz::new(Y, NU).unwrap();
+    let hertz = Hertz::new(Y, NU).unwrap();
     let r = 0.5e-6;
     // particle 0 mobile, 1 and 2 fixed; all three overlap pairwise
     let pos = [
@@ -189,15 +186,11 @@ fn fixed_pairs_are_skipped_but_wall_loads_are_added() {
     let vel = [DVec3::ZERO; 3];
     let radii = [r; 3];
     let mut f = [DVec3::ZERO; 3];
-    hertz.add_forces(
-        &mut ForceContext::new(&pos, &vel, &radii).with_mobile(1),
+    let stats = hertz.add_forces(
+        &ForceContext::new(&pos, &vel, &radii).with_mobile(1),
         &mut f,
     );
-    assert_eq!(
-        hertz.stats().contacts,
-        2,
-        "the fixed-fixed pair is not a contact"
-    );
+    assert_eq!(stats.contacts, 2, "the fixed-fixed pair is not a contact");
     // symmetric: the mobile particle is pushed straight up, the walls get equal loads
     assert!(f[0].x.abs() < 1e-12 * f[0].z && f[0].z > 0.0);
     assert!((f[1].x + f[2].x).abs() < 1e-12 * f[0].z);
@@ -211,25 +204,25 @@ fn damping_adds_resistance_to_approach_only() {
     let r = 0.5e-6;
     let xi = 5e-9;
     let a = 1e-10;
-    let mut hertz = Hertz::new(1e9, 0.3).unwrap().with_damping(a).unwrap();
+    let hertz = Hertz::new(1e9, 0.3).unwrap().with_damping(a).unwrap();
     let pos = [DVec3::ZERO, DVec3::new(2.0 * r - xi, 0.0, 0.0)];
     let radii = [r, r];
     let elastic = hertz.force_magnitude(r, r, xi);
-    let run = |hertz: &mut Hertz, v1: f64| {
+    let run = |hertz: &Hertz, v1: f64| {
         let vel = [DVec3::ZERO, DVec3::new(v1, 0.0, 0.0)];
         let mut f = [DVec3::ZERO; 2];
-        hertz.add_forces(&mut ForceContext::new(&pos, &vel, &radii), &mut f);
+        hertz.add_forces(&ForceContext::new(&pos, &vel, &radii), &mut f);
         f[1].x
     };
     // at rest: purely elastic (to rounding of the overlap, 1e-21 m of 5e-9 m)
-    assert!((run(&mut hertz, 0.0) - elastic).abs() < 1e-10 * elastic);
+    assert!((run(&hertz, 0.0) - elastic).abs() < 1e-10 * elastic);
     // approaching at 1 mm/s: F = K (xi^1.5 + 1.5 A xi^0.5 v)
     let k = elastic / xi.powf(1.5);
     let v = 1e-3;
     let expect = k * (xi.powf(1.5) + 1.5 * a * xi.sqrt() * v);
-    assert!((run(&mut hertz, -v) - expect).abs() < 1e-9 * expect);
+    assert!((run(&hertz, -v) - expect).abs() < 1e-9 * expect);
     // separating fast: the total is clipped at zero, never attractive
-    assert_eq!(run(&mut hertz, 100.0), 0.0);
+    assert_eq!(run(&hertz, 100.0), 0.0);
     // damping is off by default
     assert_eq!(Hertz::new(1e9, 0.3).unwrap().damping(), 0.0);
 }

@@ -5,10 +5,21 @@
 use mrfluid::consts::{sphere_volume, IRON_DENSITY};
 use mrfluid::glam::DVec3;
 use mrfluid::integrate::{
-    check_finite, check_time_step, hertz_collision_time, hertz_max_overlap, stokes_relaxation_time,
-    verlet_drift, verlet_kick, TimeStep, TimeStepScales,
+    check_finite, check_time_step, stokes_relaxation_time, MobileParticles, TimeStep,
+    TimeStepScales,
 };
-use mrfluid::{ForceContext, ForceField, Hertz, Integrator, Overdamped, StepError, VelocityVerlet};
+use mrfluid::{ContactLaw, ForceContext, Hertz, Integrator, Overdamped, StepError, VelocityVerlet};
+
+/// The velocity Verlet drift of [`VelocityVerlet`] on plain slices.
+fn verlet_drift(x: &mut [DVec3], v: &mut [DVec3], f: &[DVec3], inv_mass: &[f64], dt: f64) {
+    VelocityVerlet::new().drift(&mut MobileParticles::new(x, v, f, inv_mass), dt);
+}
+
+/// The velocity Verlet kick of [`VelocityVerlet`] on plain slices (it moves no position).
+fn verlet_kick(v: &mut [DVec3], f: &[DVec3], inv_mass: &[f64], dt: f64) {
+    let mut x = vec![DVec3::ZERO; v.len()];
+    VelocityVerlet::new().kick(&mut MobileParticles::new(&mut x, v, f, inv_mass), dt);
+}
 
 const R1: f64 = 0.5e-6;
 const R2: f64 = 0.4e-6;
@@ -37,28 +48,28 @@ fn collide(hertz: &Hertz, v: [f64; 2], steps_per_contact: f64) -> Collision {
     let radii = [R1, R2];
     let gap = 1e-9;
     let speed = v[0] - v[1];
-    let t_c = hertz_collision_time(hertz, R1, R2, m[0], m[1], speed);
+    let t_c = hertz.collision_time(R1, R2, m[0], m[1], speed);
     let dt = t_c / steps_per_contact;
-    let mut hertz = *hertz;
+    let hertz = *hertz;
     let mut x = [DVec3::ZERO, DVec3::new(R1 + R2 + gap, 0.0, 0.0)];
     let mut vel = [DVec3::new(v[0], 0.0, 0.0), DVec3::new(v[1], 0.0, 0.0)];
-    let forces = |x: &[DVec3], vel: &[DVec3], hertz: &mut Hertz| {
+    let forces = |x: &[DVec3], vel: &[DVec3], hertz: &Hertz| {
         let mut f = [DVec3::ZERO; 2];
-        let mut ctx = ForceContext::new(x, vel, &radii);
-        hertz.add_forces(&mut ctx, &mut f);
-        (f, hertz.energy(&mut ctx).unwrap())
+        let ctx = ForceContext::new(x, vel, &radii);
+        hertz.add_forces(&ctx, &mut f);
+        (f, hertz.energy(&ctx))
     };
     let total = |vel: &[DVec3], u: f64| {
         0.5 * m[0] * vel[0].length_squared() + 0.5 * m[1] * vel[1].length_squared() + u
     };
     let momentum = |vel: &[DVec3]| m[0] * vel[0] + m[1] * vel[1];
-    let (mut f, u) = forces(&x, &vel, &mut hertz);
+    let (mut f, u) = forces(&x, &vel, &hertz);
     let (e0, p0) = (total(&vel, u), momentum(&vel));
     let (mut energy_error, mut duration, mut max_overlap) = (0.0f64, 0.0, 0.0f64);
     let mut touched = false;
     for _ in 0..100_000 {
         verlet_drift(&mut x, &mut vel, &f, &inv_mass, dt);
-        let (g, u) = forces(&x, &vel, &mut hertz);
+        let (g, u) = forces(&x, &vel, &hertz);
         f = g;
         verlet_kick(&mut vel, &f, &inv_mass, dt);
         energy_error = energy_error.max((total(&vel, u) - e0).abs() / e0);
@@ -102,8 +113,8 @@ fn verlet_hertz_collision_conserves_energy_to_second_order() {
 
     let m1 = IRON_DENSITY * sphere_volume(R1);
     let m2 = IRON_DENSITY * sphere_volume(R2);
-    let t_c = hertz_collision_time(&hertz, R1, R2, m1, m2, v[0] - v[1]);
-    let xi_max = hertz_max_overlap(&hertz, R1, R2, m1, m2, v[0] - v[1]);
+    let t_c = hertz.collision_time(R1, R2, m1, m2, v[0] - v[1]);
+    let xi_max = hertz.max_overlap(R1, R2, m1, m2, v[0] - v[1]);
     // elastic outgoing velocities of a 1D collision
     let out1 = ((m1 - m2) * v[0] + 2.0 * m2 * v[1]) / (m1 + m2);
     let out2 = ((m2 - m1) * v[1] + 2.0 * m1 * v[0]) / (m1 + m2);
@@ -169,7 +180,7 @@ fn time_step_estimates() {
     let eta = 0.1;
     let scales = TimeStepScales::new(r, IRON_DENSITY)
         .unwrap()
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_viscosity(eta)
         .unwrap()
         .with_force(3e-7)
@@ -178,14 +189,14 @@ fn time_step_estimates() {
         .unwrap();
     assert!((scales.mass() - m).abs() < 1e-15 * m);
 
-    let vv = TimeStep::estimate(&scales, VelocityVerlet::new().into()).unwrap();
-    let od = TimeStep::estimate(&scales, Overdamped::new().into()).unwrap();
+    let vv = TimeStep::estimate(&scales, &VelocityVerlet::new()).unwrap();
+    let od = TimeStep::estimate(&scales, &Overdamped::new()).unwrap();
     let tau = stokes_relaxation_time(r, IRON_DENSITY, eta);
     assert_eq!(vv.stokes_relaxation, Some(tau));
     // 2 rho R^2 / (9 eta) = 4.3744 ns for the paper's particles
     assert!((tau - 4.374_444e-9).abs() < 1e-15);
     // collision time for two equal spheres at the impact speed
-    let tc = hertz_collision_time(&hertz, r, r, m, m, 1e-3);
+    let tc = hertz.collision_time(r, r, m, m, 1e-3);
     assert_eq!(vv.collision_time, Some(tc));
     // the contact linearised at F: k = dF/dxi = 1.5 F / xi(F), period 2 pi sqrt(m/2 / k)
     let xi = hertz.overlap_at_force(r, r, 3e-7);
@@ -222,17 +233,17 @@ fn time_step_estimates() {
         .unwrap()
         .with_displacement(1e-8, 1e-3)
         .unwrap();
-    let ts = TimeStep::estimate(&disp, Integrator::default()).unwrap();
+    let ts = TimeStep::estimate(&disp, &Overdamped::new()).unwrap();
     assert!((ts.recommended() - 1e-5).abs() < 1e-20);
     assert!((ts.limit() - 1e-4).abs() < 1e-19);
     // nothing that bounds an overdamped step: contacts without a viscosity
     let none = TimeStepScales::new(r, IRON_DENSITY)
         .unwrap()
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_force(3e-7)
         .unwrap();
-    assert!(TimeStep::estimate(&none, Overdamped::new().into()).is_err());
-    assert!(TimeStep::estimate(&none, VelocityVerlet::new().into()).is_ok());
+    assert!(TimeStep::estimate(&none, &Overdamped::new()).is_err());
+    assert!(TimeStep::estimate(&none, &VelocityVerlet::new()).is_ok());
     // invalid scales
     assert!(TimeStepScales::new(0.0, 1.0).is_err());
     assert!(TimeStepScales::new(1e-6, f64::NAN).is_err());
@@ -262,10 +273,8 @@ fn step_checks() {
         Err(StepError::Unstable { particle: 0, .. })
     ));
     assert!(check_finite(&[DVec3::ZERO; 2], &[DVec3::ONE; 2], 3).is_ok());
-    let i: Integrator = VelocityVerlet::new().into();
+    let i: &dyn Integrator = &VelocityVerlet::new();
     assert_eq!(i.name(), "velocity-verlet");
-    assert_eq!(
-        Integrator::default(),
-        Integrator::Overdamped(Overdamped::new())
-    );
+    assert_eq!(Overdamped::default(), Overdamped::new());
+    assert!(Overdamped::new().is_overdamped() && !i.is_overdamped());
 }

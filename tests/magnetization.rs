@@ -425,10 +425,15 @@ fn zero_and_huge_arguments() {
             }
             for alpha in [SPHERE, 0.0, 0.5 / chi] {
                 let mat = material(kind, ms, chi, alpha);
-                assert_eq!(mat.solve(0.0, f64::NAN), (0.0, mat.chi_part(), 0));
+                let sol = mat.solve(0.0, f64::NAN);
+                assert_eq!(
+                    (sol.magnetization, sol.derivative, sol.iterations),
+                    (0.0, mat.chi_part(), 0)
+                );
                 for h in [1e300, f64::MAX, f64::INFINITY] {
                     for s in [1.0, -1.0] {
-                        let (m, d, _) = mat.solve(s * h, f64::NAN);
+                        let sol = mat.solve(s * h, f64::NAN);
+                        let (m, d, _) = (sol.magnetization, sol.derivative, sol.iterations);
                         assert!(m.is_finite() && d.is_finite() && d >= 0.0, "{kind:?} {h}");
                         assert!(rel(m, s * ms) <= 1e-15, "{kind:?} {h}: {m}");
                         let dd = mat.magnetization_derivative(s * h);
@@ -505,7 +510,8 @@ fn near_self_feedback_limit() {
             let mut last = 0.0;
             let mut max_iterations = 0;
             for &h in &hs {
-                let (m, d, it) = mat.solve(h, f64::NAN);
+                let sol = mat.solve(h, f64::NAN);
+                let (m, d, it) = (sol.magnetization, sol.derivative, sol.iterations);
                 max_iterations = max_iterations.max(it);
                 let residual = (m - l.magnetization(h + alpha * m)).abs();
                 assert!(
@@ -545,13 +551,15 @@ fn hard_inputs() {
             for alpha in [SPHERE, 0.0, 0.5 / chi, (1.0 - 1e-9) / chi] {
                 let mat = material(kind, MS, chi, alpha);
                 let tol = 4.0 * f64::EPSILON / (1.0 - alpha * chi).min(1.0);
-                let (m, d, _) = mat.solve(1e-300, f64::NAN);
+                let sol = mat.solve(1e-300, f64::NAN);
+                let (m, d, _) = (sol.magnetization, sol.derivative, sol.iterations);
                 assert!(
                     rel(m, mat.chi_part() * 1e-300) <= tol,
                     "{kind:?} {chi} {alpha}"
                 );
                 assert!(rel(d, mat.chi_part()) <= tol, "{kind:?} {chi} {alpha}");
-                let (mn, dn, _) = mat.solve(-1e-300, f64::NAN);
+                let sol = mat.solve(-1e-300, f64::NAN);
+                let (mn, dn, _) = (sol.magnetization, sol.derivative, sol.iterations);
                 assert_eq!((mn, dn), (-m, d));
                 for h in [1e3, 1e6, 1e300] {
                     assert_eq!(mat.magnetization(-h), -mat.magnetization(h));
@@ -563,7 +571,8 @@ fn hard_inputs() {
             }
             let free = material(kind, MS, chi, 0.0);
             for h in [1e-300, 1.0, 1e5, 1e300] {
-                let (m, d, it) = free.solve(h, f64::NAN);
+                let sol = free.solve(h, f64::NAN);
+                let (m, d, it) = (sol.magnetization, sol.derivative, sol.iterations);
                 let (f, fp) = free.law().magnetization_and_derivative(h);
                 assert_eq!((m, d, it), (f, fp, 0));
             }
@@ -581,7 +590,10 @@ fn solve_iteration_counts() {
     for kind in KINDS {
         for alpha in [SPHERE, -1.0, 0.5 / CHI] {
             let mat = material(kind, MS, CHI, alpha);
-            let mut its: Vec<usize> = hs.iter().map(|&h| mat.solve(h, f64::NAN).2).collect();
+            let mut its: Vec<usize> = hs
+                .iter()
+                .map(|&h| mat.solve(h, f64::NAN).iterations)
+                .collect();
             its.sort_unstable();
             let median = its[its.len() / 2];
             let max = *its.last().unwrap();
@@ -593,11 +605,13 @@ fn solve_iteration_counts() {
             for &h in &hs {
                 let m = mat.magnetization(h);
                 if m > 0.0 && m < MS {
-                    let (m2, _, it) = mat.solve(h, m);
+                    let sol = mat.solve(h, m);
+                    let (m2, _, it) = (sol.magnetization, sol.derivative, sol.iterations);
                     assert!(it <= 2, "{kind:?} h {h}: warm start took {it}");
                     assert!(rel(m2, m) <= 8.0 * f64::EPSILON);
                     // a guess 1 % off, as from a self-consistency iteration
-                    let (m3, _, it) = mat.solve(h, 0.99 * m);
+                    let sol = mat.solve(h, 0.99 * m);
+                    let (m3, _, it) = (sol.magnetization, sol.derivative, sol.iterations);
                     assert!(it <= 5, "{kind:?} h {h}: warm start took {it}");
                     assert!(rel(m3, m) <= 8.0 * f64::EPSILON);
                 }
@@ -618,7 +632,7 @@ fn solve_derivative_close_to_exact() {
         for alpha in [SPHERE, -1.0, 0.0, 0.5 / CHI, 0.9 / CHI] {
             let mat = material(kind, MS, CHI, alpha);
             for h in logspace(-3.0, 9.0, 50) {
-                let d = mat.solve(h, f64::NAN).1;
+                let d = mat.solve(h, f64::NAN).derivative;
                 let exact = mat.magnetization_derivative(h);
                 worst = worst.max(rel(d, exact));
                 assert!(rel(d, exact) <= 1e-10, "{kind:?} alpha {alpha} h {h}");

@@ -6,7 +6,7 @@ use std::collections::BTreeSet;
 use mrfluid::glam::DVec3;
 use mrfluid::neighbour::NeighbourList;
 use mrfluid::rng::Rng;
-use mrfluid::{ForceContext, ForceField, Hertz, SimBox};
+use mrfluid::{ContactLaw, ForceContext, Hertz, SimBox};
 
 /// All pairs i < j with minimum-image distance < R_i + R_j + skin, not both fixed, by a
 /// double loop.
@@ -147,11 +147,11 @@ fn pair_across_the_periodic_face_is_found_and_pushed_apart() {
     let d = b.separation(pos[0], pos[1]);
     assert!((d.x - 0.95e-6).abs() < 1e-20 && d.y == 0.0 && d.z == 0.0);
 
-    let mut hertz = Hertz::new(1e9, 0.3).unwrap();
+    let hertz = Hertz::new(1e9, 0.3).unwrap();
     let vel = [DVec3::ZERO; 2];
     let mut f = [DVec3::ZERO; 2];
-    hertz.add_forces(
-        &mut ForceContext::new(&pos, &vel, &radii)
+    let stats = hertz.add_forces(
+        &ForceContext::new(&pos, &vel, &radii)
             .with_box(&b)
             .with_neighbours(&list),
         &mut f,
@@ -167,10 +167,10 @@ fn pair_across_the_periodic_face_is_found_and_pushed_apart() {
     );
     assert!((f[1].x + expect).abs() < 1e-9 * expect);
     assert_eq!((f[0].y, f[0].z), (0.0, 0.0));
-    assert_eq!(hertz.stats().contacts, 1);
+    assert_eq!(stats.contacts, 1);
     // without the box (open boundaries) the two are 6.05 um apart: no contact
     let mut f = [DVec3::ZERO; 2];
-    hertz.add_forces(&mut ForceContext::new(&pos, &vel, &radii), &mut f);
+    hertz.add_forces(&ForceContext::new(&pos, &vel, &radii), &mut f);
     assert_eq!(f, [DVec3::ZERO; 2]);
 }
 

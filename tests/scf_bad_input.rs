@@ -289,7 +289,7 @@ fn observable_arguments_are_validated() {
 fn an_empty_system_has_exactly_zero_everything() {
     let mut sys = System::builder()
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     assert!(sys.is_empty());
@@ -308,7 +308,7 @@ fn an_empty_system_has_exactly_zero_everything() {
     let mut sys = System::builder()
         .non_magnetic_particles(&[DVec3::ZERO, DVec3::X], A)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     sys.solve_moments().unwrap();
@@ -322,7 +322,7 @@ fn zero_applied_field_gives_exactly_zero_moments() {
     let pos = bct_bundle(3, 3, 4, A);
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, material(Law::Tanh, 100.0))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     let report = sys.solve_moments().unwrap();

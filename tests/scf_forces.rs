@@ -27,7 +27,7 @@ fn cluster(n: usize, phi: f64, b: DVec3, seed: u64) -> System {
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
         .applied_field(b)
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .solver(Anderson::new(1e-12, 20, 200).unwrap())
         .build()
         .unwrap();
@@ -38,7 +38,7 @@ fn cluster(n: usize, phi: f64, b: DVec3, seed: u64) -> System {
 #[test]
 fn forces_are_minus_the_energy_gradient_at_fixed_moments() {
     // mu0 H = 0.2 T: a nonlinear state (M/Ms ~ 0.2-0.4) with moments not along the field.
-    let mut sys = cluster(40, 0.25, DVec3::new(0.05, 0.0, 0.2), 11);
+    let sys = cluster(40, 0.25, DVec3::new(0.05, 0.0, 0.2), 11);
     let pos = sys.positions().to_vec();
     let m = sys.moments().to_vec();
     let forces = sys.forces().to_vec();
@@ -104,7 +104,7 @@ fn non_magnetic_particles_feel_no_dipole_force() {
         .magnetic_particles(&pos, A, iron())
         .non_magnetic_particles(&walls, A)
         .applied_field(DVec3::new(0.0, 0.0, 0.42))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     let f = sys.update_forces().unwrap().to_vec();
@@ -121,7 +121,7 @@ fn saturated_pair(offset: DVec3) -> (Vec<DVec3>, Vec<DVec3>) {
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
         .applied_field(DVec3::new(0.0, 0.0, 100.0))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     sys.solve_moments().unwrap();
@@ -163,7 +163,7 @@ fn forces_follow_a_change_of_the_applied_field() {
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .build()
         .unwrap();
     let f_low = sys.update_forces().unwrap()[1].z;

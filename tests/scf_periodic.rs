@@ -31,7 +31,7 @@ fn solved(
         .magnetic_boundary(boundary)
         .field_method(FieldMethod::Direct)
         .applied_field(b)
-        .force(DipoleForce::new())
+        .dipoles(DipoleForce::new())
         .solver(Anderson::new(1e-13, 20, 400).unwrap())
         .build()
         .unwrap();

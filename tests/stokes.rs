@@ -6,8 +6,36 @@ use std::sync::Arc;
 
 use mrfluid::consts::{sphere_volume, IRON_DENSITY};
 use mrfluid::glam::DVec3;
-use mrfluid::integrate::{overdamped_drift, stokes_relaxation_time, verlet_drift, verlet_kick};
-use mrfluid::{FluidVelocity, ForceContext, ForceField, ParameterError, Stokes};
+use mrfluid::integrate::{stokes_relaxation_time, MobileParticles};
+use mrfluid::{
+    Drag, FluidVelocity, ForceContext, Integrator, Overdamped, ParameterError, Stokes,
+    VelocityVerlet,
+};
+
+/// The velocity Verlet drift of [`VelocityVerlet`] on plain slices.
+fn verlet_drift(x: &mut [DVec3], v: &mut [DVec3], f: &[DVec3], inv_mass: &[f64], dt: f64) {
+    VelocityVerlet::new().drift(&mut MobileParticles::new(x, v, f, inv_mass), dt);
+}
+
+/// The velocity Verlet kick of [`VelocityVerlet`] on plain slices (it moves no position).
+fn verlet_kick(v: &mut [DVec3], f: &[DVec3], inv_mass: &[f64], dt: f64) {
+    let mut x = vec![DVec3::ZERO; v.len()];
+    VelocityVerlet::new().kick(&mut MobileParticles::new(&mut x, v, f, inv_mass), dt);
+}
+
+/// The overdamped drift of [`Overdamped`] on plain slices.
+fn overdamped_drift(
+    x: &mut [DVec3],
+    v: &mut [DVec3],
+    f: &[DVec3],
+    fluid: &[DVec3],
+    gamma: &[f64],
+    dt: f64,
+) {
+    let inv_mass = vec![1.0; x.len()];
+    let mut p = MobileParticles::new(x, v, f, &inv_mass).with_drag(gamma, fluid);
+    Overdamped::new().drift(&mut p, dt);
+}
 
 const R: f64 = 0.5e-6;
 const ETA: f64 = 0.1;
@@ -23,7 +51,7 @@ fn couette() -> FluidVelocity {
 
 #[test]
 fn drag_force_in_couette_flow_on_mobile_particles_only() {
-    let mut stokes = Stokes::new(ETA).unwrap().with_flow(couette()).unwrap();
+    let stokes = Stokes::new(ETA).unwrap().with_flow(couette()).unwrap();
     let pos = [
         DVec3::new(1e-6, 0.0, 2.5e-6),
         DVec3::new(0.0, 3e-6, -5e-6),
@@ -37,7 +65,7 @@ fn drag_force_in_couette_flow_on_mobile_particles_only() {
     let radii = [R, 2.0 * R, R];
     let mut f = [DVec3::ZERO; 3];
     stokes.add_forces(
-        &mut ForceContext::new(&pos, &vel, &radii).with_mobile(2),
+        &ForceContext::new(&pos, &vel, &radii).with_mobile(2),
         &mut f,
     );
     // at z = 2.5 um, three quarters up: v_f = (0.5e-3, 1.5e-4, 0)
@@ -50,10 +78,6 @@ fn drag_force_in_couette_flow_on_mobile_particles_only() {
     assert!((f[1] - expect1).length() < 1e-14 * expect1.length());
     // fixed particle: no drag however fast it moves
     assert_eq!(f[2], DVec3::ZERO);
-    assert_eq!(
-        stokes.energy(&mut ForceContext::new(&pos, &vel, &radii)),
-        None
-    );
 }
 
 #[test]
@@ -153,19 +177,19 @@ fn overdamped_terminal_velocity() {
 
 /// Velocity Verlet with Stokes drag on one free iron sphere: returns v(t_end).
 fn verlet_with_drag(v0: DVec3, force: DVec3, dt: f64, steps: usize) -> DVec3 {
-    let mut stokes = Stokes::new(ETA).unwrap();
+    let stokes = Stokes::new(ETA).unwrap();
     let inv_mass = [1.0 / (IRON_DENSITY * sphere_volume(R))];
     let radii = [R];
     let (mut x, mut v) = ([DVec3::ZERO], [v0]);
-    let total = |x: &[DVec3], v: &[DVec3], stokes: &mut Stokes| {
+    let total = |x: &[DVec3], v: &[DVec3], stokes: &Stokes| {
         let mut f = [force];
-        stokes.add_forces(&mut ForceContext::new(x, v, &radii), &mut f);
+        stokes.add_forces(&ForceContext::new(x, v, &radii), &mut f);
         f
     };
-    let mut f = total(&x, &v, &mut stokes);
+    let mut f = total(&x, &v, &stokes);
     for _ in 0..steps {
         verlet_drift(&mut x, &mut v, &f, &inv_mass, dt);
-        f = total(&x, &v, &mut stokes);
+        f = total(&x, &v, &stokes);
         verlet_kick(&mut v, &f, &inv_mass, dt);
     }
     v[0]

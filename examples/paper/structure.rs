@@ -390,9 +390,9 @@ pub fn relaxed_sample(
         .magnetic_particles(&random.positions, r, iron.clone())
         .applied_field(DVec3::new(0.0, 0.0, b))
         .fluid_volume(random.volume)
-        .force(DipoleForce::new())
-        .force(hertz)
-        .force(Stokes::new(eta).map_err(|e| dem(&e))?)
+        .dipoles(DipoleForce::new())
+        .contacts(hertz)
+        .drag(Stokes::new(eta).map_err(|e| dem(&e))?)
         .integrator(Overdamped::new())
         .solver(mrfluid::Anderson::new(1e-6, 20, 200).map_err(|e| dem(&e))?)
         .build()
@@ -403,12 +403,12 @@ pub fn relaxed_sample(
     let load = 3.0 * MU0 * m * m / (2.0 * PI * (2.0 * r).powi(4));
     let scales = TimeStepScales::new(r, mrfluid::consts::IRON_DENSITY)
         .map_err(|e| dem(&e))?
-        .with_contacts(&hertz)
+        .with_contacts(hertz)
         .with_viscosity(eta)
         .map_err(|e| dem(&e))?
         .with_force(load)
         .map_err(|e| dem(&e))?;
-    let dt = TimeStep::estimate(&scales, Overdamped::new().into())
+    let dt = TimeStep::estimate(&scales, &Overdamped::new())
         .map_err(|e| dem(&e))?
         .recommended();
     sys.run(steps as u64, dt, |_| {}).map_err(|e| dem(&e))?;

@@ -1,6 +1,4 @@
-use glam::DVec3;
-
-use super::{ForceContext, ForceField, Requirements};
+use super::contact::{Collision, ContactHistory, ContactLaw, ContactPair, PairForce};
 use crate::error::ParameterError;
 
 /// Effective radius $R_\mathrm{eff} = R_iR_j/(R_i+R_j)$ \[m\], computed as
@@ -52,17 +50,6 @@ pub fn hertz_energy(modulus: f64, r_i: f64, r_j: f64, overlap: f64) -> f64 {
     0.4 * hertz_force(modulus, r_i, r_j, overlap) * overlap.max(0.0)
 }
 
-/// What the last [`Hertz::add_forces`](ForceField::add_forces) saw.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ContactStats {
-    /// Number of pairs in contact ($\xi > 0$).
-    pub contacts: usize,
-    /// Largest overlap $\xi$ \[m\] (0 without contacts).
-    pub max_overlap: f64,
-    /// Largest overlap relative to the smaller radius of its pair, $\xi/\min(R_i, R_j)$.
-    pub max_relative_overlap: f64,
-}
-
 /// Hertzian normal repulsion between spheres (paper Eq. 6), with optional viscoelastic
 /// normal damping:
 ///
@@ -84,23 +71,23 @@ pub struct ContactStats {
 /// paper).
 ///
 /// The law is the same for every pair of radii, including contacts with wall particles.
-/// As a [`ForceField`] it asks for a contact neighbour list ([`Requirements::CONTACTS`])
-/// and tests the listed pairs with the box's minimum image; pairs of two fixed particles
-/// (both indices `>= n_mobile`) are skipped. Forces on fixed particles are still added
-/// (they are the wall loads). Without a neighbour list in the context it falls back to an
-/// $O(N^2)$ loop over all pairs, meant for tests and small scenes.
+/// A scene takes it as its [`ContactLaw`] (`SystemBuilder::contacts`); on its own,
+/// [`ContactLaw::add_forces`] evaluates it on a [`ForceContext`](crate::ForceContext).
+/// The collision mechanics the time-step estimate needs are methods:
+/// [`collision_time`](Self::collision_time), [`max_overlap`](Self::max_overlap),
+/// [`stiffness`](Self::stiffness).
 ///
 /// ```
-/// use mrfluid::{glam::DVec3, ForceContext, ForceField, Hertz};
-/// let mut hertz = Hertz::new(200e9, 0.29)?;
+/// use mrfluid::{glam::DVec3, ContactLaw, ForceContext, Hertz};
+/// let hertz = Hertz::new(200e9, 0.29)?;
 /// // two touching 0.5 um spheres pressed 1 nm together
 /// let pos = [DVec3::ZERO, DVec3::new(1e-6 - 1e-9, 0.0, 0.0)];
 /// let (vel, radii) = ([DVec3::ZERO; 2], [0.5e-6; 2]);
 /// let mut forces = [DVec3::ZERO; 2];
-/// hertz.add_forces(&mut ForceContext::new(&pos, &vel, &radii), &mut forces);
+/// let stats = hertz.add_forces(&ForceContext::new(&pos, &vel, &radii), &mut forces);
 /// let f = hertz.force_magnitude(0.5e-6, 0.5e-6, 1e-9);
 /// assert!((forces[1].x - f).abs() < 1e-12 * f && (forces[0] + forces[1]).length() == 0.0);
-/// assert_eq!(hertz.stats().contacts, 1);
+/// assert_eq!(stats.contacts, 1);
 /// # Ok::<(), mrfluid::ParameterError>(())
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,7 +96,6 @@ pub struct Hertz {
     poisson: f64,
     modulus: f64,
     damping: f64,
-    stats: ContactStats,
 }
 
 impl Hertz {
@@ -139,7 +125,6 @@ impl Hertz {
             poisson,
             modulus: young / (1.0 - poisson * poisson),
             damping: 0.0,
-            stats: ContactStats::default(),
         })
     }
 
@@ -209,121 +194,99 @@ impl Hertz {
         (force.max(0.0) / k).powf(2.0 / 3.0)
     }
 
-    /// Statistics of the last [`add_forces`](ForceField::add_forces) call.
-    pub fn stats(&self) -> ContactStats {
-        self.stats
-    }
-
-    /// Force on `i` from one pair, or `None` when not in contact; updates the statistics.
+    /// The prefactor $K = \tfrac23 E^\prime\sqrt{R_\mathrm{eff}}$ [N/m^(3/2)] of $F = K\xi^{3/2}$.
     #[inline]
-    fn pair(
-        &self,
-        d: DVec3,
-        r_i: f64,
-        r_j: f64,
-        dv: DVec3,
-        stats: &mut ContactStats,
-    ) -> Option<DVec3> {
-        let contact = r_i + r_j;
-        let r2 = d.length_squared();
-        if !(r2 < contact * contact) {
-            return None;
-        }
-        let r = r2.sqrt();
-        let xi = contact - r;
-        stats.contacts += 1;
-        stats.max_overlap = stats.max_overlap.max(xi);
-        stats.max_relative_overlap = stats.max_relative_overlap.max(xi / r_i.min(r_j));
-        if !(r > 0.0) {
-            // coincident centres: the direction is undefined
-            return None;
-        }
-        let n = d / r;
-        let k = 2.0 / 3.0 * self.modulus * effective_radius(r_i, r_j).sqrt();
-        let sqrt_xi = xi.sqrt();
-        let mut f = k * xi * sqrt_xi;
-        if self.damping > 0.0 {
-            let closing = -dv.dot(n);
-            f = (f + k * 1.5 * self.damping * sqrt_xi * closing).max(0.0);
-        }
-        Some(f * n)
+    fn prefactor(&self, r_i: f64, r_j: f64) -> f64 {
+        2.0 / 3.0 * self.modulus * effective_radius(r_i, r_j).sqrt()
     }
 
-    fn pair_energy(&self, d: DVec3, r_i: f64, r_j: f64) -> f64 {
-        let xi = r_i + r_j - d.length();
-        self.energy_of(r_i, r_j, xi)
+    /// Linearised stiffness $k = \mathrm dF/\mathrm d\xi = \tfrac32 K\xi^{1/2}$ [N/m] of the
+    /// contact of radii `r_i`, `r_j` \[m\] at overlap `overlap` \[m\] (0 without contact).
+    pub fn stiffness(&self, r_i: f64, r_j: f64, overlap: f64) -> f64 {
+        1.5 * self.prefactor(r_i, r_j) * overlap.max(0.0).sqrt()
+    }
+
+    /// Largest overlap \[m\] of an elastic collision of spheres with radii `r_i`, `r_j`
+    /// \[m\] and masses `m_i`, `m_j` \[kg\] (infinite for a fixed partner) at normal impact
+    /// speed `speed` [m/s]. Energy balance $\tfrac12 m_\mathrm{eff}v^2 = \tfrac25 K\xi_\mathrm{max}^{5/2}$
+    /// with $F = K\xi^{3/2}$, $K = \tfrac23 E^\prime\sqrt{R_\mathrm{eff}}$:
+    ///
+    /// $$ \xi_\mathrm{max} = \left(\frac{5 m_\mathrm{eff} v^2}{4K}\right)^{2/5}. $$
+    pub fn max_overlap(&self, r_i: f64, r_j: f64, m_i: f64, m_j: f64, speed: f64) -> f64 {
+        let k = self.prefactor(r_i, r_j);
+        (1.25 * reduced(m_i, m_j) * speed * speed / k).powf(0.4)
+    }
+
+    /// Duration \[s\] of an elastic collision (same arguments as
+    /// [`max_overlap`](Self::max_overlap)), from integrating $m_\mathrm{eff}\ddot\xi = -K\xi^{3/2}$:
+    ///
+    /// $$ t_c = 2\\,\frac{\xi_\mathrm{max}}{v}\int_0^1\frac{\mathrm du}{\sqrt{1-u^{5/2}}}
+    ///    = 2.9433\\,\frac{\xi_\mathrm{max}}{v}
+    ///    = 3.2181\left(\frac{m_\mathrm{eff}^2}{K^2 v}\right)^{1/5}. $$
+    ///
+    /// ```
+    /// use mrfluid::Hertz;
+    /// let h = Hertz::new(200e9, 0.29)?;
+    /// let m = 4.12e-15; // 1 um iron sphere [kg]
+    /// let t = h.collision_time(0.5e-6, 0.5e-6, m, m, 1e-3);
+    /// assert!(t > 1.2e-8 && t < 1.3e-8); // 12 ns, 4 pm largest overlap
+    /// // slower impacts last longer: t ~ v^(-1/5)
+    /// let t2 = h.collision_time(0.5e-6, 0.5e-6, m, m, 1e-3 / 32.0);
+    /// assert!((t2 / t - 2.0).abs() < 1e-12);
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn collision_time(&self, r_i: f64, r_j: f64, m_i: f64, m_j: f64, speed: f64) -> f64 {
+        2.0 * HERTZ_DURATION_INTEGRAL * self.max_overlap(r_i, r_j, m_i, m_j, speed) / speed
     }
 }
 
-impl ForceField for Hertz {
+/// $\int_0^1 (1 - u^{5/2})^{-1/2}\\,\mathrm du = \Gamma(7/5)\sqrt\pi/\Gamma(9/10)$, the
+/// dimensionless half-duration of a Hertz collision.
+const HERTZ_DURATION_INTEGRAL: f64 = 1.471_637_592_162_353;
+
+/// Reduced value $1/(1/a + 1/b)$ (reduced mass); an infinite `b` (a fixed partner) gives `a`.
+#[inline]
+fn reduced(a: f64, b: f64) -> f64 {
+    1.0 / (1.0 / a + 1.0 / b)
+}
+
+impl ContactLaw for Hertz {
     fn name(&self) -> &'static str {
         "hertz"
     }
 
-    fn requirements(&self) -> Requirements {
-        Requirements::CONTACTS
+    #[inline]
+    fn force(&self, pair: &ContactPair, _history: &mut ContactHistory) -> PairForce {
+        let xi = pair.overlap;
+        let n = pair.normal;
+        let k = self.prefactor(pair.r_i, pair.r_j);
+        let sqrt_xi = xi.sqrt();
+        let mut f = k * xi * sqrt_xi;
+        if self.damping > 0.0 {
+            let closing = -pair.relative_velocity.dot(n);
+            f = (f + k * 1.5 * self.damping * sqrt_xi * closing).max(0.0);
+        }
+        PairForce::central(f * n)
     }
 
-    fn add_forces(&mut self, ctx: &mut ForceContext<'_>, forces: &mut [DVec3]) {
-        let (p, v, radii) = (ctx.positions(), ctx.velocities(), ctx.radii());
-        let sim_box = ctx.sim_box();
-        let n_mobile = ctx.n_mobile();
-        let damped = self.damping > 0.0;
-        let mut stats = ContactStats::default();
-        let mut one = |i: usize, j: usize, stats: &mut ContactStats| {
-            let d = sim_box.minimum_image(p[i] - p[j]);
-            let dv = if damped { v[i] - v[j] } else { DVec3::ZERO };
-            if let Some(f) = self.pair(d, radii[i], radii[j], dv, stats) {
-                forces[i] += f;
-                forces[j] -= f;
-            }
-        };
-        match ctx.neighbours() {
-            Some(list) => {
-                for &(i, j) in list.pairs() {
-                    let (i, j) = (i as usize, j as usize);
-                    if i < n_mobile || j < n_mobile {
-                        one(i, j, &mut stats);
-                    }
-                }
-            }
-            None => {
-                for i in 0..p.len().min(n_mobile) {
-                    for j in (i + 1)..p.len() {
-                        one(i, j, &mut stats);
-                    }
-                }
-            }
-        }
-        self.stats = stats;
+    /// The elastic energy [`energy_of`](Hertz::energy_of) (damping stores none).
+    #[inline]
+    fn pair_energy(&self, pair: &ContactPair) -> f64 {
+        self.energy_of(pair.r_i, pair.r_j, pair.overlap)
     }
 
-    /// Total elastic energy $\sum_{\text{contacts}} U$ \[J\] (damping stores none).
-    fn energy(&mut self, ctx: &mut ForceContext<'_>) -> Option<f64> {
-        let (p, radii) = (ctx.positions(), ctx.radii());
-        let sim_box = ctx.sim_box();
-        let n_mobile = ctx.n_mobile();
-        let mut e = 0.0;
-        let mut one = |i: usize, j: usize| {
-            e += self.pair_energy(sim_box.minimum_image(p[i] - p[j]), radii[i], radii[j]);
-        };
-        match ctx.neighbours() {
-            Some(list) => {
-                for &(i, j) in list.pairs() {
-                    let (i, j) = (i as usize, j as usize);
-                    if i < n_mobile || j < n_mobile {
-                        one(i, j);
-                    }
-                }
-            }
-            None => {
-                for i in 0..p.len().min(n_mobile) {
-                    for j in (i + 1)..p.len() {
-                        one(i, j);
-                    }
-                }
-            }
-        }
-        Some(e)
+    fn stiffness(&self, r_i: f64, r_j: f64, overlap: f64) -> f64 {
+        Hertz::stiffness(self, r_i, r_j, overlap)
+    }
+
+    fn overlap_at_force(&self, r_i: f64, r_j: f64, force: f64) -> f64 {
+        Hertz::overlap_at_force(self, r_i, r_j, force)
+    }
+
+    fn collision(&self, r_i: f64, r_j: f64, m_i: f64, m_j: f64, speed: f64) -> Option<Collision> {
+        Some(Collision {
+            duration: self.collision_time(r_i, r_j, m_i, m_j, speed),
+            max_overlap: self.max_overlap(r_i, r_j, m_i, m_j, speed),
+        })
     }
 }

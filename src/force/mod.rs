@@ -1,11 +1,19 @@
 //! Force laws acting on the particles (paper Sec. 2).
 //!
-//! A [`ForceField`] adds its forces on all particles into a buffer, given the current
-//! state in a [`ForceContext`]. The system calls each of its force fields once per force
-//! evaluation (a `dyn` call per field per step; the pair loops inside are static). Only the
-//! fields a scene adds run: a static magnetization study has none.
+//! A scene has three typed slots for the physics the integrators and the time-step check
+//! must understand, and an open list for everything else:
 //!
-//! Shipped: [`DipoleForce`] (Eqs. 3-4).
+//! | slot | trait | shipped | what the system asks of it |
+//! |---|---|---|---|
+//! | dipole interaction | - | [`DipoleForce`] (Eqs. 3-4) | forces through the field operator |
+//! | contacts | [`ContactLaw`] | [`Hertz`] (Eq. 6) | pair forces, stiffness, collision time, cut-off |
+//! | drag | [`Drag`] | [`Stokes`] (Eq. 5) | drag coefficient (the overdamped mobility), fluid velocity |
+//! | user forces | [`ForceField`] | - | forces, energy |
+//!
+//! Each slot and each [`ForceField`] sees the current state in a [`ForceContext`] and adds
+//! its forces on all particles into one buffer, in the order of the table (a `dyn` call per
+//! slot per force evaluation; the pair loops inside are compiled per law). Only what a scene
+//! adds runs: a static magnetization study has none.
 
 use std::fmt::Debug;
 
@@ -15,12 +23,18 @@ use crate::field::FieldOperator;
 use crate::geometry::SimBox;
 use crate::neighbour::NeighbourList;
 
+mod contact;
 mod dipole;
+mod drag;
 mod hertz;
 mod stokes;
 
+pub use contact::{
+    Collision, ContactHistory, ContactLaw, ContactPair, ContactState, ContactStats, PairForce,
+};
 pub use dipole::DipoleForce;
-pub use hertz::{hertz_energy, hertz_force, ContactStats, Hertz};
+pub use drag::Drag;
+pub use hertz::{hertz_energy, hertz_force, Hertz};
 pub use stokes::{FluidVelocity, Stokes};
 
 /// What a force field needs the system to prepare before it runs.
@@ -161,7 +175,9 @@ impl<'a> ForceContext<'a> {
     }
 }
 
-/// A force law. Implementable outside the crate.
+/// A force law of the user's (added with `SystemBuilder::force`). Implementable outside
+/// the crate. Drags and contact laws have their own traits, [`Drag`] and [`ContactLaw`], so
+/// that the integrators and the time-step check can use them.
 pub trait ForceField: Debug + Send + Sync {
     /// Short name for reports and timings.
     fn name(&self) -> &'static str;
@@ -175,7 +191,8 @@ pub trait ForceField: Debug + Send + Sync {
     fn add_forces(&mut self, ctx: &mut ForceContext<'_>, forces: &mut [DVec3]);
 
     /// The law's potential energy \[J\], where one exists (`None` for dissipative forces).
-    fn energy(&mut self, _ctx: &mut ForceContext<'_>) -> Option<f64> {
+    /// A query: it takes `&self` (allocate any scratch it needs).
+    fn energy(&self, _ctx: &mut ForceContext<'_>) -> Option<f64> {
         None
     }
 }

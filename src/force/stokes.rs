@@ -3,7 +3,7 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
-use super::{ForceContext, ForceField};
+use super::Drag;
 use crate::error::ParameterError;
 
 /// The velocity field of the carrier oil, $\mathbf v_\mathrm{fluid}(\mathbf r, t)$ of Eq. 5.
@@ -130,8 +130,8 @@ impl FluidVelocity {
 ///    \mathbf v_i), \tag{5} $$
 ///
 /// with $\eta$ the viscosity \[Pa s\], $R_i$ the radius \[m\] and $\mathbf v_\mathrm{fluid}$ a
-/// [`FluidVelocity`]. Fixed particles (indices `>= n_mobile`) feel no drag. Dissipative:
-/// [`energy`](ForceField::energy) is `None`.
+/// [`FluidVelocity`]. Fixed particles (indices `>= n_mobile`) feel no drag. A scene takes it
+/// as its [`Drag`] (`SystemBuilder::drag`).
 ///
 /// With [`crate::integrate::Overdamped`] the drag is not added as a force but used as the
 /// mobility: $\mathbf v_i = \mathbf v_\mathrm{fluid} + \mathbf F_i/(6\pi\eta R_i)$
@@ -139,11 +139,11 @@ impl FluidVelocity {
 /// [`fluid_velocities`](Self::fluid_velocities)).
 ///
 /// ```
-/// use mrfluid::{glam::DVec3, ForceContext, ForceField, Stokes};
-/// let mut oil = Stokes::new(0.1)?;
+/// use mrfluid::{glam::DVec3, Drag, ForceContext, Stokes};
+/// let oil = Stokes::new(0.1)?;
 /// let (pos, vel, radii) = ([DVec3::ZERO], [DVec3::new(1e-3, 0.0, 0.0)], [0.5e-6]);
 /// let mut f = [DVec3::ZERO];
-/// oil.add_forces(&mut ForceContext::new(&pos, &vel, &radii), &mut f);
+/// oil.add_forces(&ForceContext::new(&pos, &vel, &radii), &mut f);
 /// // F = -6 pi eta R v
 /// let expect = -6.0 * std::f64::consts::PI * 0.1 * 0.5e-6 * 1e-3;
 /// assert!((f[0].x - expect).abs() < 1e-15 * expect.abs());
@@ -232,17 +232,18 @@ impl Stokes {
     }
 }
 
-impl ForceField for Stokes {
+impl Drag for Stokes {
     fn name(&self) -> &'static str {
         "stokes"
     }
 
-    fn add_forces(&mut self, ctx: &mut ForceContext<'_>, forces: &mut [DVec3]) {
-        let n = ctx.n_mobile();
-        let t = ctx.time();
-        let (p, v, r) = (ctx.positions(), ctx.velocities(), ctx.radii());
-        for i in 0..n {
-            forces[i] += self.drag_coefficient(r[i]) * (self.flow.at(p[i], t) - v[i]);
-        }
+    #[inline]
+    fn drag_coefficient(&self, radius: f64) -> f64 {
+        Stokes::drag_coefficient(self, radius)
+    }
+
+    #[inline]
+    fn fluid_velocity(&self, position: DVec3, time: f64) -> DVec3 {
+        self.flow.at(position, time)
     }
 }

@@ -101,6 +101,27 @@ pub trait MagnetizationModel: Debug + Send + Sync {
     }
 }
 
+/// The solution of Eq. 10 for one particle ([`Material::solve`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eq10Solution {
+    /// The magnetization $M$ [A/m] (odd in the field).
+    pub magnetization: f64,
+    /// $\mathrm dM/\mathrm dh_\mathrm{ext}$ (dimensionless).
+    pub derivative: f64,
+    /// Law evaluations spent.
+    pub iterations: usize,
+}
+
+impl Eq10Solution {
+    fn new(magnetization: f64, derivative: f64, iterations: usize) -> Self {
+        Self {
+            magnetization,
+            derivative,
+            iterations,
+        }
+    }
+}
+
 /// A particle material: a magnetization law and the self-field coupling $\alpha$ of Eq. 9.
 ///
 /// Cheap to clone (the law is shared behind an [`Arc`]). A material built by
@@ -286,7 +307,7 @@ impl Material {
     /// # Ok::<(), mrfluid::ParameterError>(())
     /// ```
     pub fn magnetization(&self, h_ext: f64) -> f64 {
-        self.solve(h_ext, f64::NAN).0
+        self.solve(h_ext, f64::NAN).magnetization
     }
 
     /// $\mathrm{d}\lvert M\rvert/\mathrm{d}h_\mathrm{ext}$ (dimensionless) of an isolated
@@ -304,7 +325,11 @@ impl Material {
     /// # Ok::<(), mrfluid::ParameterError>(())
     /// ```
     pub fn magnetization_derivative(&self, h_ext: f64) -> f64 {
-        let (m, d, _) = self.solve(h_ext, f64::NAN);
+        let Eq10Solution {
+            magnetization: m,
+            derivative: d,
+            ..
+        } = self.solve(h_ext, f64::NAN);
         if h_ext == 0.0 || self.alpha == 0.0 || !d.is_finite() {
             return d;
         }
@@ -313,7 +338,8 @@ impl Material {
     }
 
     /// Solves Eq. 10 for an isolated particle in the external field `h_ext` [A/m]:
-    /// returns `(M [A/m], dM/dh_ext (dimensionless), iterations)`.
+    /// returns the magnetization `M` [A/m], its derivative `dM/dh_ext` (dimensionless) and
+    /// the iterations spent, as a [`Eq10Solution`].
     ///
     /// `guess` [A/m] (any value; NaN for none) seeds the iteration, e.g. with the previous
     /// self-consistency iterate; it is used if it lies inside the bracket below (a good
@@ -351,18 +377,19 @@ impl Material {
     /// ```
     /// use mrfluid::{Langevin, Material, MU0};
     /// let m = Material::new(Langevin::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
-    /// let (mag, dmdh, iterations) = m.solve(-0.42 / MU0, f64::NAN);
-    /// assert!((mag / m.saturation() + 0.458111).abs() < 1e-6); // REFERENCE.md section 1
-    /// assert!(dmdh > 0.0 && dmdh < m.chi_part());
-    /// assert!(iterations <= 8);
+    /// let s = m.solve(-0.42 / MU0, f64::NAN);
+    /// assert!((s.magnetization / m.saturation() + 0.458111).abs() < 1e-6); // REFERENCE.md section 1
+    /// assert!(s.derivative > 0.0 && s.derivative < m.chi_part());
+    /// assert!(s.iterations <= 8);
     /// # Ok::<(), mrfluid::ParameterError>(())
     /// ```
-    pub fn solve(&self, h_ext: f64, guess: f64) -> (f64, f64, usize) {
+    #[must_use]
+    pub fn solve(&self, h_ext: f64, guess: f64) -> Eq10Solution {
         if h_ext == 0.0 {
-            return (0.0, self.chi_part, 0);
+            return Eq10Solution::new(0.0, self.chi_part, 0);
         }
         if h_ext.is_nan() {
-            return (f64::NAN, f64::NAN, 0);
+            return Eq10Solution::new(f64::NAN, f64::NAN, 0);
         }
         let (h, guess, sign) = if h_ext < 0.0 {
             (-h_ext, -guess, -1.0)
@@ -378,7 +405,7 @@ impl Material {
             Builtin::FrohlichKennelly(l) => solve_eq10(l, a, ms, cp, h, guess, true),
             Builtin::Other => solve_eq10(&*self.law, a, ms, cp, h, guess, false),
         };
-        (sign * m, d, it)
+        Eq10Solution::new(sign * m, d, it)
     }
 
     /// The vector form of Eq. 10: $\mathbf M$ [A/m] along $\mathbf B_\mathrm{ext}$ \[T\],

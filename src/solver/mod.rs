@@ -307,7 +307,7 @@ impl MagneticProblem<'_> {
             } else {
                 let mat = &self.materials[self.species[i] as usize];
                 let guess = x[i].length() / self.volumes[i];
-                let (m, _, _) = mat.solve(bn / MU0, guess);
+                let m = mat.solve(bn / MU0, guess).magnetization;
                 b * (self.volumes[i] * m / bn)
             };
         }
@@ -324,7 +324,11 @@ impl MagneticProblem<'_> {
             let bn = b.length();
             let h = bn / MU0;
             let jac = if h > 1e-200 && bn.is_finite() {
-                let (m, dmdh, _) = mat.solve(h, f64::NAN);
+                let crate::magnetization::Eq10Solution {
+                    magnetization: m,
+                    derivative: dmdh,
+                    ..
+                } = mat.solve(h, f64::NAN);
                 Jacobian {
                     parallel: v * dmdh / MU0,
                     perpendicular: v * m / bn,

@@ -1,16 +1,17 @@
-use std::any::Any;
+use std::sync::{Arc, Mutex};
 
 use glam::DVec3;
 
-use super::dynamics::{DynState, MomentPolicy};
+use super::params::RunParameters;
+use super::parts::{Models, Scratch, State};
 use super::System;
-use crate::consts::{sphere_volume, IRON_DENSITY, MU0};
+use crate::consts::{sphere_volume, IRON_DENSITY};
 use crate::error::{BuildError, ParameterError};
 use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 use crate::field::{DirectSum, FieldOperator};
-use crate::force::{DipoleForce, ForceField, Hertz, Stokes};
+use crate::force::{ContactLaw, DipoleForce, Drag, ForceField};
 use crate::geometry::SimBox;
-use crate::integrate::{Integrator, TimeStep, TimeStepScales, VelocityVerlet};
+use crate::integrate::{Integrator, Overdamped, VelocityVerlet};
 use crate::magnetization::Material;
 use crate::neighbour::NeighbourList;
 use crate::solver::SelfConsistentSolver;
@@ -20,16 +21,38 @@ use crate::solver::SelfConsistentSolver;
 /// Particles are stored magnetic first (in the order of the `magnetic_particles` calls),
 /// then non-magnetic mobile ones, then the wall particles; indices in queries follow that
 /// order.
+///
+/// Three kinds of settings: the scene (particles, field, box, walls), the models (the
+/// force slots [`dipoles`](Self::dipoles), [`contacts`](Self::contacts),
+/// [`drag`](Self::drag) and user [`force`](Self::force)s, the integrator, solver and field
+/// method), and the run control, one [`RunParameters`] value.
+///
+/// ```
+/// use mrfluid::{glam::DVec3, DipoleForce, Hertz, Material, Stokes, System, Tanh, MU0};
+/// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+/// let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1.2e-6)];
+/// let system = System::builder()
+///     .magnetic_particles(&pos, 0.5e-6, iron)
+///     .applied_field(DVec3::new(0.0, 0.0, 0.1))
+///     .dipoles(DipoleForce::new())
+///     .contacts(Hertz::new(1e7, 0.3)?)
+///     .drag(Stokes::new(0.1)?)
+///     .build()?;
+/// // with a drag the default integrator is overdamped, and the step is checked
+/// assert_eq!(system.integrator().name(), "overdamped");
+/// assert!(system.time_step().is_some());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug)]
 pub struct SystemBuilder {
     magnetic: Vec<(Vec<DVec3>, f64, Material)>,
     non_magnetic: Vec<(Vec<DVec3>, f64)>,
     b_applied: DVec3,
     fluid_volume: Option<f64>,
+    dipoles: Option<DipoleForce>,
+    contacts: Option<Arc<dyn ContactLaw>>,
+    drag: Option<Box<dyn Drag>>,
     forces: Vec<Box<dyn ForceField>>,
-    drag: Option<(usize, Stokes)>,
-    hertz: Option<Hertz>,
-    has_dipole_force: bool,
     solver: SelfConsistentSolver,
     field: Option<Box<dyn FieldOperator>>,
     field_method: FieldMethod,
@@ -40,13 +63,8 @@ pub struct SystemBuilder {
     walls: Option<(f64, f64)>,
     wall_velocities: (DVec3, DVec3),
     density: f64,
-    integrator: Option<Integrator>,
-    policy: MomentPolicy,
-    predictor: bool,
-    max_overlap: f64,
-    observe_every: u64,
-    skin: Option<f64>,
-    check_time_step: bool,
+    integrator: Option<Box<dyn Integrator>>,
+    run: RunParameters,
     initial_velocities: Option<Vec<DVec3>>,
 }
 
@@ -57,10 +75,10 @@ impl Default for SystemBuilder {
             non_magnetic: Vec::new(),
             b_applied: DVec3::ZERO,
             fluid_volume: None,
-            forces: Vec::new(),
+            dipoles: None,
+            contacts: None,
             drag: None,
-            hertz: None,
-            has_dipole_force: false,
+            forces: Vec::new(),
             solver: SelfConsistentSolver::default(),
             field: None,
             field_method: FieldMethod::default(),
@@ -72,12 +90,7 @@ impl Default for SystemBuilder {
             wall_velocities: (DVec3::ZERO, DVec3::ZERO),
             density: IRON_DENSITY,
             integrator: None,
-            policy: MomentPolicy::default(),
-            predictor: true,
-            max_overlap: 0.3,
-            observe_every: 1,
-            skin: None,
-            check_time_step: true,
+            run: RunParameters::default(),
             initial_velocities: None,
         }
     }
@@ -185,8 +198,9 @@ impl FieldMethod {
 const TOUCH_TOLERANCE: f64 = 1e-9;
 
 impl SystemBuilder {
-    /// An empty scene: no particles, zero applied field, no force fields, the default
-    /// solver ([`crate::solver::Anderson`]) and the direct field sum.
+    /// An empty scene: no particles, zero applied field, no forces, the default solver
+    /// ([`crate::solver::Anderson`]), the default field method ([`FieldMethod::Auto`]) and
+    /// the default [`RunParameters`].
     pub fn new() -> Self {
         Self::default()
     }
@@ -223,19 +237,31 @@ impl SystemBuilder {
         self
     }
 
-    /// Adds a force field. None by default: a static magnetization study needs no forces.
-    /// A [`Stokes`] drag doubles as the mobility of the overdamped integrator.
+    /// The dipole interaction (Eqs. 3-4) between the magnetic particles, summed by the
+    /// field method. None by default: a static magnetization study needs no forces. Its
+    /// force scale at the applied field enters the time-step check.
+    pub fn dipoles(mut self, dipoles: DipoleForce) -> Self {
+        self.dipoles = Some(dipoles);
+        self
+    }
+
+    /// The contact law between all spheres, wall particles included (e.g. [`crate::Hertz`];
+    /// any [`ContactLaw`]). Its stiffness and collision time enter the time-step check.
+    pub fn contacts(mut self, law: impl ContactLaw + 'static) -> Self {
+        self.contacts = Some(Arc::new(law));
+        self
+    }
+
+    /// The drag of the carrier fluid on the mobile particles (e.g. [`crate::Stokes`]; any
+    /// [`Drag`]): a force under [`VelocityVerlet`], the mobility of [`Overdamped`]. Its
+    /// drag coefficient enters the time-step check.
+    pub fn drag(mut self, drag: impl Drag + 'static) -> Self {
+        self.drag = Some(Box::new(drag));
+        self
+    }
+
+    /// Adds a force field of the user's. Evaluated after the slots, in the order added.
     pub fn force<F: ForceField + 'static>(mut self, force: F) -> Self {
-        let any: &dyn Any = &force;
-        if let Some(stokes) = any.downcast_ref::<Stokes>() {
-            self.drag = Some((self.forces.len(), stokes.clone()));
-        }
-        if let Some(hertz) = any.downcast_ref::<Hertz>() {
-            self.hertz = Some(*hertz);
-        }
-        if any.is::<DipoleForce>() {
-            self.has_dipole_force = true;
-        }
         self.forces.push(Box::new(force));
         self
     }
@@ -269,51 +295,17 @@ impl SystemBuilder {
         self
     }
 
-    /// The integrator. Default: [`crate::Overdamped`] when a [`Stokes`] drag is present,
-    /// [`VelocityVerlet`] otherwise.
-    pub fn integrator(mut self, integrator: impl Into<Integrator>) -> Self {
-        self.integrator = Some(integrator.into());
+    /// The integrator (any [`Integrator`]). Default: [`Overdamped`] when the scene has a
+    /// [`drag`](Self::drag), [`VelocityVerlet`] otherwise.
+    pub fn integrator(mut self, integrator: impl Integrator + 'static) -> Self {
+        self.integrator = Some(Box::new(integrator));
         self
     }
 
-    /// When the moments are re-solved during dynamics (default: every step).
-    pub fn moment_policy(mut self, policy: MomentPolicy) -> Self {
-        self.policy = policy;
-        self
-    }
-
-    /// Whether each re-solve during dynamics starts from the quadratic extrapolation of the
-    /// last three solutions, with the Anderson secant history of the previous step (default
-    /// `true`; `false` starts cold-history from the last solution).
-    pub fn moment_predictor(mut self, on: bool) -> Self {
-        self.predictor = on;
-        self
-    }
-
-    /// Largest overlap, as a fraction of the smaller radius, before a step is declared
-    /// unstable (default 0.3).
-    pub fn max_overlap(mut self, fraction: f64) -> Self {
-        self.max_overlap = fraction;
-        self
-    }
-
-    /// Calls the observer of [`System::run`] every `n` steps (default 1).
-    pub fn observe_every(mut self, n: u64) -> Self {
-        self.observe_every = n;
-        self
-    }
-
-    /// Skin \[m\] of the contact neighbour list (default 0.3 times the largest radius).
-    pub fn neighbour_skin(mut self, skin: f64) -> Self {
-        self.skin = Some(skin);
-        self
-    }
-
-    /// Whether [`System::step`] refuses a `dt` above the stability limit estimated from the
-    /// contact stiffness, the drag and the dipole force scale at the applied field
-    /// (re-estimated when [`System::set_applied_field`] changes it; default `true`).
-    pub fn check_time_step(mut self, on: bool) -> Self {
-        self.check_time_step = on;
+    /// The run control of dynamics: moment policy and predictor, overlap limit, observer
+    /// period, neighbour skin, time-step check (default [`RunParameters::default`]).
+    pub fn run_parameters(mut self, run: RunParameters) -> Self {
+        self.run = run;
         self
     }
 
@@ -564,53 +556,29 @@ impl SystemBuilder {
             }
             .into());
         }
-        if !(self.max_overlap > 0.0 && self.max_overlap.is_finite()) {
-            return Err(ParameterError::NotPositive {
-                name: "max_overlap (fraction of the radius)",
-                value: self.max_overlap,
-            }
-            .into());
-        }
-        if self.observe_every == 0 {
-            return Err(ParameterError::NotPositive {
-                name: "observe_every (steps)",
-                value: 0.0,
-            }
-            .into());
-        }
-        match self.policy {
-            MomentPolicy::EveryKSteps(0) => {
-                return Err(ParameterError::NotPositive {
-                    name: "moment policy: every k steps",
-                    value: 0.0,
-                }
-                .into())
-            }
-            MomentPolicy::Displacement(d) if !(d > 0.0 && d.is_finite()) => {
-                return Err(ParameterError::NotPositive {
-                    name: "moment policy: displacement [m]",
-                    value: d,
-                }
-                .into())
-            }
-            _ => {}
-        }
-        let integrator = match self.integrator {
+        self.run.validate()?;
+        let integrator: Box<dyn Integrator> = match self.integrator {
             Some(i) => i,
-            None if self.drag.is_some() => Integrator::default(),
-            None => VelocityVerlet::new().into(),
+            None if self.drag.is_some() => Box::new(Overdamped::new()),
+            None => Box::new(VelocityVerlet::new()),
         };
         if integrator.is_overdamped() && self.drag.is_none() {
             return Err(BuildError::Inconsistent {
-                reason:
-                    "the overdamped integrator needs a Stokes drag: add .force(Stokes::new(eta)?)",
+                reason: "the overdamped integrator needs a drag: add .drag(Stokes::new(eta)?)",
             });
         }
-        let needs_contacts = self.forces.iter().any(|f| f.requirements().contacts);
-        let needs_moments = self.forces.iter().any(|f| f.requirements().moments);
+        let needs_contacts =
+            self.contacts.is_some() || self.forces.iter().any(|f| f.requirements().contacts);
+        let needs_moments =
+            self.dipoles.is_some() || self.forces.iter().any(|f| f.requirements().moments);
         let r_max = radii.iter().cloned().fold(0.0, f64::max);
         let neighbours = if needs_contacts {
-            let skin = self.skin.unwrap_or(0.3 * r_max);
+            // A law that reaches beyond touching widens the list by its excess.
+            let reach = match &self.contacts {
+                Some(law) => (law.cutoff(r_max, r_max) - 2.0 * r_max).max(0.0),
+                None => 0.0,
+            };
+            let skin = self.run.neighbour_skin.unwrap_or(0.3 * r_max) + reach;
             let mut list = NeighbourList::new(skin)?;
             list.rebuild(&positions, &radii, n_mobile, &self.sim_box);
             Some(list)
@@ -621,32 +589,23 @@ impl SystemBuilder {
             .iter()
             .map(|r| 1.0 / (self.density * sphere_volume(*r)))
             .collect();
-        let (drag_index, drag) = match self.drag {
-            Some((k, s)) => (Some(k), Some(s)),
-            None => (None, None),
-        };
-        let drag_coefficient = match &drag {
+        let drag_coefficient: Vec<f64> = match &self.drag {
             Some(d) => radii[..n_mobile]
                 .iter()
                 .map(|r| d.drag_coefficient(*r))
                 .collect(),
             None => Vec::new(),
         };
-        let time_step = if self.check_time_step && n_mobile > 0 {
-            estimate_time_step(
-                &radii[..n_mobile],
-                &materials,
-                &species,
-                self.b_applied,
-                self.density,
-                self.hertz.as_ref(),
-                drag.as_ref(),
-                self.has_dipole_force,
-                integrator,
-            )
-        } else {
-            None
-        };
+        if let Some(&gamma) = drag_coefficient
+            .iter()
+            .find(|g| !(**g > 0.0 && g.is_finite()))
+        {
+            return Err(ParameterError::NotPositive {
+                name: "drag coefficient [kg/s] of the drag law",
+                value: gamma,
+            }
+            .into());
+        }
         let n_fixed = positions.len() - n_mobile;
         let mut prescribed = vec![DVec3::ZERO; n_fixed];
         for i in lower_wall.clone() {
@@ -655,33 +614,9 @@ impl SystemBuilder {
         for i in upper_wall.clone() {
             prescribed[i - n_mobile] = self.wall_velocities.1;
         }
-        let dyn_ = DynState {
-            integrator,
-            inv_mass,
-            drag,
-            drag_index,
-            drag_coefficient,
-            fluid_velocity: vec![DVec3::ZERO; n_mobile],
-            prescribed,
-            lower_wall,
-            upper_wall,
-            neighbours,
-            needs_moments,
-            has_dipole_force: self.has_dipole_force,
-            policy: self.policy,
-            predictor: self.predictor,
-            max_overlap: self.max_overlap,
-            observe_every: self.observe_every,
-            time_step,
-            check_time_step: self.check_time_step,
-            time_step_field: b,
-            density: self.density,
-            hertz: self.hertz,
-            ..Default::default()
-        };
         let n = positions.len();
         let mut velocities = vec![DVec3::ZERO; n];
-        velocities[n_mobile..].copy_from_slice(&dyn_.prescribed);
+        velocities[n_mobile..].copy_from_slice(&prescribed);
         if let Some(v0) = &self.initial_velocities {
             if v0.len() != n_mobile {
                 return Err(BuildError::Inconsistent {
@@ -697,12 +632,13 @@ impl SystemBuilder {
             }
             velocities[..n_mobile].copy_from_slice(v0);
         }
-        Ok(System {
-            velocities,
-            forces: vec![DVec3::ZERO; n],
-            moments: vec![DVec3::ZERO; n_magnetic],
-            dipolar_fields: vec![DVec3::ZERO; n_magnetic],
-            positions,
+        let field_op = match self.field {
+            Some(op) => op,
+            None => self
+                .field_method
+                .operator(n_magnetic, self.threads, periodicity)?,
+        };
+        let models = Models {
             radii,
             n_magnetic,
             n_mobile,
@@ -718,61 +654,48 @@ impl SystemBuilder {
                 FieldMethod::Auto { accuracy } | FieldMethod::Fast { accuracy } => Some(accuracy),
             },
             sim_box: self.sim_box,
-            force_fields: self.forces,
+            dipoles: self.dipoles,
+            contacts: self.contacts,
+            drag: self.drag,
+            user_forces: self.forces,
+            needs_moments,
             solver: self.solver,
-            field_op: match self.field {
-                Some(op) => op,
-                None => self
-                    .field_method
-                    .operator(n_magnetic, self.threads, periodicity)?,
-            },
-            solved: false,
-            forces_current: false,
-            last_report: None,
-            ws: Default::default(),
-            gmres_ws: Default::default(),
-            time: 0.0,
-            dyn_,
+            field_op: Mutex::new(field_op),
+            integrator,
+            inv_mass,
+            drag_coefficient,
+            prescribed,
+            lower_wall,
+            upper_wall,
+            density: self.density,
+        };
+        let time_step = if self.run.check_time_step {
+            models.time_step()
+        } else {
+            None
+        };
+        let scratch = Scratch {
+            fluid_velocity: vec![DVec3::ZERO; n_mobile],
+            neighbours,
+            time_step,
+            time_step_field: b,
+            ..Default::default()
+        };
+        let state = State {
+            velocities,
+            forces: vec![DVec3::ZERO; n],
+            moments: vec![DVec3::ZERO; n_magnetic],
+            dipolar_fields: vec![DVec3::ZERO; n_magnetic],
+            positions,
+            ..Default::default()
+        };
+        Ok(System {
+            state,
+            models,
+            params: self.run,
+            scratch,
         })
     }
-}
-
-/// The stability limit of the scene's integrator, from the smallest mobile radius, the
-/// contact law, the drag and the dipole force between touching particles at the applied
-/// field (isolated-sphere moments enhanced 1.5 times, a touching pair's upper range).
-#[allow(clippy::too_many_arguments)]
-pub(super) fn estimate_time_step(
-    radii: &[f64],
-    materials: &[Material],
-    species: &[u32],
-    b_applied: DVec3,
-    density: f64,
-    hertz: Option<&Hertz>,
-    drag: Option<&Stokes>,
-    dipoles: bool,
-    integrator: Integrator,
-) -> Option<TimeStep> {
-    let r = radii.iter().cloned().fold(f64::INFINITY, f64::min);
-    let mut scales = TimeStepScales::new(r, density).ok()?;
-    if let Some(h) = hertz {
-        scales = scales.with_contacts(h);
-    }
-    if let Some(d) = drag {
-        scales = scales.with_viscosity(d.viscosity()).ok()?;
-    }
-    if dipoles && !species.is_empty() {
-        let h = b_applied.length() / MU0;
-        let m = materials
-            .iter()
-            .map(|mat| 1.5 * mat.magnetization(h.max(1e-3 * mat.saturation())) * sphere_volume(r))
-            .fold(0.0, f64::max);
-        // Head-to-tail force of touching dipoles: 3 mu0 m^2 / (2 pi d^4), d = 2 r.
-        let f = 3.0 * MU0 * m * m / (2.0 * std::f64::consts::PI * (2.0 * r).powi(4));
-        if f > 0.0 {
-            scales = scales.with_force(f).ok()?;
-        }
-    }
-    TimeStep::estimate(&scales, integrator).ok()
 }
 
 fn check_radius(r: f64) -> Result<(), ParameterError> {

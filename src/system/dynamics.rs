@@ -2,26 +2,15 @@
 //! update policy with a predictor, contact neighbour lists, moving walls, and rollback on
 //! instability.
 
+use std::ops::Range;
+
 use glam::DVec3;
 
+use super::params::MomentPolicy;
 use super::System;
 use crate::error::StepError;
-use crate::integrate::{check_finite, overdamped_drift, verlet_drift, verlet_kick, Integrator};
+use crate::integrate::{check_finite, Integrator, MobileParticles, TimeStep};
 use crate::io::Frame;
-
-/// When the self-consistent moments are re-solved during dynamics.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[non_exhaustive]
-pub enum MomentPolicy {
-    /// Every step, warm-started (default).
-    #[default]
-    EveryStep,
-    /// Every `k` steps; in between the moments are held fixed.
-    EveryKSteps(u32),
-    /// When the largest displacement of a magnetic particle since the last solve exceeds
-    /// this distance \[m\].
-    Displacement(f64),
-}
 
 /// What one step did.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,24 +27,24 @@ pub struct StepReport {
     pub neighbours_rebuilt: bool,
 }
 
-/// Saved state for rollback.
-#[derive(Debug, Clone, Default)]
-pub(crate) struct Snapshot {
-    positions: Vec<DVec3>,
-    velocities: Vec<DVec3>,
-    forces: Vec<DVec3>,
-    moments: Vec<DVec3>,
-    dipolar_fields: Vec<DVec3>,
-    m_last: Vec<DVec3>,
-    m_prev: Vec<DVec3>,
-    m_prev2: Vec<DVec3>,
-    at_solve: Vec<DVec3>,
-    time: f64,
-    step: u64,
-    solved: bool,
-    forces_current: bool,
-    since_solve: u32,
-    history: u8,
+/// The contacts of the current state ([`System::contacts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ContactSummary {
+    /// Number of touching or overlapping pairs.
+    pub count: usize,
+    /// Largest overlap relative to the smaller radius of its pair, $\xi/\min(R_i, R_j)$
+    /// (0 without contacts).
+    pub max_relative_overlap: f64,
+}
+
+/// One value for each wall ([`System::wall_forces`], [`System::wall_stresses`],
+/// [`System::wall_ranges`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Walls<T> {
+    /// The lower wall's (at `z_lo`).
+    pub lower: T,
+    /// The upper wall's (at `z_hi`).
+    pub upper: T,
 }
 
 impl System {
@@ -82,10 +71,10 @@ impl System {
     /// system is exactly at its state before the call: lower `dt` and continue.
     pub fn step(&mut self, dt: f64) -> Result<StepReport, StepError> {
         crate::integrate::check_time_step(dt)?;
-        if self.dyn_.check_time_step && self.b_applied != self.dyn_.time_step_field {
+        if self.params.check_time_step && self.models.b_applied != self.scratch.time_step_field {
             self.refresh_time_step();
         }
-        if let Some(ts) = &self.dyn_.time_step {
+        if let Some(ts) = &self.scratch.time_step {
             ts.check(dt)?;
         }
         self.save_snapshot();
@@ -111,7 +100,7 @@ impl System {
     ) -> Result<(), StepError> {
         for _ in 0..steps {
             self.step(dt)?;
-            if self.dyn_.step.is_multiple_of(self.dyn_.observe_every) {
+            if self.state.step.is_multiple_of(self.params.observe_every) {
                 observer(self);
             }
         }
@@ -120,34 +109,47 @@ impl System {
 
     /// Simulation time \[s\].
     pub fn time(&self) -> f64 {
-        self.time
+        self.state.time
     }
 
     /// Steps taken.
     pub fn step_count(&self) -> u64 {
-        self.dyn_.step
+        self.state.step
     }
 
     /// The integrator.
-    pub fn integrator(&self) -> Integrator {
-        self.dyn_.integrator
+    pub fn integrator(&self) -> &dyn Integrator {
+        &*self.models.integrator
+    }
+
+    /// The stability limit and recommended step the system checks `dt` against (`None`
+    /// when the check is off or nothing bounds the step), for the current applied field.
+    #[must_use]
+    pub fn time_step(&self) -> Option<TimeStep> {
+        if !self.params.check_time_step {
+            return None;
+        }
+        if self.models.b_applied == self.scratch.time_step_field {
+            self.scratch.time_step
+        } else {
+            self.models.time_step()
+        }
     }
 
     /// Kinetic energy $\sum_i \tfrac12 m_i v_i^2$ \[J\] of the mobile particles.
     pub fn kinetic_energy(&self) -> f64 {
-        self.velocities[..self.n_mobile]
+        self.state.velocities[..self.models.n_mobile]
             .iter()
-            .zip(&self.dyn_.inv_mass)
+            .zip(&self.models.inv_mass)
             .map(|(v, w)| 0.5 * v.length_squared() / w)
             .sum()
     }
 
-    /// Number of touching or overlapping pairs and the largest overlap relative to the
-    /// smaller radius of its pair, from the contact neighbour list (zeros when the scene has
-    /// no contact force).
-    pub fn contacts(&self) -> (usize, f64) {
-        let Some(list) = &self.dyn_.neighbours else {
-            return (0, 0.0);
+    /// The touching or overlapping pairs of the contact neighbour list: their number and
+    /// the largest relative overlap (zeros when the scene has no contacts).
+    pub fn contacts(&self) -> ContactSummary {
+        let Some(list) = &self.scratch.neighbours else {
+            return ContactSummary::default();
         };
         let mut count = 0;
         let mut worst = 0.0f64;
@@ -155,165 +157,177 @@ impl System {
             count += 1;
             worst = worst.max(rel);
         }
-        (count, worst)
-    }
-
-    /// Total force \[N\] that the other particles exert on the lower and the upper wall.
-    pub fn wall_forces(&self) -> (DVec3, DVec3) {
-        let sum =
-            |r: &std::ops::Range<usize>| self.forces[r.clone()].iter().copied().sum::<DVec3>();
-        (sum(&self.dyn_.lower_wall), sum(&self.dyn_.upper_wall))
-    }
-
-    /// Stress \[Pa\] on the lower and the upper wall: wall force divided by the wall area
-    /// $L_x L_y$; `z` is the normal stress, `x` and `y` the shear stresses. Zero without walls.
-    pub fn wall_stresses(&self) -> (DVec3, DVec3) {
-        match self.sim_box.wall_area() {
-            Some(a) if !self.dyn_.lower_wall.is_empty() => {
-                let (lo, hi) = self.wall_forces();
-                (lo / a, hi / a)
-            }
-            _ => (DVec3::ZERO, DVec3::ZERO),
+        ContactSummary {
+            count,
+            max_relative_overlap: worst,
         }
     }
 
-    /// Index ranges of the lower and the upper wall particles.
-    pub fn wall_ranges(&self) -> (std::ops::Range<usize>, std::ops::Range<usize>) {
-        (self.dyn_.lower_wall.clone(), self.dyn_.upper_wall.clone())
+    /// Total force \[N\] that the other particles exert on each wall.
+    pub fn wall_forces(&self) -> Walls<DVec3> {
+        let sum = |r: &Range<usize>| self.state.forces[r.clone()].iter().copied().sum::<DVec3>();
+        Walls {
+            lower: sum(&self.models.lower_wall),
+            upper: sum(&self.models.upper_wall),
+        }
+    }
+
+    /// Stress \[Pa\] on each wall: wall force divided by the wall area $L_x L_y$; `z` is the
+    /// normal stress, `x` and `y` the shear stresses. Zero without walls.
+    pub fn wall_stresses(&self) -> Walls<DVec3> {
+        match self.models.sim_box.wall_area() {
+            Some(a) if !self.models.lower_wall.is_empty() => {
+                let f = self.wall_forces();
+                Walls {
+                    lower: f.lower / a,
+                    upper: f.upper / a,
+                }
+            }
+            _ => Walls::default(),
+        }
+    }
+
+    /// Index ranges of the wall particles.
+    pub fn wall_ranges(&self) -> Walls<Range<usize>> {
+        Walls {
+            lower: self.models.lower_wall.clone(),
+            upper: self.models.upper_wall.clone(),
+        }
     }
 
     /// Number of mobile (integrated) particles; they come first, walls last.
     pub fn n_mobile(&self) -> usize {
-        self.n_mobile
+        self.models.n_mobile
     }
 
     /// A view of the current state for the writers in [`crate::io`]; wall particles are
     /// marked fixed (label `W`).
     pub fn frame(&self) -> Frame<'_> {
-        Frame::new(&self.positions, &self.radii)
-            .with_mobile(self.n_mobile)
-            .with_moments(&self.moments)
-            .with_velocities(&self.velocities)
-            .with_forces(&self.forces)
-            .with_time(self.time)
-            .with_box(&self.sim_box)
+        Frame::new(&self.state.positions, &self.models.radii)
+            .with_mobile(self.models.n_mobile)
+            .with_moments(&self.state.moments)
+            .with_velocities(&self.state.velocities)
+            .with_forces(&self.state.forces)
+            .with_time(self.state.time)
+            .with_box(&self.models.sim_box)
     }
 
     /// Re-estimates the stability limit for the current applied field (the dipole force
     /// scale depends on it), after [`System::set_applied_field`].
     fn refresh_time_step(&mut self) {
-        let nm = self.n_mobile;
-        let d = &self.dyn_;
-        let time_step = if nm > 0 {
-            super::builder::estimate_time_step(
-                &self.radii[..nm],
-                &self.materials,
-                &self.species,
-                self.b_applied,
-                d.density,
-                d.hertz.as_ref(),
-                d.drag.as_ref(),
-                d.has_dipole_force,
-                d.integrator,
-            )
-        } else {
-            None
-        };
-        self.dyn_.time_step = time_step;
-        self.dyn_.time_step_field = self.b_applied;
+        self.scratch.time_step = self.models.time_step();
+        self.scratch.time_step_field = self.models.b_applied;
     }
 
     fn save_snapshot(&mut self) {
-        let s = &mut self.dyn_.snapshot;
-        copy_into(&mut s.positions, &self.positions);
-        copy_into(&mut s.velocities, &self.velocities);
-        copy_into(&mut s.forces, &self.forces);
-        copy_into(&mut s.moments, &self.moments);
-        copy_into(&mut s.dipolar_fields, &self.dipolar_fields);
-        copy_into(&mut s.m_last, &self.dyn_.m_last);
-        copy_into(&mut s.m_prev, &self.dyn_.m_prev);
-        copy_into(&mut s.m_prev2, &self.dyn_.m_prev2);
-        copy_into(&mut s.at_solve, &self.dyn_.at_solve);
-        s.time = self.time;
-        s.step = self.dyn_.step;
-        s.solved = self.solved;
-        s.forces_current = self.forces_current;
-        s.since_solve = self.dyn_.since_solve;
-        s.history = self.dyn_.history;
+        let (st, sc) = (&self.state, &mut self.scratch);
+        let s = &mut sc.snapshot;
+        copy_into(&mut s.state.positions, &st.positions);
+        copy_into(&mut s.state.velocities, &st.velocities);
+        copy_into(&mut s.state.forces, &st.forces);
+        copy_into(&mut s.state.moments, &st.moments);
+        copy_into(&mut s.state.dipolar_fields, &st.dipolar_fields);
+        if !(st.contacts.is_empty() && s.state.contacts.is_empty()) {
+            s.state.contacts.clone_from(&st.contacts);
+        }
+        copy_into(&mut s.m_last, &sc.m_last);
+        copy_into(&mut s.m_prev, &sc.m_prev);
+        copy_into(&mut s.m_prev2, &sc.m_prev2);
+        copy_into(&mut s.at_solve, &sc.at_solve);
+        s.state.time = st.time;
+        s.state.step = st.step;
+        s.state.solved = st.solved;
+        s.state.forces_current = st.forces_current;
+        s.since_solve = sc.since_solve;
+        s.history = sc.history;
     }
 
     fn restore_snapshot(&mut self) {
-        let s = &self.dyn_.snapshot;
-        self.positions.copy_from_slice(&s.positions);
-        self.velocities.copy_from_slice(&s.velocities);
-        self.forces.copy_from_slice(&s.forces);
-        self.moments.copy_from_slice(&s.moments);
-        self.dipolar_fields.copy_from_slice(&s.dipolar_fields);
-        copy_into(&mut self.dyn_.m_last, &s.m_last);
-        copy_into(&mut self.dyn_.m_prev, &s.m_prev);
-        copy_into(&mut self.dyn_.m_prev2, &s.m_prev2);
-        copy_into(&mut self.dyn_.at_solve, &s.at_solve);
-        self.time = s.time;
-        self.dyn_.step = s.step;
-        self.solved = s.solved;
-        self.forces_current = s.forces_current;
-        self.dyn_.since_solve = s.since_solve;
-        self.dyn_.history = s.history;
-        if let Some(list) = &mut self.dyn_.neighbours {
-            list.rebuild(&self.positions, &self.radii, self.n_mobile, &self.sim_box);
+        let (st, sc) = (&mut self.state, &mut self.scratch);
+        let s = &sc.snapshot;
+        st.positions.copy_from_slice(&s.state.positions);
+        st.velocities.copy_from_slice(&s.state.velocities);
+        st.forces.copy_from_slice(&s.state.forces);
+        st.moments.copy_from_slice(&s.state.moments);
+        st.dipolar_fields.copy_from_slice(&s.state.dipolar_fields);
+        if !(st.contacts.is_empty() && s.state.contacts.is_empty()) {
+            st.contacts.clone_from(&s.state.contacts);
+        }
+        copy_into(&mut sc.m_last, &s.m_last);
+        copy_into(&mut sc.m_prev, &s.m_prev);
+        copy_into(&mut sc.m_prev2, &s.m_prev2);
+        copy_into(&mut sc.at_solve, &s.at_solve);
+        st.time = s.state.time;
+        st.step = s.state.step;
+        st.solved = s.state.solved;
+        st.forces_current = s.state.forces_current;
+        sc.since_solve = s.since_solve;
+        sc.history = s.history;
+        let m = &self.models;
+        if let Some(list) = &mut sc.neighbours {
+            list.rebuild(&st.positions, &m.radii, m.n_mobile, &m.sim_box);
         }
         // The failed step's solve overwrote part of the Anderson history that the next
         // dynamics solve would reuse; start the next one without it. (The restored state is
         // bitwise the last good one; the continuation differs from an uninterrupted run only
         // within the solver tolerance.)
-        self.ws.reset_history();
+        sc.ws.reset_history();
     }
 
     /// Solves the moments (if the scene needs them and they are stale) and evaluates the
     /// forces of the current configuration. Returns the field evaluations spent.
     pub(crate) fn prepare_forces(&mut self) -> Result<usize, StepError> {
         let mut evals = 0;
-        if self.dyn_.needs_moments && !self.solved {
+        if self.models.needs_moments && !self.state.solved {
             evals += self.solve_magnetic(&mut |_| {})?.field_evaluations;
             self.after_solve();
         }
-        if let Some(list) = &mut self.dyn_.neighbours {
-            list.update(&self.positions, &self.radii, self.n_mobile, &self.sim_box);
+        if let Some(list) = &mut self.scratch.neighbours {
+            list.update(
+                &self.state.positions,
+                &self.models.radii,
+                self.models.n_mobile,
+                &self.models.sim_box,
+            );
         }
         self.compute_forces();
         Ok(evals + self.dipole_force_evals())
     }
 
     fn dipole_force_evals(&self) -> usize {
-        usize::from(self.dyn_.has_dipole_force && self.n_magnetic > 1)
+        usize::from(self.models.dipoles.is_some() && self.models.n_magnetic > 1)
     }
 
     /// Bookkeeping after a successful moment solve during dynamics: the history of the
     /// predictor and the positions of the last solve.
     pub(crate) fn after_solve(&mut self) {
-        let d = &mut self.dyn_;
-        if d.predictor {
+        let p = self.params.moment_predictor;
+        let d = &mut self.scratch;
+        if p {
             // Rotate m_{n-2} <- m_{n-1} <- m_n <- the new solution.
             std::mem::swap(&mut d.m_prev2, &mut d.m_prev);
             std::mem::swap(&mut d.m_prev, &mut d.m_last);
-            copy_into(&mut d.m_last, &self.moments);
+            copy_into(&mut d.m_last, &self.state.moments);
             d.history = (d.history + 1).min(3);
         }
-        copy_into(&mut d.at_solve, &self.positions[..self.n_magnetic]);
+        copy_into(
+            &mut d.at_solve,
+            &self.state.positions[..self.models.n_magnetic],
+        );
         d.since_solve = 0;
     }
 
     fn moments_due(&self) -> bool {
-        let d = &self.dyn_;
-        match d.policy {
+        let d = &self.scratch;
+        match self.params.moment_policy {
             MomentPolicy::EveryStep => true,
             MomentPolicy::EveryKSteps(k) => d.since_solve + 1 >= k.max(1),
             MomentPolicy::Displacement(limit) => {
-                d.at_solve.len() != self.n_magnetic
-                    || self.positions[..self.n_magnetic]
+                d.at_solve.len() != self.models.n_magnetic
+                    || self.state.positions[..self.models.n_magnetic]
                         .iter()
                         .zip(&d.at_solve)
-                        .any(|(p, q)| self.sim_box.minimum_image(*p - *q).length() > limit)
+                        .any(|(p, q)| self.models.sim_box.minimum_image(*p - *q).length() > limit)
             }
         }
     }
@@ -332,9 +346,13 @@ impl System {
     /// warm starts; the limiter cut the moment-solve evaluations per step at $N = 10^5$
     /// from 7.9 to 5.4 (`docs/performance.md`).
     fn predict_moments(&mut self) {
-        let d = &self.dyn_;
-        let n = self.moments.len();
-        if !d.predictor || d.history < 2 || d.m_prev.len() != n || d.m_last.len() != n {
+        let d = &self.scratch;
+        let n = self.state.moments.len();
+        if !self.params.moment_predictor
+            || d.history < 2
+            || d.m_prev.len() != n
+            || d.m_last.len() != n
+        {
             return;
         }
         if d.history >= 3 && d.m_prev2.len() == n {
@@ -344,7 +362,7 @@ impl System {
                 let d2_sq = d2.length_squared();
                 let smooth = d2_sq <= 0.25 * d1.length_squared()
                     || d2_sq <= JUMP_FLOOR * JUMP_FLOOR * d.m_last[i].length_squared();
-                self.moments[i] = if smooth {
+                self.state.moments[i] = if smooth {
                     3.0 * d1 + d.m_prev2[i]
                 } else {
                     d.m_last[i]
@@ -352,94 +370,88 @@ impl System {
             }
         } else {
             for i in 0..n {
-                self.moments[i] = 2.0 * d.m_last[i] - d.m_prev[i];
+                self.state.moments[i] = 2.0 * d.m_last[i] - d.m_prev[i];
             }
         }
     }
 
     fn advance(&mut self, dt: f64) -> Result<StepReport, StepError> {
         let mut evals = 0usize;
-        if !self.forces_current {
+        if !self.state.forces_current {
             evals += self.prepare_forces()?;
         }
-        let nm = self.n_mobile;
-        match self.dyn_.integrator {
-            Integrator::VelocityVerlet(_) => {
-                verlet_drift(
-                    &mut self.positions[..nm],
-                    &mut self.velocities[..nm],
-                    &self.forces[..nm],
-                    &self.dyn_.inv_mass,
-                    dt,
-                );
-            }
-            Integrator::Overdamped(_) => {
-                let drag = self
-                    .dyn_
-                    .drag
-                    .as_ref()
-                    .expect("overdamped systems have a drag (checked at build)");
-                drag.fluid_velocities(
-                    &self.positions[..nm],
-                    self.time,
-                    &mut self.dyn_.fluid_velocity,
-                );
-                overdamped_drift(
-                    &mut self.positions[..nm],
-                    &mut self.velocities[..nm],
-                    &self.forces[..nm],
-                    &self.dyn_.fluid_velocity,
-                    &self.dyn_.drag_coefficient,
-                    dt,
-                );
+        let nm = self.models.n_mobile;
+        let (st, m, sc) = (&mut self.state, &self.models, &mut self.scratch);
+        let mut particles = MobileParticles::new(
+            &mut st.positions[..nm],
+            &mut st.velocities[..nm],
+            &st.forces[..nm],
+            &m.inv_mass,
+        );
+        if m.integrator.is_overdamped() {
+            if let Some(drag) = &m.drag {
+                let t = st.time;
+                for (v, p) in sc.fluid_velocity.iter_mut().zip(particles.positions.iter()) {
+                    *v = drag.fluid_velocity(*p, t);
+                }
+                particles = particles.with_drag(&m.drag_coefficient, &sc.fluid_velocity);
             }
         }
-        for i in nm..self.positions.len() {
-            let v = self.dyn_.prescribed[i - nm];
-            self.velocities[i] = v;
-            self.positions[i] += dt * v;
+        m.integrator.drift(&mut particles, dt);
+        for i in nm..self.state.positions.len() {
+            let v = self.models.prescribed[i - nm];
+            self.state.velocities[i] = v;
+            self.state.positions[i] += dt * v;
         }
-        self.sim_box.wrap_all(&mut self.positions);
-        self.time += dt;
-        self.dyn_.step += 1;
-        self.solved = false;
-        self.forces_current = false;
+        self.models.sim_box.wrap_all(&mut self.state.positions);
+        self.state.time += dt;
+        self.state.step += 1;
+        self.state.solved = false;
+        self.state.forces_current = false;
         // Moments by policy.
         let mut moments_solved = false;
-        if self.dyn_.needs_moments && self.n_magnetic > 0 {
+        if self.models.needs_moments && self.models.n_magnetic > 0 {
             if self.moments_due() {
                 self.predict_moments();
-                self.ws.keep_history = self.dyn_.predictor;
+                self.scratch.ws.keep_history = self.params.moment_predictor;
                 let result = self.solve_magnetic(&mut |_| {});
-                self.ws.keep_history = false;
+                self.scratch.ws.keep_history = false;
                 let report = result?;
                 evals += report.field_evaluations;
                 self.after_solve();
                 moments_solved = true;
             } else {
-                self.dyn_.since_solve += 1;
+                self.scratch.since_solve += 1;
                 // Held moments: the dipolar fields are stale but forces use the moments.
-                self.solved = true;
+                self.state.solved = true;
             }
         }
-        let rebuilt = match &mut self.dyn_.neighbours {
-            Some(list) => list.update(&self.positions, &self.radii, self.n_mobile, &self.sim_box),
+        let rebuilt = match &mut self.scratch.neighbours {
+            Some(list) => list.update(
+                &self.state.positions,
+                &self.models.radii,
+                self.models.n_mobile,
+                &self.models.sim_box,
+            ),
             None => false,
         };
         self.compute_forces();
         evals += self.dipole_force_evals();
-        if let Integrator::VelocityVerlet(_) = self.dyn_.integrator {
-            verlet_kick(
-                &mut self.velocities[..nm],
-                &self.forces[..nm],
-                &self.dyn_.inv_mass,
-                dt,
-            );
+        let (st, m) = (&mut self.state, &self.models);
+        let mut particles = MobileParticles::new(
+            &mut st.positions[..nm],
+            &mut st.velocities[..nm],
+            &st.forces[..nm],
+            &m.inv_mass,
+        );
+        if m.integrator.is_overdamped() && m.drag.is_some() {
+            particles = particles.with_drag(&m.drag_coefficient, &self.scratch.fluid_velocity);
         }
+        m.integrator.kick(&mut particles, dt);
         self.check_state()?;
         Ok(StepReport {
-            step: self.dyn_.step,
-            time: self.time,
+            step: self.state.step,
+            time: self.state.time,
             field_evaluations: evals,
             moments_solved,
             neighbours_rebuilt: rebuilt,
@@ -455,30 +467,36 @@ impl System {
         list.pairs().iter().map(move |&(i, j)| {
             let (i, j) = (i as usize, j as usize);
             let d = self
+                .models
                 .sim_box
-                .minimum_image(self.positions[i] - self.positions[j])
+                .minimum_image(self.state.positions[i] - self.state.positions[j])
                 .length();
             (
                 i,
-                (self.radii[i] + self.radii[j] - d) / self.radii[i].min(self.radii[j]),
+                (self.models.radii[i] + self.models.radii[j] - d)
+                    / self.models.radii[i].min(self.models.radii[j]),
             )
         })
     }
 
     fn check_state(&self) -> Result<(), StepError> {
-        let step = self.dyn_.step;
-        let nm = self.n_mobile;
-        check_finite(&self.positions[..nm], &self.velocities[..nm], step)?;
-        if let Some(particle) = self.forces[..nm].iter().position(|f| !f.is_finite()) {
+        let step = self.state.step;
+        let nm = self.models.n_mobile;
+        check_finite(
+            &self.state.positions[..nm],
+            &self.state.velocities[..nm],
+            step,
+        )?;
+        if let Some(particle) = self.state.forces[..nm].iter().position(|f| !f.is_finite()) {
             return Err(StepError::Unstable {
                 step,
                 particle,
                 reason: "non-finite force: lower dt",
             });
         }
-        if self.sim_box.has_walls() {
-            let (lo, hi) = (self.sim_box.z_lo(), self.sim_box.z_hi());
-            if let Some(particle) = self.positions[..nm]
+        if self.models.sim_box.has_walls() {
+            let (lo, hi) = (self.models.sim_box.z_lo(), self.models.sim_box.z_hi());
+            if let Some(particle) = self.state.positions[..nm]
                 .iter()
                 .position(|p| p.z < lo || p.z > hi)
             {
@@ -489,8 +507,8 @@ impl System {
                 });
             }
         }
-        if let Some(list) = &self.dyn_.neighbours {
-            let limit = self.dyn_.max_overlap;
+        if let Some(list) = &self.scratch.neighbours {
+            let limit = self.params.max_overlap;
             if let Some((particle, _)) = self.relative_overlaps(list).find(|(_, rel)| *rel > limit)
             {
                 return Err(StepError::Unstable {
@@ -512,47 +530,6 @@ const JUMP_FLOOR: f64 = 1e-4;
 fn copy_into(dst: &mut Vec<DVec3>, src: &[DVec3]) {
     dst.clear();
     dst.extend_from_slice(src);
-}
-
-/// Dynamics settings and scratch of a system.
-#[derive(Debug, Clone, Default)]
-pub(crate) struct DynState {
-    pub integrator: Integrator,
-    /// $1/m_i$ of the mobile particles \[1/kg\].
-    pub inv_mass: Vec<f64>,
-    /// The Stokes drag, which the overdamped integrator uses as the mobility.
-    pub drag: Option<crate::force::Stokes>,
-    /// Index of the drag in the force-field list (skipped by the overdamped integrator).
-    pub drag_index: Option<usize>,
-    pub drag_coefficient: Vec<f64>,
-    pub fluid_velocity: Vec<DVec3>,
-    /// Prescribed velocities of the fixed particles (indices `n_mobile..`).
-    pub prescribed: Vec<DVec3>,
-    pub lower_wall: std::ops::Range<usize>,
-    pub upper_wall: std::ops::Range<usize>,
-    pub neighbours: Option<crate::neighbour::NeighbourList>,
-    pub needs_moments: bool,
-    pub has_dipole_force: bool,
-    pub policy: MomentPolicy,
-    pub predictor: bool,
-    pub m_last: Vec<DVec3>,
-    pub m_prev: Vec<DVec3>,
-    pub m_prev2: Vec<DVec3>,
-    pub history: u8,
-    pub at_solve: Vec<DVec3>,
-    pub since_solve: u32,
-    pub max_overlap: f64,
-    pub observe_every: u64,
-    pub step: u64,
-    pub time_step: Option<crate::integrate::TimeStep>,
-    /// Whether `step` checks `dt` against `time_step`.
-    pub check_time_step: bool,
-    /// The applied field \[T\] that `time_step` was estimated for.
-    pub time_step_field: DVec3,
-    /// Particle density [kg/m³] and contact law, to re-estimate `time_step`.
-    pub density: f64,
-    pub hertz: Option<crate::force::Hertz>,
-    pub snapshot: Snapshot,
 }
 
 #[cfg(test)]
@@ -582,8 +559,8 @@ mod tests {
         // (second difference 3e-5 of the moment, three times the first)
         let rest = DVec3::new(0.0, 0.0, 1e-12);
         let noise = DVec3::new(1e-17, 0.0, 0.0);
-        let d = &mut sys.dyn_;
-        d.predictor = true;
+        sys.params.moment_predictor = true;
+        let d = &mut sys.scratch;
         d.history = 3;
         d.m_prev2 = vec![m(0.0), m(0.0), m(0.0), rest + noise];
         d.m_prev = vec![m(1.0), m(1.0), m(1.0) + jump, rest - noise];

@@ -10,7 +10,7 @@
 //!     .magnetic_particles(&positions, 0.5e-6, material)
 //!     .applied_field(DVec3::new(0.0, 0.0, 0.42))
 //!     .fluid_volume(1e-15)
-//!     .force(DipoleForce::new())
+//!     .dipoles(DipoleForce::new())
 //!     .build()?;
 //! let report = system.solve_moments()?;
 //! assert!(report.residual <= 1e-8);
@@ -26,61 +26,42 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use std::sync::PoisonError;
+
 use glam::DVec3;
 
 use crate::consts::MU0;
 use crate::dipole::dipole_field;
 use crate::error::{ParameterError, SolveError};
-use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
+use crate::field::periodic::{MagneticBoundary, PeriodicSum};
 use crate::field::FieldOperator;
-use crate::force::{ForceContext, ForceField};
+use crate::force::ForceContext;
 use crate::geometry::SimBox;
-use crate::magnetization::Material;
-use crate::solver::{
-    self, GmresWorkspace, Iterate, MagneticProblem, SelfConsistentSolver, SolveReport,
-    SolverWorkspace,
-};
+use crate::solver::{self, Iterate, MagneticProblem, SelfConsistentSolver, SolveReport};
 
 mod builder;
 mod dynamics;
+mod params;
+mod parts;
 
 pub use builder::{FieldMethod, SystemBuilder};
-pub use dynamics::{MomentPolicy, StepReport};
+pub use dynamics::{ContactSummary, StepReport, Walls};
+pub use params::{MomentPolicy, RunParameters};
 
 /// A simulated magnetorheological fluid sample.
+///
+/// Inside, one struct per concern: the dynamic state (positions, velocities, moments,
+/// forces, time), the models (the scene's fixed properties, materials, applied field, box
+/// and boundary, the force slots, field operator, solver and integrator), the
+/// [`RunParameters`], and scratch (workspaces, neighbour list, predictor history, rollback
+/// snapshot). Not `Clone`: the field operator and the user's force fields are trait
+/// objects.
 #[derive(Debug)]
 pub struct System {
-    pub(crate) positions: Vec<DVec3>,
-    pub(crate) velocities: Vec<DVec3>,
-    pub(crate) forces: Vec<DVec3>,
-    pub(crate) radii: Vec<f64>,
-    pub(crate) n_magnetic: usize,
-    pub(crate) n_mobile: usize,
-    pub(crate) volumes: Vec<f64>,
-    pub(crate) species: Vec<u32>,
-    pub(crate) materials: Vec<Material>,
-    pub(crate) moments: Vec<DVec3>,
-    /// $\sum_{j\ne i}\mathbf B_{ij}$ at the magnetic particles, consistent with `moments`.
-    pub(crate) dipolar_fields: Vec<DVec3>,
-    pub(crate) b_applied: DVec3,
-    pub(crate) fluid_volume: f64,
-    pub(crate) magnetic_boundary: MagneticBoundary,
-    pub(crate) periodicity: Option<Periodicity>,
-    /// Accuracy of the field method (`None` for the exact sums), for `field_at`.
-    pub(crate) field_accuracy: Option<f64>,
-    pub(crate) sim_box: SimBox,
-    pub(crate) force_fields: Vec<Box<dyn ForceField>>,
-    pub(crate) solver: SelfConsistentSolver,
-    pub(crate) field_op: Box<dyn FieldOperator>,
-    /// Moments are self-consistent for the current positions and applied field.
-    pub(crate) solved: bool,
-    /// Forces are those of the current state.
-    pub(crate) forces_current: bool,
-    pub(crate) last_report: Option<SolveReport>,
-    pub(crate) ws: SolverWorkspace,
-    pub(crate) gmres_ws: GmresWorkspace,
-    pub(crate) time: f64,
-    pub(crate) dyn_: dynamics::DynState,
+    pub(crate) state: parts::State,
+    pub(crate) models: parts::Models,
+    pub(crate) params: RunParameters,
+    pub(crate) scratch: parts::Scratch,
 }
 
 /// Tolerance of the tangent (linear) solve behind $\mu_{r,\mathrm{dif}}$: relative residual.
@@ -123,42 +104,42 @@ impl System {
 
     /// Number of particles, magnetic and not.
     pub fn len(&self) -> usize {
-        self.positions.len()
+        self.state.positions.len()
     }
 
     /// Whether there are no particles.
     pub fn is_empty(&self) -> bool {
-        self.positions.is_empty()
+        self.state.positions.is_empty()
     }
 
     /// Number of magnetic particles (indices `0..n_magnetic()`).
     pub fn n_magnetic(&self) -> usize {
-        self.n_magnetic
+        self.models.n_magnetic
     }
 
     /// Particle centres \[m\], magnetic first.
     pub fn positions(&self) -> &[DVec3] {
-        &self.positions
+        &self.state.positions
     }
 
     /// Particle velocities \[m/s\].
     pub fn velocities(&self) -> &[DVec3] {
-        &self.velocities
+        &self.state.velocities
     }
 
     /// Particle radii \[m\].
     pub fn radii(&self) -> &[f64] {
-        &self.radii
+        &self.models.radii
     }
 
     /// The simulation box.
     pub fn sim_box(&self) -> &SimBox {
-        &self.sim_box
+        &self.models.sim_box
     }
 
     /// The applied field \[T\].
     pub fn applied_field(&self) -> DVec3 {
-        self.b_applied
+        self.models.b_applied
     }
 
     /// Changes the applied field \[T\]; the current moments stay as the warm start of the
@@ -173,10 +154,10 @@ impl System {
                 value: b_applied.x + b_applied.y + b_applied.z,
             });
         }
-        if b_applied != self.b_applied {
-            self.b_applied = b_applied;
-            self.solved = false;
-            self.forces_current = false;
+        if b_applied != self.models.b_applied {
+            self.models.b_applied = b_applied;
+            self.state.solved = false;
+            self.state.forces_current = false;
         }
         Ok(())
     }
@@ -185,46 +166,50 @@ impl System {
     /// boundary `"slab-pme"`, `"poles-pme"` (fast) and `"slab-ewald"`, `"poles-ewald"` (the
     /// exact reference), or the name of a user's operator.
     pub fn field_method_name(&self) -> &'static str {
-        self.field_op.name()
+        self.models
+            .field_op
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .name()
     }
 
     /// The magnetic boundary of the dipole sums (see [`crate::field::periodic`]).
     pub fn magnetic_boundary(&self) -> MagneticBoundary {
-        self.magnetic_boundary
+        self.models.magnetic_boundary
     }
 
     /// The solver settings.
     pub fn solver(&self) -> &SelfConsistentSolver {
-        &self.solver
+        &self.models.solver
     }
 
     /// Replaces the solver settings.
     pub fn set_solver(&mut self, solver: impl Into<SelfConsistentSolver>) {
-        self.solver = solver.into();
+        self.models.solver = solver.into();
     }
 
     /// The fluid volume $V_\mathrm{MRF}$ \[m³\] used by [`magnetization`](Self::magnetization).
     pub fn fluid_volume(&self) -> f64 {
-        self.fluid_volume
+        self.models.fluid_volume
     }
 
     /// The report of the last successful moment solve.
     pub fn last_report(&self) -> Option<&SolveReport> {
-        self.last_report.as_ref()
+        self.state.last_report.as_ref()
     }
 
     /// Whether the moments are self-consistent for the current positions and field.
     pub fn is_solved(&self) -> bool {
-        self.solved
+        self.state.solved
     }
 
     fn problem(&self) -> MagneticProblem<'_> {
         MagneticProblem {
-            positions: &self.positions[..self.n_magnetic],
-            volumes: &self.volumes,
-            species: &self.species,
-            materials: &self.materials,
-            b_applied: self.b_applied,
+            positions: &self.state.positions[..self.models.n_magnetic],
+            volumes: &self.models.volumes,
+            species: &self.models.species,
+            materials: &self.models.materials,
+            b_applied: self.models.b_applied,
         }
     }
 
@@ -247,7 +232,7 @@ impl System {
         mut observer: impl FnMut(&Iterate),
     ) -> Result<SolveReport, SolveError> {
         let report = self.solve_magnetic(&mut observer)?;
-        if !self.force_fields.is_empty() {
+        if self.models.has_forces() {
             self.compute_forces();
         }
         Ok(report)
@@ -255,10 +240,10 @@ impl System {
 
     /// Sets all moments to zero, so that the next solve starts cold (the paper's step 1).
     pub fn reset_moments(&mut self) {
-        self.moments.fill(DVec3::ZERO);
-        self.dipolar_fields.fill(DVec3::ZERO);
-        self.solved = false;
-        self.forces_current = false;
+        self.state.moments.fill(DVec3::ZERO);
+        self.state.dipolar_fields.fill(DVec3::ZERO);
+        self.state.solved = false;
+        self.state.forces_current = false;
     }
 
     pub(crate) fn solve_magnetic(
@@ -266,29 +251,29 @@ impl System {
         observer: &mut dyn FnMut(&Iterate),
     ) -> Result<SolveReport, SolveError> {
         let problem = MagneticProblem {
-            positions: &self.positions[..self.n_magnetic],
-            volumes: &self.volumes,
-            species: &self.species,
-            materials: &self.materials,
-            b_applied: self.b_applied,
+            positions: &self.state.positions[..self.models.n_magnetic],
+            volumes: &self.models.volumes,
+            species: &self.models.species,
+            materials: &self.models.materials,
+            b_applied: self.models.b_applied,
         };
         let report = solver::solve(
-            &self.solver,
+            &self.models.solver,
             &problem,
-            &mut *self.field_op,
-            &mut self.moments,
-            &mut self.dipolar_fields,
-            &mut self.ws,
+            parts::Models::field_op_mut(&mut self.models.field_op),
+            &mut self.state.moments,
+            &mut self.state.dipolar_fields,
+            &mut self.scratch.ws,
             observer,
         )?;
-        self.solved = true;
-        self.forces_current = false;
-        self.last_report = Some(report.clone());
+        self.state.solved = true;
+        self.state.forces_current = false;
+        self.state.last_report = Some(report.clone());
         Ok(report)
     }
 
     fn ensure_solved(&mut self) -> Result<(), SolveError> {
-        if !self.solved {
+        if !self.state.solved {
             self.solve_magnetic(&mut |_| {})?;
         }
         Ok(())
@@ -296,7 +281,7 @@ impl System {
 
     /// Moments $\mathbf m_i$ [A m²] of the magnetic particles (indices `0..n_magnetic()`).
     pub fn moments(&self) -> &[DVec3] {
-        &self.moments
+        &self.state.moments
     }
 
     /// Magnetization $\mathbf M_i = \mathbf m_i/V_i$ [A/m] of magnetic particle `i`.
@@ -304,7 +289,7 @@ impl System {
     /// # Panics
     /// If `i >= n_magnetic()` (an index error, like slice indexing).
     pub fn particle_magnetization(&self, i: usize) -> DVec3 {
-        self.moments[i] / self.volumes[i]
+        self.state.moments[i] / self.models.volumes[i]
     }
 
     /// Local field $\mathbf B_{i,\mathrm{ext}}$ \[T\] at magnetic particle `i` (Eq. 7), for the
@@ -313,25 +298,26 @@ impl System {
     /// # Panics
     /// If `i >= n_magnetic()`.
     pub fn local_field(&self, i: usize) -> DVec3 {
-        self.b_applied + self.dipolar_fields[i]
+        self.models.b_applied + self.state.dipolar_fields[i]
     }
 
     /// $\mathbf m_\mathrm{MRF} = \sum_i \mathbf m_i$ [A m²] (Eq. 24).
     pub fn total_moment(&self) -> DVec3 {
-        self.moments.iter().copied().sum()
+        self.state.moments.iter().copied().sum()
     }
 
     /// $\mathbf M_\mathrm{MRF} = \mathbf m_\mathrm{MRF}/V_\mathrm{MRF}$ [A/m] (Eq. 25).
     pub fn magnetization(&self) -> DVec3 {
-        self.total_moment() / self.fluid_volume
+        self.total_moment() / self.models.fluid_volume
     }
 
     /// The saturation moment $\sum_i V_i M_{S,i}$ [A m²].
     pub fn saturation_moment(&self) -> f64 {
-        self.volumes
+        self.models
+            .volumes
             .iter()
-            .zip(&self.species)
-            .map(|(v, s)| v * self.materials[*s as usize].saturation())
+            .zip(&self.models.species)
+            .map(|(v, s)| v * self.models.materials[*s as usize].saturation())
             .sum()
     }
 
@@ -353,26 +339,26 @@ impl System {
     /// system's accuracy is prepared for the call; use [`fields_at`](Self::fields_at) for
     /// many points).
     pub fn field_at(&self, point: DVec3) -> DVec3 {
-        if let Some(geometry) = self.periodicity {
-            let op = match self.field_accuracy {
+        if let Some(geometry) = self.models.periodicity {
+            let op = match self.models.field_accuracy {
                 Some(acc) => PeriodicSum::new(geometry, acc),
                 None => PeriodicSum::reference(geometry),
             };
             if let Ok(mut op) = op {
                 let mut out = [DVec3::ZERO];
                 op.field_at_points(
-                    &self.positions[..self.n_magnetic],
-                    &self.moments,
+                    &self.state.positions[..self.models.n_magnetic],
+                    &self.state.moments,
                     &[point],
                     &mut out,
                 );
-                return self.b_applied + out[0];
+                return self.models.b_applied + out[0];
             }
         }
-        self.positions[..self.n_magnetic]
+        self.state.positions[..self.models.n_magnetic]
             .iter()
-            .zip(&self.moments)
-            .fold(self.b_applied, |acc, (r, m)| {
+            .zip(&self.state.moments)
+            .fold(self.models.b_applied, |acc, (r, m)| {
                 acc + dipole_field(point - *r, *m)
             })
     }
@@ -381,21 +367,25 @@ impl System {
     ///
     /// # Errors
     /// [`ParameterError::Malformed`] when `out` and `points` differ in length.
-    pub fn fields_at(&mut self, points: &[DVec3], out: &mut [DVec3]) -> Result<(), ParameterError> {
+    pub fn fields_at(&self, points: &[DVec3], out: &mut [DVec3]) -> Result<(), ParameterError> {
         if points.len() != out.len() {
             return Err(ParameterError::Malformed {
                 name: "fields_at",
                 reason: "`out` must have the length of `points`",
             });
         }
-        self.field_op.field_at_points(
-            &self.positions[..self.n_magnetic],
-            &self.moments,
-            points,
-            out,
-        );
+        self.models
+            .field_op
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .field_at_points(
+                &self.state.positions[..self.models.n_magnetic],
+                &self.state.moments,
+                points,
+                out,
+            );
         for o in out.iter_mut() {
-            *o += self.b_applied;
+            *o += self.models.b_applied;
         }
         Ok(())
     }
@@ -435,7 +425,7 @@ impl System {
                     value: z,
                 });
             }
-            let y = (self.field_at(origin + z * e) - self.b_applied).length();
+            let y = (self.field_at(origin + z * e) - self.models.b_applied).length();
             let x = 1.0 / (z * z * z);
             sxy += x * y;
             sxx += x * x;
@@ -460,67 +450,78 @@ impl System {
     /// and every step. With the overdamped integrator the Stokes drag is not included (it
     /// is the mobility: the drag equals minus these forces).
     pub fn forces(&self) -> &[DVec3] {
-        &self.forces
+        &self.state.forces
     }
 
-    /// Re-solves the moments if needed and re-evaluates all force fields.
+    /// Re-solves the moments if needed and re-evaluates all forces.
     ///
     /// # Errors
-    /// [`SolveError`] if a force field needs moments and the solve fails.
+    /// [`SolveError`] if a force needs moments and the solve fails.
     pub fn update_forces(&mut self) -> Result<&[DVec3], SolveError> {
-        if self.force_fields.iter().any(|f| f.requirements().moments) {
+        if self.models.needs_moments {
             self.ensure_solved()?;
         }
         self.compute_forces();
-        Ok(&self.forces)
+        Ok(&self.state.forces)
     }
 
-    /// Sum of the potential energies of the force fields that have one \[J\] (dipolar
-    /// energy at the current moments, elastic energy), not re-solving anything.
-    pub fn potential_energy(&mut self) -> f64 {
-        let mut fields = std::mem::take(&mut self.force_fields);
-        let mut ctx = ForceContext::new(&self.positions, &self.velocities, &self.radii)
-            .with_moments(&self.moments, &mut *self.field_op)
-            .with_box(&self.sim_box)
-            .with_mobile(self.n_mobile)
-            .with_time(self.time);
-        let e = fields.iter_mut().filter_map(|f| f.energy(&mut ctx)).sum();
-        self.force_fields = fields;
-        e
+    /// Sum of the potential energies \[J\] of the forces that have one (dipolar energy at
+    /// the current moments, elastic contact energy, user forces' energies), not re-solving
+    /// anything.
+    #[must_use]
+    pub fn potential_energy(&self) -> f64 {
+        let (st, m) = (&self.state, &self.models);
+        let mut op = m.field_op.lock().unwrap_or_else(PoisonError::into_inner);
+        let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
+            .with_moments(&st.moments, &mut **op)
+            .with_box(&m.sim_box)
+            .with_mobile(m.n_mobile)
+            .with_time(st.time);
+        if let Some(list) = &self.scratch.neighbours {
+            ctx = ctx.with_neighbours(list);
+        }
+        let dipolar = m.dipoles.as_ref().and_then(|d| d.energy(&mut ctx));
+        let elastic = m.contacts.as_ref().map(|law| law.energy(&ctx));
+        let user: Vec<Option<f64>> = m.user_forces.iter().map(|f| f.energy(&mut ctx)).collect();
+        [dipolar, elastic].into_iter().chain(user).flatten().sum()
     }
 
+    /// Evaluates every force of the current state into `state.forces`: the dipole slot, the
+    /// contact law, the drag (not under an overdamped integrator, where it is the
+    /// mobility), then the user's force fields, in that order.
     pub(crate) fn compute_forces(&mut self) {
-        self.forces.fill(DVec3::ZERO);
-        let mut fields = std::mem::take(&mut self.force_fields);
-        let skip = if self.dyn_.integrator.is_overdamped() {
-            self.dyn_.drag_index
-        } else {
-            None
-        };
-        {
-            let mut ctx = ForceContext::new(&self.positions, &self.velocities, &self.radii)
-                .with_moments(&self.moments, &mut *self.field_op)
-                .with_box(&self.sim_box)
-                .with_mobile(self.n_mobile)
-                .with_time(self.time);
-            if let Some(list) = &self.dyn_.neighbours {
-                ctx = ctx.with_neighbours(list);
-            }
-            for (k, f) in fields.iter_mut().enumerate() {
-                if Some(k) != skip {
-                    f.add_forces(&mut ctx, &mut self.forces);
-                }
+        let (st, m) = (&mut self.state, &mut self.models);
+        st.forces.fill(DVec3::ZERO);
+        let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
+            .with_moments(&st.moments, parts::Models::field_op_mut(&mut m.field_op))
+            .with_box(&m.sim_box)
+            .with_mobile(m.n_mobile)
+            .with_time(st.time);
+        if let Some(list) = &self.scratch.neighbours {
+            ctx = ctx.with_neighbours(list);
+        }
+        if let Some(d) = &mut m.dipoles {
+            d.add_forces(&mut ctx, &mut st.forces);
+        }
+        if let Some(law) = &m.contacts {
+            law.evaluate(&ctx, &mut st.forces, &mut st.contacts);
+        }
+        if let Some(drag) = &m.drag {
+            if !m.integrator.is_overdamped() {
+                drag.add_forces(&ctx, &mut st.forces);
             }
         }
-        self.force_fields = fields;
-        self.forces_current = true;
+        for f in &mut m.user_forces {
+            f.add_forces(&mut ctx, &mut st.forces);
+        }
+        st.forces_current = true;
     }
 
     /// Solves the tangent problem $(I - J T)\\,\delta\mathbf m = J\\,\hat{\mathbf e}$ for the
     /// moment response to a unit change of the applied field along `e`; `at_zero` uses the
     /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\\, I$.
     fn tangent_response(&mut self, e: DVec3, at_zero: bool) -> Result<(f64, usize), SolveError> {
-        let n = self.n_magnetic;
+        let n = self.models.n_magnetic;
         if n == 0 {
             return Ok((0.0, 0));
         }
@@ -532,12 +533,13 @@ impl System {
             };
             zero.jacobians(&vec![DVec3::ZERO; n], &mut jac);
         } else {
-            self.problem().jacobians(&self.dipolar_fields, &mut jac);
+            self.problem()
+                .jacobians(&self.state.dipolar_fields, &mut jac);
         }
         let rhs: Vec<DVec3> = jac.iter().map(|j| j.apply(e)).collect();
         let mut x = rhs.clone();
-        let positions = &self.positions[..n];
-        let op = &mut *self.field_op;
+        let positions = &self.state.positions[..n];
+        let op = parts::Models::field_op_mut(&mut self.models.field_op);
         let mut fields = vec![DVec3::ZERO; n];
         let mut evals = 0usize;
         let mut matvec = |v: &[DVec3], out: &mut [DVec3]| {
@@ -554,7 +556,7 @@ impl System {
             TANGENT_TOLERANCE,
             40,
             400,
-            &mut self.gmres_ws,
+            &mut self.scratch.gmres_ws,
         );
         if !converged {
             return Err(SolveError::NotConverged {
@@ -573,11 +575,11 @@ impl System {
             });
         }
         let dm: DVec3 = x.iter().copied().sum();
-        Ok((MU0 * e.dot(dm) / self.fluid_volume, evals))
+        Ok((MU0 * e.dot(dm) / self.models.fluid_volume, evals))
     }
 
     fn applied_direction(&self) -> DVec3 {
-        self.b_applied.try_normalize().unwrap_or(DVec3::Z)
+        self.models.b_applied.try_normalize().unwrap_or(DVec3::Z)
     }
 
     /// $\mu_{r,\mathrm{dif}} = 1 + \mu_0\\,\mathrm dM_\mathrm{MRF}/\mathrm dB_\mathrm{applied}$ (Eq. 28)

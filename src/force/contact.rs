@@ -1,0 +1,381 @@
+//! The contact-law seam: [`ContactLaw`] is what a pair of touching spheres does to each
+//! other, [`ContactPair`] what the law sees of the pair, [`PairForce`] what it returns, and
+//! [`ContactHistory`] the state a pair keeps from step to step while it stays in contact.
+//!
+//! The system loops over the pairs of its contact neighbour list and calls the law for
+//! every pair closer than the law's [`cutoff`](ContactLaw::cutoff). The same loop serves a
+//! law evaluated on its own ([`ContactLaw::add_forces`]), so a law written outside the crate
+//! takes part in dynamics exactly as [`crate::Hertz`] does; the time-step estimate asks the
+//! law for its [`stiffness`](ContactLaw::stiffness) and, where it has one, its
+//! [`collision`](ContactLaw::collision) duration.
+//!
+//! ## Tangential contacts
+//! The signature already carries what friction needs, so that tangential laws (a tangential
+//! spring with Coulomb sliding, tangential damping, rolling resistance) are further
+//! implementations, not a rewrite:
+//! - a law that returns `true` from [`tangential`](ContactLaw::tangential) gets a
+//!   [`ContactHistory`] per pair: created zero when the pair comes into contact, kept while
+//!   it stays within the cut-off (across neighbour-list rebuilds), dropped when it separates,
+//!   and restored with the rest of the state when a step is rolled back;
+//! - [`PairForce`] has a torque on each particle besides the force; the system sums the
+//!   torques per particle;
+//! - [`ContactPair`] is `#[non_exhaustive]`: the angular velocities of the pair are added to
+//!   it when the system integrates rotation.
+//!
+//! The system does not integrate rotation yet: the torques are summed but do not move
+//! anything. Only the normal law [`crate::Hertz`] is shipped.
+
+use std::collections::HashMap;
+use std::fmt::Debug;
+
+use glam::DVec3;
+
+use super::ForceContext;
+
+/// One pair within the cut-off of a contact law, as the law sees it. Built by the system.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct ContactPair {
+    /// Index of the first particle (the one the force of [`PairForce`] acts on).
+    pub i: usize,
+    /// Index of the second particle (it feels minus that force).
+    pub j: usize,
+    /// Radius $R_i$ \[m\].
+    pub r_i: f64,
+    /// Radius $R_j$ \[m\].
+    pub r_j: f64,
+    /// Centre distance $r_{ij}$ \[m\] (minimum image), positive.
+    pub distance: f64,
+    /// Unit vector $\mathbf r_{ij}/r_{ij}$ from the centre of `j` to that of `i`.
+    pub normal: DVec3,
+    /// Overlap $\xi = R_i + R_j - r_{ij}$ \[m\] (negative for a gap, inside a cut-off beyond
+    /// contact).
+    pub overlap: f64,
+    /// Relative velocity $\mathbf v_i - \mathbf v_j$ [m/s] of the centres.
+    pub relative_velocity: DVec3,
+}
+
+/// What one pair exerts: the force \[N\] on `i` (minus it on `j`) and the torques \[N m\] on
+/// each particle about its own centre.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub struct PairForce {
+    /// Force \[N\] on particle `i`; particle `j` feels its negative.
+    pub force: DVec3,
+    /// Torque \[N m\] on particle `i` about its centre.
+    pub torque_i: DVec3,
+    /// Torque \[N m\] on particle `j` about its centre.
+    pub torque_j: DVec3,
+}
+
+impl PairForce {
+    /// A central force \[N\] on `i` (no torques), e.g. a normal contact force.
+    #[inline]
+    pub fn central(force: DVec3) -> Self {
+        Self {
+            force,
+            torque_i: DVec3::ZERO,
+            torque_j: DVec3::ZERO,
+        }
+    }
+
+    /// Sets the torques \[N m\] on `i` and on `j` (tangential laws).
+    #[inline]
+    pub fn with_torques(mut self, torque_i: DVec3, torque_j: DVec3) -> Self {
+        self.torque_i = torque_i;
+        self.torque_j = torque_j;
+        self
+    }
+}
+
+/// State a pair keeps while it stays in contact (for laws with
+/// [`tangential`](ContactLaw::tangential) parts), zero when the contact forms.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[non_exhaustive]
+pub struct ContactHistory {
+    /// The tangential spring's elongation \[m\] (the accumulated tangential displacement of
+    /// the contact point, as a Cundall-Strack law keeps it).
+    pub tangential_displacement: DVec3,
+    /// A free slot for a law's own scalar state (e.g. the largest overlap reached, for a
+    /// plastic law) in the law's unit.
+    pub scalar: f64,
+}
+
+/// What the last evaluation of a contact law saw.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ContactStats {
+    /// Number of pairs within the cut-off (for Hertz: in contact, $\xi > 0$).
+    pub contacts: usize,
+    /// Largest overlap $\xi$ \[m\] (0 without contacts).
+    pub max_overlap: f64,
+    /// Largest overlap relative to the smaller radius of its pair, $\xi/\min(R_i, R_j)$.
+    pub max_relative_overlap: f64,
+}
+
+/// An elastic collision of two spheres at a normal impact speed ([`ContactLaw::collision`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Collision {
+    /// Duration $t_c$ \[s\] of the contact.
+    pub duration: f64,
+    /// Largest overlap $\xi_\mathrm{max}$ \[m\] reached.
+    pub max_overlap: f64,
+}
+
+/// Per-pair histories of a tangential contact law, owned by the system (or by a caller of
+/// [`ContactLaw::evaluate`]). Cheap when unused: a normal law never touches it.
+#[derive(Debug, Clone, Default)]
+pub struct ContactState {
+    histories: HashMap<(u32, u32), (ContactHistory, u64)>,
+    generation: u64,
+    torques: Vec<DVec3>,
+}
+
+impl ContactState {
+    /// An empty state: no contacts, no torques.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Number of pairs that carry a history.
+    pub fn len(&self) -> usize {
+        self.histories.len()
+    }
+
+    /// Whether no pair carries a history.
+    pub fn is_empty(&self) -> bool {
+        self.histories.is_empty()
+    }
+
+    /// The history of the pair `(i, j)`, `i < j`, if it is in contact.
+    pub fn history(&self, i: usize, j: usize) -> Option<&ContactHistory> {
+        let key = (i.min(j) as u32, i.max(j) as u32);
+        self.histories.get(&key).map(|(h, _)| h)
+    }
+
+    /// Torques \[N m\] of the last evaluation, one per particle (empty for a normal law).
+    pub fn torques(&self) -> &[DVec3] {
+        &self.torques
+    }
+}
+
+/// A contact law between spheres. Implementable outside the crate; see the
+/// [module docs](self) for how tangential laws fit.
+///
+/// Only [`name`](Self::name), [`force`](Self::force), [`stiffness`](Self::stiffness) and
+/// [`overlap_at_force`](Self::overlap_at_force) are required. The provided
+/// [`add_forces`](Self::add_forces), [`evaluate`](Self::evaluate) and
+/// [`energy`](Self::energy) are the loops the system runs; they are compiled for each law
+/// (no virtual call per pair) and are not meant to be overridden.
+pub trait ContactLaw: Debug + Send + Sync {
+    /// Short name for reports.
+    fn name(&self) -> &'static str;
+
+    /// The force \[N\] (and torques \[N m\]) of one pair within the cut-off. `history` is the
+    /// pair's [`ContactHistory`] for a [`tangential`](Self::tangential) law (a scratch value,
+    /// zero on every call, otherwise).
+    fn force(&self, pair: &ContactPair, history: &mut ContactHistory) -> PairForce;
+
+    /// Elastic energy \[J\] stored in one pair within the cut-off (0 for a law without one).
+    fn pair_energy(&self, _pair: &ContactPair) -> f64 {
+        0.0
+    }
+
+    /// The largest centre distance \[m\] at which spheres of radii `r_i`, `r_j` \[m\]
+    /// interact (default: touching, $R_i + R_j$). The contact neighbour list is widened by
+    /// any excess over $R_i + R_j$ at the largest radius.
+    fn cutoff(&self, r_i: f64, r_j: f64) -> f64 {
+        r_i + r_j
+    }
+
+    /// Normal stiffness $k = \mathrm dF/\mathrm d\xi$ [N/m] of a contact of radii `r_i`,
+    /// `r_j` \[m\] at overlap `overlap` \[m\]; the time-step estimate linearises the contact
+    /// with it.
+    fn stiffness(&self, r_i: f64, r_j: f64, overlap: f64) -> f64;
+
+    /// Overlap \[m\] at which the normal force between spheres of radii `r_i`, `r_j` \[m\]
+    /// equals `force` \[N\] (where the time-step estimate linearises a loaded contact).
+    fn overlap_at_force(&self, r_i: f64, r_j: f64, force: f64) -> f64;
+
+    /// The elastic collision of spheres of radii `r_i`, `r_j` \[m\] and masses `m_i`, `m_j`
+    /// \[kg\] (infinite for a fixed partner) at normal impact speed `speed` [m/s], where the
+    /// law has a closed form (default `None`: the time-step estimate then uses the loaded
+    /// stiffness only).
+    fn collision(
+        &self,
+        _r_i: f64,
+        _r_j: f64,
+        _m_i: f64,
+        _m_j: f64,
+        _speed: f64,
+    ) -> Option<Collision> {
+        None
+    }
+
+    /// Whether the law has tangential parts: the system then keeps a [`ContactHistory`] per
+    /// pair and sums torques (default `false`).
+    fn tangential(&self) -> bool {
+        false
+    }
+
+    /// Adds the law's forces \[N\] on every particle to `forces` (length = all particles)
+    /// for the state in `ctx` and returns what it saw. Pairs from the context's neighbour
+    /// list (all pairs with a mobile particle without one, $O(N^2)$, for tests and small
+    /// scenes); pairs of two fixed particles (both indices `>= n_mobile`) are skipped,
+    /// forces on fixed particles are added (they are wall loads). A tangential law gets a
+    /// fresh history per pair here; use [`evaluate`](Self::evaluate) to keep them.
+    fn add_forces(&self, ctx: &ForceContext<'_>, forces: &mut [DVec3]) -> ContactStats {
+        accumulate(self, ctx, forces, None)
+    }
+
+    /// As [`add_forces`](Self::add_forces), keeping the per-pair histories and torques of a
+    /// [`tangential`](Self::tangential) law in `state`.
+    fn evaluate(
+        &self,
+        ctx: &ForceContext<'_>,
+        forces: &mut [DVec3],
+        state: &mut ContactState,
+    ) -> ContactStats {
+        accumulate(self, ctx, forces, Some(state))
+    }
+
+    /// Total elastic energy \[J\] of the pairs of `ctx` ([`pair_energy`](Self::pair_energy)
+    /// summed over the pairs [`add_forces`](Self::add_forces) visits).
+    fn energy(&self, ctx: &ForceContext<'_>) -> f64 {
+        let mut e = 0.0;
+        visit_pairs(ctx, |i, j| {
+            if let Some(pair) = make_pair(self, ctx, i, j) {
+                e += self.pair_energy(&pair);
+            }
+        });
+        e
+    }
+}
+
+/// Calls `one(i, j)` for every candidate pair of `ctx`, in the neighbour list's order.
+#[inline]
+fn visit_pairs(ctx: &ForceContext<'_>, mut one: impl FnMut(usize, usize)) {
+    let n_mobile = ctx.n_mobile();
+    match ctx.neighbours() {
+        Some(list) => {
+            for &(i, j) in list.pairs() {
+                let (i, j) = (i as usize, j as usize);
+                if i < n_mobile || j < n_mobile {
+                    one(i, j);
+                }
+            }
+        }
+        None => {
+            let n = ctx.positions().len();
+            for i in 0..n.min(n_mobile) {
+                for j in (i + 1)..n {
+                    one(i, j);
+                }
+            }
+        }
+    }
+}
+
+/// The pair `(i, j)` if it lies within the law's cut-off (a zero normal for coincident
+/// centres).
+#[inline]
+fn make_pair<L: ContactLaw + ?Sized>(
+    law: &L,
+    ctx: &ForceContext<'_>,
+    i: usize,
+    j: usize,
+) -> Option<ContactPair> {
+    let (p, radii) = (ctx.positions(), ctx.radii());
+    let d = ctx.sim_box().minimum_image(p[i] - p[j]);
+    let (r_i, r_j) = (radii[i], radii[j]);
+    let cut = law.cutoff(r_i, r_j);
+    let r2 = d.length_squared();
+    if !(r2 < cut * cut) {
+        return None;
+    }
+    let r = r2.sqrt();
+    let v = ctx.velocities();
+    Some(ContactPair {
+        i,
+        j,
+        r_i,
+        r_j,
+        distance: r,
+        normal: if r > 0.0 { d / r } else { DVec3::ZERO },
+        overlap: r_i + r_j - r,
+        relative_velocity: v[i] - v[j],
+    })
+}
+
+fn accumulate<L: ContactLaw + ?Sized>(
+    law: &L,
+    ctx: &ForceContext<'_>,
+    forces: &mut [DVec3],
+    mut state: Option<&mut ContactState>,
+) -> ContactStats {
+    let (p, radii) = (ctx.positions(), ctx.radii());
+    let tangential = law.tangential();
+    if let Some(s) = state.as_deref_mut() {
+        s.generation += 1;
+        if tangential {
+            s.torques.clear();
+            s.torques.resize(p.len(), DVec3::ZERO);
+        } else {
+            s.torques.clear();
+            s.histories.clear();
+        }
+    }
+    let mut stats = ContactStats::default();
+    visit_pairs(ctx, |i, j| {
+        let d = ctx.sim_box().minimum_image(p[i] - p[j]);
+        let (r_i, r_j) = (radii[i], radii[j]);
+        let cut = law.cutoff(r_i, r_j);
+        let r2 = d.length_squared();
+        if !(r2 < cut * cut) {
+            return;
+        }
+        let r = r2.sqrt();
+        let xi = r_i + r_j - r;
+        stats.contacts += 1;
+        stats.max_overlap = stats.max_overlap.max(xi);
+        stats.max_relative_overlap = stats.max_relative_overlap.max(xi / r_i.min(r_j));
+        if !(r > 0.0) {
+            // coincident centres: the direction is undefined
+            return;
+        }
+        let v = ctx.velocities();
+        let pair = ContactPair {
+            i,
+            j,
+            r_i,
+            r_j,
+            distance: r,
+            normal: d / r,
+            overlap: xi,
+            relative_velocity: v[i] - v[j],
+        };
+        let f = match (tangential, state.as_deref_mut()) {
+            (true, Some(s)) => {
+                let generation = s.generation;
+                let entry = s
+                    .histories
+                    .entry((i as u32, j as u32))
+                    .or_insert((ContactHistory::default(), generation));
+                entry.1 = generation;
+                let f = law.force(&pair, &mut entry.0);
+                s.torques[i] += f.torque_i;
+                s.torques[j] += f.torque_j;
+                f
+            }
+            _ => law.force(&pair, &mut ContactHistory::default()),
+        };
+        forces[i] += f.force;
+        forces[j] -= f.force;
+    });
+    if let Some(s) = state {
+        if tangential {
+            let generation = s.generation;
+            s.histories.retain(|_, (_, g)| *g == generation);
+        }
+    }
+    stats
+}

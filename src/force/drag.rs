@@ -1,0 +1,46 @@
+//! The drag seam: [`Drag`] is the resistance of the carrier fluid to a particle's motion
+//! relative to the fluid, $\mathbf F_i = \gamma_i\\,(\mathbf v_\mathrm{fluid}(\mathbf r_i, t) -
+//! \mathbf v_i)$.
+//!
+//! The system uses one drag in two roles: as a force under [`crate::VelocityVerlet`], and as
+//! the mobility $1/\gamma_i$ of [`crate::Overdamped`], where
+//! $\mathbf v_i = \mathbf v_\mathrm{fluid} + \mathbf F_i/\gamma_i$. The time-step estimate
+//! reads $\gamma$ at the smallest radius. All three come from the two methods of the trait,
+//! so a drag written outside the crate takes part in both integrators and in the time-step
+//! check exactly as [`crate::Stokes`] does.
+
+use std::fmt::Debug;
+
+use glam::DVec3;
+
+use super::ForceContext;
+
+/// A linear drag law: a drag coefficient per radius and a fluid velocity field.
+/// Implementable outside the crate.
+pub trait Drag: Debug + Send + Sync {
+    /// Short name for reports.
+    fn name(&self) -> &'static str;
+
+    /// Drag coefficient $\gamma$ [kg/s] of a sphere of radius `radius` \[m\]: the inverse of
+    /// its mobility (Stokes: $6\pi\eta R$). Must be positive and finite for every radius of
+    /// the scene (checked when the system is built).
+    fn drag_coefficient(&self, radius: f64) -> f64;
+
+    /// Velocity [m/s] of the fluid at position `position` \[m\] and time `time` \[s\]
+    /// (default: at rest).
+    fn fluid_velocity(&self, _position: DVec3, _time: f64) -> DVec3 {
+        DVec3::ZERO
+    }
+
+    /// Adds the drag force $\gamma_i(\mathbf v_\mathrm{fluid} - \mathbf v_i)$ \[N\] on every
+    /// mobile particle of `ctx` to `forces` (fixed particles feel none). The loop the system
+    /// runs under velocity Verlet; not meant to be overridden.
+    fn add_forces(&self, ctx: &ForceContext<'_>, forces: &mut [DVec3]) {
+        let n = ctx.n_mobile();
+        let t = ctx.time();
+        let (p, v, r) = (ctx.positions(), ctx.velocities(), ctx.radii());
+        for i in 0..n {
+            forces[i] += self.drag_coefficient(r[i]) * (self.fluid_velocity(p[i], t) - v[i]);
+        }
+    }
+}

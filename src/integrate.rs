@@ -40,8 +40,9 @@ use std::sync::Arc;
 
 use glam::DVec3;
 
-use crate::error::{ParameterError, StepError};
+use crate::error::ParameterError;
 use crate::force::ContactLaw;
+use crate::solver::SolveError;
 
 /// The mobile particles as an integrator sees them (indices `0..n_mobile` of the system),
 /// all slices of one length. Built by the system for each half step.
@@ -409,6 +410,7 @@ pub fn stokes_relaxation_time(radius: f64, density: f64, viscosity: f64) -> f64 
 /// the `with_*` methods, then pass to [`TimeStep::estimate`]. The estimates assume the
 /// closest case of two equal mobile spheres (reduced mass $m/2$, $R_\mathrm{eff} = R/2$).
 #[derive(Debug, Clone)]
+#[must_use = "scales do nothing until passed to `TimeStep::estimate`"]
 pub struct TimeStepScales {
     radius: f64,
     density: f64,
@@ -733,4 +735,42 @@ pub fn check_time_step(dt: f64) -> Result<(), StepError> {
         });
     }
     Ok(())
+}
+
+/// A time step or an integration step was rejected (see [`crate::integrate`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum StepError {
+    /// The time step is not a positive finite number.
+    #[error("time step dt = {dt} s is invalid: {reason}")]
+    InvalidTimeStep {
+        /// Rejected time step \[s\].
+        dt: f64,
+        /// Why it was rejected.
+        reason: &'static str,
+    },
+    /// The time step exceeds a stability limit of the scheme (see
+    /// [`crate::integrate::TimeStep::check`]).
+    #[error("time step dt = {dt} s is above the limit {limit} s: {reason}")]
+    TimeStepTooLarge {
+        /// Rejected time step \[s\].
+        dt: f64,
+        /// The limit it exceeds \[s\]; choose a step well below it.
+        limit: f64,
+        /// Which limit (contact, drag, displacement).
+        reason: &'static str,
+    },
+    /// The integration blew up: a particle state became non-finite or moved too far.
+    #[error("integration unstable at step {step}, particle {particle}: {reason}")]
+    Unstable {
+        /// Step number at which the problem was detected.
+        step: u64,
+        /// Index of the first offending particle.
+        particle: usize,
+        /// What went wrong and how to fix it (usually: reduce dt).
+        reason: &'static str,
+    },
+    /// The self-consistent moments did not converge during the step.
+    #[error(transparent)]
+    Moments(#[from] SolveError),
 }

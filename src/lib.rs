@@ -22,14 +22,16 @@
 //! - [`magnetization`]: the single-particle laws (Eqs. 12-14) and [`Material`] (Eqs. 9-10, 17).
 //! - [`System`] (built by [`SystemBuilder`]): the scene, the self-consistent moments
 //!   (Eqs. 7-8, 10; [`solver`]), the observables (Eqs. 19-29), and DEM stepping (Eq. 1).
-//! - [`force`]: [`DipoleForce`] (Eqs. 3-4), [`Hertz`] (Eq. 6), [`Stokes`] (Eq. 5).
+//! - [`force`]: the typed slots of a scene, [`DipoleForce`] (Eqs. 3-4), a [`ContactLaw`]
+//!   ([`Hertz`], Eq. 6) and a [`Drag`] ([`Stokes`], Eq. 5), and [`ForceField`] for the
+//!   user's own forces.
 //! - [`field`]: the dipole sums behind one [`FieldOperator`] seam: [`DirectSum`] (SIMD,
 //!   `rayon`) and [`FastMultipole`] for open samples; [`PeriodicSum`] for the magnetic
 //!   boundaries of a gap ([`MagneticBoundary`]: laterally periodic with non-magnetic walls,
 //!   the default in a periodic box, or between ideal iron poles; see `docs/boundaries.md`);
 //!   [`FieldMethod`] chooses between them.
 //! - [`scene`], [`geometry`], [`neighbour`], [`integrate`], [`io`]: suspensions, the box,
-//!   cell lists, integrators and time steps, XYZ/VTK/CSV output.
+//!   cell lists, the [`Integrator`]s and time steps, XYZ/VTK/CSV output.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
 //! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,
 //!   gap-spanning clusters, radial and angular distributions).
@@ -76,7 +78,7 @@ pub use analysis::{
     ContactKind, ContactRule, Contacts, Linkage, Members, Rdf, Snapshot, StructureSummary,
 };
 pub use consts::MU0;
-pub use error::{BuildError, ParameterError, SceneError, SolveError, StepError};
+pub use error::{ParameterError, SceneError};
 pub use field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 pub use field::tree::{FastMultipole, TreeStats};
 pub use field::{DirectSum, FieldOperator};
@@ -85,14 +87,16 @@ pub use force::{
     Stokes,
 };
 pub use geometry::SimBox;
+pub use integrate::StepError;
 pub use integrate::{Integrator, Overdamped, VelocityVerlet};
 pub use magnetization::{
     Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
 };
+pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{
-    ContactSummary, CurveRow, FarFieldFit, FieldMethod, MomentPolicy, RunParameters, StepReport,
-    SweepError, System, SystemBuilder, Walls,
+    BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MomentPolicy, RunParameters,
+    StepReport, SweepError, System, SystemBuilder, Walls,
 };
 
 /// The README's code examples, compiled and run as doctests.

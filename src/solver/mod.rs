@@ -34,7 +34,7 @@
 use glam::DVec3;
 
 use crate::consts::MU0;
-use crate::error::{ParameterError, SolveError};
+use crate::error::ParameterError;
 use crate::field::FieldOperator;
 use crate::magnetization::Material;
 
@@ -832,4 +832,23 @@ pub(crate) fn solve_dense(a: &mut [f64], rhs: &mut [f64], m: usize) -> bool {
         rhs[k] = s / a[k * m + k];
     }
     rhs.iter().all(|v| v.is_finite())
+}
+
+/// Why a self-consistent or tangent solve failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SolveError {
+    /// The iteration diverged, stagnated, produced a non-finite value or hit its cap. The
+    /// system's moments were left as they were before the call; the report says what
+    /// happened. Try [`crate::solver::Anderson`] (if Picard was used), a larger iteration
+    /// cap, or a looser tolerance.
+    #[error(
+        "self-consistent moments did not converge ({}): {:?} after {} iterations \
+         ({} field evaluations), relative residual {:e}; the moments were left unchanged",
+        report.method, report.stop, report.iterations, report.field_evaluations, report.residual
+    )]
+    NotConverged {
+        /// The full iteration report.
+        report: Box<SolveReport>,
+    },
 }

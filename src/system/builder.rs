@@ -6,7 +6,7 @@ use super::params::RunParameters;
 use super::parts::{Models, Scratch, State};
 use super::System;
 use crate::consts::{sphere_volume, IRON_DENSITY};
-use crate::error::{BuildError, ParameterError};
+use crate::error::ParameterError;
 use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 use crate::field::{DirectSum, FieldOperator};
 use crate::force::{ContactLaw, DipoleForce, Drag, ForceField};
@@ -43,7 +43,10 @@ use crate::solver::SelfConsistentSolver;
 /// assert!(system.time_step().is_some());
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
+///
+/// Not `Clone`: the slots and the field operator are trait objects.
 #[derive(Debug)]
+#[must_use = "a builder does nothing until `.build()`"]
 pub struct SystemBuilder {
     magnetic: Vec<(Vec<DVec3>, f64, Material)>,
     non_magnetic: Vec<(Vec<DVec3>, f64)>,
@@ -727,53 +730,82 @@ fn default_volume(sim_box: &SimBox, positions: &[DVec3], radii: &[f64]) -> f64 {
     (b - a).element_product()
 }
 
-/// First pair (in index order of `i`) whose overlap exceeds `allowed` times the smaller
-/// radius, or whose centres coincide. Cell hashing, O(N) for bounded radius ratios.
+/// First pair (lowest `i`, then lowest `j`) whose overlap exceeds `allowed` times the
+/// smaller radius, or whose centres coincide, from the crate's cell list
+/// ([`NeighbourList`] with no skin, open boundaries), $O(N)$ for bounded radius ratios.
 fn find_overlap(positions: &[DVec3], radii: &[f64], allowed: f64) -> Option<(usize, usize, f64)> {
-    let n = positions.len();
-    if n < 2 {
+    if positions.len() < 2 {
         return None;
     }
-    let rmax = radii.iter().cloned().fold(0.0, f64::max);
-    let cell = 2.0 * rmax;
-    let key = |p: DVec3| -> (i64, i64, i64) {
-        let q = p / cell;
-        (q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64)
-    };
-    let mut order: Vec<usize> = (0..n).collect();
-    let keys: Vec<(i64, i64, i64)> = positions.iter().map(|p| key(*p)).collect();
-    order.sort_by_key(|&i| keys[i]);
-    let find = |k: (i64, i64, i64)| -> std::ops::Range<usize> {
-        let start = order.partition_point(|&i| keys[i] < k);
-        let end = order.partition_point(|&i| keys[i] <= k);
-        start..end
-    };
-    let mut best: Option<(usize, usize, f64)> = None;
-    for i in 0..n {
-        let (kx, ky, kz) = keys[i];
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    for &j in &order[find((kx + dx, ky + dy, kz + dz))] {
-                        if j <= i {
-                            continue;
-                        }
-                        let d = (positions[i] - positions[j]).length();
-                        let contact = radii[i] + radii[j];
-                        let limit = contact - allowed * radii[i].min(radii[j]);
-                        if d == 0.0 || d < limit {
-                            let cand = (i, j, d);
-                            if best.is_none_or(|b| (cand.0, cand.1) < (b.0, b.1)) {
-                                best = Some(cand);
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        if best.is_some_and(|b| b.0 == i) {
-            return best;
-        }
-    }
-    best
+    let mut list = NeighbourList::new(0.0).ok()?;
+    list.rebuild(positions, radii, positions.len(), &SimBox::open());
+    list.pairs()
+        .iter()
+        .filter_map(|&(i, j)| {
+            let (i, j) = (i as usize, j as usize);
+            let d = (positions[i] - positions[j]).length();
+            let limit = radii[i] + radii[j] - allowed * radii[i].min(radii[j]);
+            (d == 0.0 || d < limit).then_some((i, j, d))
+        })
+        .min_by_key(|&(i, j, _)| (i, j))
+}
+
+/// The scene handed to `SystemBuilder::build` was rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum BuildError {
+    /// A parameter of the scene was rejected.
+    #[error(transparent)]
+    Parameter(#[from] ParameterError),
+    /// A particle position is NaN or infinite.
+    #[error("particle {index} has a non-finite position ({x}, {y}, {z}) [m]")]
+    NonFinitePosition {
+        /// Particle index in build order.
+        index: usize,
+        /// x \[m\].
+        x: f64,
+        /// y \[m\].
+        y: f64,
+        /// z \[m\].
+        z: f64,
+    },
+    /// Two magnetic particles overlap by more than the allowed fraction of the smaller
+    /// radius. The point-dipole model is not valid there; set
+    /// `SystemBuilder::allow_overlap` to restart from a relaxed DEM state with small
+    /// contact overlaps.
+    #[error(
+        "magnetic particles {i} and {j} overlap: centre distance {distance} m < \
+         sum of radii {contact} m (allowed overlap fraction {allowed}); \
+         the point-dipole model is invalid there: separate them or raise allow_overlap"
+    )]
+    Overlap {
+        /// First particle index.
+        i: usize,
+        /// Second particle index.
+        j: usize,
+        /// Centre distance \[m\].
+        distance: f64,
+        /// Sum of radii \[m\].
+        contact: f64,
+        /// Allowed overlap as a fraction of the smaller radius.
+        allowed: f64,
+    },
+    /// A particle lies outside the simulation box (through a wall).
+    #[error("particle {index} at z = {z} m lies outside the walls [{z_min}, {z_max}] m")]
+    OutsideBox {
+        /// Particle index in build order.
+        index: usize,
+        /// Its z coordinate \[m\].
+        z: f64,
+        /// Lower bound \[m\].
+        z_min: f64,
+        /// Upper bound \[m\].
+        z_max: f64,
+    },
+    /// The scene is inconsistent (e.g. an integrator without the force it needs).
+    #[error("inconsistent scene: {reason}")]
+    Inconsistent {
+        /// What is missing and how to fix it.
+        reason: &'static str,
+    },
 }

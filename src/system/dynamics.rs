@@ -8,8 +8,7 @@ use glam::DVec3;
 
 use super::params::MomentPolicy;
 use super::System;
-use crate::error::StepError;
-use crate::integrate::{check_finite, Integrator, MobileParticles, TimeStep};
+use crate::integrate::{check_finite, Integrator, MobileParticles, StepError, TimeStep};
 use crate::io::Frame;
 
 /// What one step did.
@@ -48,13 +47,16 @@ pub struct Walls<T> {
 }
 
 impl System {
-    /// Advances the system by one time step `dt` \[s\].
+    /// Advances the system by one time step `dt` \[s\]: the integrator's
+    /// [`drift`](Integrator::drift), the walls, the moments, the forces at the new
+    /// positions, the integrator's [`kick`](Integrator::kick).
     ///
     /// **Velocity Verlet** (Newton's Eq. 1 with all forces, drag included):
     /// $\mathbf v \mathrel{+}= \tfrac{\Delta t}{2m}\mathbf F$, $\mathbf r \mathrel{+}= \Delta t\\,\mathbf v$,
     /// new moments and forces, $\mathbf v \mathrel{+}= \tfrac{\Delta t}{2m}\mathbf F$.
-    /// **Overdamped**: $\mathbf v = \mathbf v_\mathrm{fluid} + \mathbf F/(6\pi\eta R)$ with
-    /// $\mathbf F$ all forces but the Stokes drag, $\mathbf r \mathrel{+}= \Delta t\\,\mathbf v$.
+    /// **Overdamped**: $\mathbf v = \mathbf v_\mathrm{fluid} + \mathbf F/\gamma$ with
+    /// $\mathbf F$ all forces but the drag and $\gamma$ the drag coefficient (Stokes:
+    /// $6\pi\eta R$), $\mathbf r \mathrel{+}= \Delta t\\,\mathbf v$.
     /// Wall particles move with their prescribed velocity; mobile particles are wrapped in
     /// the periodic directions. The moments are re-solved as the [`MomentPolicy`] says,
     /// warm-started from a quadratic extrapolation of the last three solutions and with the
@@ -88,7 +90,7 @@ impl System {
     }
 
     /// Takes `steps` steps of `dt` \[s\], calling `observer` after every
-    /// `observe_every` steps (builder setting, default 1).
+    /// [`RunParameters::observe_every`](super::RunParameters::observe_every) steps (default 1).
     ///
     /// # Errors
     /// As [`step`](Self::step); the steps before the failing one are kept.

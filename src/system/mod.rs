@@ -32,19 +32,21 @@ use glam::DVec3;
 
 use crate::consts::MU0;
 use crate::dipole::dipole_field;
-use crate::error::{ParameterError, SolveError};
+use crate::error::ParameterError;
 use crate::field::periodic::{MagneticBoundary, PeriodicSum};
 use crate::field::FieldOperator;
 use crate::force::ForceContext;
 use crate::geometry::SimBox;
-use crate::solver::{self, Iterate, MagneticProblem, SelfConsistentSolver, SolveReport};
+use crate::solver::{
+    self, Iterate, MagneticProblem, SelfConsistentSolver, SolveError, SolveReport,
+};
 
 mod builder;
 mod dynamics;
 mod params;
 mod parts;
 
-pub use builder::{FieldMethod, SystemBuilder};
+pub use builder::{BuildError, FieldMethod, SystemBuilder};
 pub use dynamics::{ContactSummary, StepReport, Walls};
 pub use params::{MomentPolicy, RunParameters};
 

@@ -584,4 +584,49 @@ mod tests {
             got[3]
         );
     }
+
+    /// A law with a tangential part counts its evaluations in the pair's history; a step
+    /// that fails and is rolled back restores the history with the rest of the state.
+    #[test]
+    fn rollback_restores_contact_histories() {
+        use crate::force::{ContactHistory, ContactLaw, ContactPair, PairForce};
+        #[derive(Debug)]
+        struct Counting;
+        impl ContactLaw for Counting {
+            fn name(&self) -> &'static str {
+                "counting"
+            }
+            fn force(&self, _pair: &ContactPair, history: &mut ContactHistory) -> PairForce {
+                history.scalar += 1.0;
+                PairForce::default()
+            }
+            fn stiffness(&self, _r_i: f64, _r_j: f64, _overlap: f64) -> f64 {
+                1.0
+            }
+            fn overlap_at_force(&self, _r_i: f64, _r_j: f64, force: f64) -> f64 {
+                force
+            }
+            fn tangential(&self) -> bool {
+                true
+            }
+        }
+        let r = 1e-6;
+        let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1.9 * r)];
+        let mut sys = System::builder()
+            .non_magnetic_particles(&pos, r)
+            .contacts(Counting)
+            .integrator(crate::VelocityVerlet::new())
+            .initial_velocities(&[DVec3::ZERO, DVec3::new(0.0, 0.0, -1.0)])
+            .build()
+            .unwrap();
+        let count = |sys: &System| sys.state.contacts.history(0, 1).map(|h| h.scalar);
+        sys.step(1e-9).unwrap();
+        // one evaluation before the first step, one after its drift
+        assert_eq!(count(&sys), Some(2.0));
+        // half a radius in one step: the overlap check fails after the force evaluation
+        assert!(matches!(sys.step(0.5 * r), Err(StepError::Unstable { .. })));
+        assert_eq!(count(&sys), Some(2.0));
+        sys.step(1e-9).unwrap();
+        assert_eq!(count(&sys), Some(3.0));
+    }
 }

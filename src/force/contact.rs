@@ -1,29 +1,4 @@
-//! The contact-law seam: [`ContactLaw`] is what a pair of touching spheres does to each
-//! other, [`ContactPair`] what the law sees of the pair, [`PairForce`] what it returns, and
-//! [`ContactHistory`] the state a pair keeps from step to step while it stays in contact.
-//!
-//! The system loops over the pairs of its contact neighbour list and calls the law for
-//! every pair closer than the law's [`cutoff`](ContactLaw::cutoff). The same loop serves a
-//! law evaluated on its own ([`ContactLaw::add_forces`]), so a law written outside the crate
-//! takes part in dynamics exactly as [`crate::Hertz`] does; the time-step estimate asks the
-//! law for its [`stiffness`](ContactLaw::stiffness) and, where it has one, its
-//! [`collision`](ContactLaw::collision) duration.
-//!
-//! ## Tangential contacts
-//! The signature already carries what friction needs, so that tangential laws (a tangential
-//! spring with Coulomb sliding, tangential damping, rolling resistance) are further
-//! implementations, not a rewrite:
-//! - a law that returns `true` from [`tangential`](ContactLaw::tangential) gets a
-//!   [`ContactHistory`] per pair: created zero when the pair comes into contact, kept while
-//!   it stays within the cut-off (across neighbour-list rebuilds), dropped when it separates,
-//!   and restored with the rest of the state when a step is rolled back;
-//! - [`PairForce`] has a torque on each particle besides the force; the system sums the
-//!   torques per particle;
-//! - [`ContactPair`] is `#[non_exhaustive]`: the angular velocities of the pair are added to
-//!   it when the system integrates rotation.
-//!
-//! The system does not integrate rotation yet: the torques are summed but do not move
-//! anything. Only the normal law [`crate::Hertz`] is shipped.
+//! The contact-law seam: [`ContactLaw`] and what it sees and returns.
 
 use std::collections::HashMap;
 use std::fmt::Debug;
@@ -158,9 +133,35 @@ impl ContactState {
     }
 }
 
-/// A contact law between spheres. Implementable outside the crate; see the
-/// [module docs](self) for how tangential laws fit.
+/// A contact law between spheres. Implementable outside the crate.
 ///
+/// The system loops over the pairs of its contact neighbour list and calls the law for
+/// every pair closer than the law's [`cutoff`](Self::cutoff), with the pair as a
+/// [`ContactPair`]; the law returns a [`PairForce`]. The same loop serves a law evaluated on
+/// its own ([`add_forces`](Self::add_forces)), so a law written outside the crate takes part
+/// in dynamics exactly as [`crate::Hertz`] does; the time-step estimate asks the law for its
+/// [`stiffness`](Self::stiffness) at the load where
+/// [`overlap_at_force`](Self::overlap_at_force) puts it and, where it has one, its
+/// [`collision`](Self::collision) duration.
+///
+/// # Tangential contacts
+/// The signature already carries what friction needs, so that tangential laws (a tangential
+/// spring with Coulomb sliding, tangential damping, rolling resistance) are further
+/// implementations, not a rewrite:
+/// - a law that returns `true` from [`tangential`](Self::tangential) gets a
+///   [`ContactHistory`] per pair: created zero when the pair comes into contact, kept while
+///   it stays within the cut-off (across neighbour-list rebuilds), dropped when it
+///   separates, and restored with the rest of the state when a step is rolled back
+///   ([`ContactState`]);
+/// - [`PairForce`] has a torque on each particle besides the force; the system sums the
+///   torques per particle;
+/// - [`ContactPair`] is `#[non_exhaustive]`: the angular velocities of the pair join it when
+///   the system integrates rotation.
+///
+/// The system does not integrate rotation yet: the torques are summed but move nothing.
+/// Only the normal law [`crate::Hertz`] is shipped.
+///
+/// # Methods
 /// Only [`name`](Self::name), [`force`](Self::force), [`stiffness`](Self::stiffness) and
 /// [`overlap_at_force`](Self::overlap_at_force) are required. The provided
 /// [`add_forces`](Self::add_forces), [`evaluate`](Self::evaluate) and

@@ -1,13 +1,4 @@
-//! The drag seam: [`Drag`] is the resistance of the carrier fluid to a particle's motion
-//! relative to the fluid, $\mathbf F_i = \gamma_i\\,(\mathbf v_\mathrm{fluid}(\mathbf r_i, t) -
-//! \mathbf v_i)$.
-//!
-//! The system uses one drag in two roles: as a force under [`crate::VelocityVerlet`], and as
-//! the mobility $1/\gamma_i$ of [`crate::Overdamped`], where
-//! $\mathbf v_i = \mathbf v_\mathrm{fluid} + \mathbf F_i/\gamma_i$. The time-step estimate
-//! reads $\gamma$ at the smallest radius. All three come from the two methods of the trait,
-//! so a drag written outside the crate takes part in both integrators and in the time-step
-//! check exactly as [`crate::Stokes`] does.
+//! The drag seam: [`Drag`].
 
 use std::fmt::Debug;
 
@@ -17,6 +8,17 @@ use super::ForceContext;
 
 /// A linear drag law: a drag coefficient per radius and a fluid velocity field.
 /// Implementable outside the crate.
+///
+/// The drag is the resistance of the carrier fluid to a particle's motion relative to the
+/// fluid, $\mathbf F_i = \gamma_i\\,(\mathbf v_\mathrm{fluid}(\mathbf r_i, t) -
+/// \mathbf v_i)$.
+///
+/// The system uses one drag in two roles: as a force under [`crate::VelocityVerlet`], and as
+/// the mobility $1/\gamma_i$ of [`crate::Overdamped`], where
+/// $\mathbf v_i = \mathbf v_\mathrm{fluid} + \mathbf F_i/\gamma_i$. The time-step estimate
+/// reads $\gamma$ at the smallest radius. All three come from the two methods of the trait,
+/// so a drag written outside the crate takes part in both integrators and in the time-step
+/// check exactly as [`crate::Stokes`] does.
 pub trait Drag: Debug + Send + Sync {
     /// Short name for reports.
     fn name(&self) -> &'static str;

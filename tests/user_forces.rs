@@ -14,8 +14,8 @@ use mrfluid::force::{ContactHistory, ContactPair, ContactState, PairForce};
 use mrfluid::glam::DVec3;
 use mrfluid::integrate::TimeStep;
 use mrfluid::{
-    ContactLaw, DipoleForce, Drag, ForceContext, Hertz, Overdamped, StepError, Stokes, System,
-    SystemBuilder, VelocityVerlet,
+    ContactLaw, DipoleForce, Drag, ForceContext, ForceField, Hertz, Overdamped, StepError, Stokes,
+    System, SystemBuilder, VelocityVerlet,
 };
 
 /// Stokes drag (Eq. 5) written again: gamma = 6 pi eta R, fluid at rest.
@@ -300,4 +300,45 @@ fn tangential_laws_keep_a_history_per_contact_and_return_torques() {
     // evaluated on its own (no state), every call starts from a zero history
     let stats = law.add_forces(&ForceContext::new(&touching, &vel, &radii), &mut f);
     assert_eq!(stats.contacts, 2);
+}
+
+/// A user force that loads the contacts (here it exerts nothing, it only declares a load).
+#[derive(Debug)]
+struct Press {
+    /// Load [N].
+    load: f64,
+}
+
+impl ForceField for Press {
+    fn name(&self) -> &'static str {
+        "press"
+    }
+    fn add_forces(&mut self, _ctx: &mut ForceContext<'_>, _forces: &mut [DVec3]) {}
+    fn contact_load(&self, _radius: f64, _b_applied: DVec3) -> Option<f64> {
+        Some(self.load)
+    }
+}
+
+#[test]
+fn a_user_force_loading_the_contacts_enters_the_time_step() {
+    let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.5 * R)];
+    let scene = || {
+        System::builder()
+            .non_magnetic_particles(&pos, R)
+            .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+            .drag(Stokes::new(ETA).unwrap())
+    };
+    // no load on the contacts: nothing bounds an overdamped step
+    assert!(scene().build().unwrap().time_step().is_none());
+    let load = 3e-7;
+    let ts = scene()
+        .force(Press { load })
+        .build()
+        .unwrap()
+        .time_step()
+        .unwrap();
+    let hertz = Hertz::new(Y_SOFT, NU).unwrap();
+    let k = hertz.stiffness(R, R, hertz.overlap_at_force(R, R, load));
+    let tau_c = 6.0 * PI * ETA * R / (2.0 * k);
+    assert!((ts.contact_relaxation.unwrap() - tau_c).abs() < 1e-14 * tau_c);
 }

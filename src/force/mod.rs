@@ -195,4 +195,12 @@ pub trait ForceField: Debug + Send + Sync {
     fn energy(&self, _ctx: &mut ForceContext<'_>) -> Option<f64> {
         None
     }
+
+    /// The force \[N\] with which this field presses two touching mobile particles of
+    /// radius `radius` \[m\] together, at the applied field `b_applied` \[T\], if it does:
+    /// the time-step check linearises the contacts at the largest such load (with the
+    /// dipole slot's). Default `None`: the field does not load contacts.
+    fn contact_load(&self, _radius: f64, _b_applied: glam::DVec3) -> Option<f64> {
+        None
+    }
 }

@@ -18,7 +18,7 @@ use crate::neighbour::NeighbourList;
 use crate::solver::{GmresWorkspace, SelfConsistentSolver, SolveReport, SolverWorkspace};
 
 /// What changes as the system evolves: positions, velocities, moments and the results
-/// derived from them. Everything a rollback restores.
+/// derived from them. A rollback restores all of it but `last_report`.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct State {
     pub positions: Vec<DVec3>,
@@ -93,8 +93,9 @@ impl Models {
     }
 
     /// The stability limit of the scene's integrator, from the smallest mobile radius, the
-    /// contact law, the drag and the dipole force between touching particles at the applied
-    /// field (isolated-sphere moments enhanced 1.5 times, a touching pair's upper range).
+    /// contact law, the drag and the load on the contacts: the dipole force between touching
+    /// particles at the applied field (isolated-sphere moments enhanced 1.5 times, a touching
+    /// pair's upper range) or a user force's [`ForceField::contact_load`], the larger.
     /// Every input comes from a slot's trait methods, so user laws count as the shipped ones.
     pub fn time_step(&self) -> Option<TimeStep> {
         let radii = &self.radii[..self.n_mobile];
@@ -109,6 +110,7 @@ impl Models {
         if let Some(d) = &self.drag {
             scales = scales.with_drag_coefficient(d.drag_coefficient(r)).ok()?;
         }
+        let mut load = 0.0f64;
         if self.dipoles.is_some() && !self.species.is_empty() {
             let h = self.b_applied.length() / MU0;
             let m = self
@@ -119,10 +121,17 @@ impl Models {
                 })
                 .fold(0.0, f64::max);
             // Head-to-tail force of touching dipoles: 3 mu0 m^2 / (2 pi d^4), d = 2 r.
-            let f = 3.0 * MU0 * m * m / (2.0 * std::f64::consts::PI * (2.0 * r).powi(4));
-            if f > 0.0 {
-                scales = scales.with_force(f).ok()?;
+            load = 3.0 * MU0 * m * m / (2.0 * std::f64::consts::PI * (2.0 * r).powi(4));
+        }
+        for f in &self.user_forces {
+            if let Some(l) = f.contact_load(r, self.b_applied) {
+                if l.is_finite() {
+                    load = load.max(l);
+                }
             }
+        }
+        if load > 0.0 {
+            scales = scales.with_force(load).ok()?;
         }
         TimeStep::estimate(&scales, &*self.integrator).ok()
     }

@@ -194,7 +194,7 @@ fn low_field_susceptibility_matches_dense_solve() {
         let unit = dense_moments(&scene.pos, &scene.c(), e);
         let want = e.dot(unit.iter().copied().sum::<DVec3>()) / 1e-15;
         // The system's field only picks the direction; its magnitude does not matter.
-        let mut sys = scene.system(0.3 * e, Anderson::default());
+        let sys = scene.system(0.3 * e, Anderson::default());
         let got = sys.low_field_susceptibility().unwrap();
         assert!(rel(got, want) < 1e-9, "{got} vs {want}");
         // ... and so does mu_r,dif - 1 at a linear-regime field (Eq. 29).

@@ -210,7 +210,7 @@ pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfl
 /// # Errors
 /// Building or the tangent solve failed.
 pub fn chi_mrf(sample: &Sample, material: Material) -> Result<f64, Box<dyn Error>> {
-    let mut sys = build(sample, material, 0.0)?;
+    let sys = build(sample, material, 0.0)?;
     Ok(sys.low_field_susceptibility()?)
 }
 

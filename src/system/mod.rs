@@ -532,6 +532,20 @@ impl System {
     /// moment response to a unit change of the applied field along `e`; `at_zero` uses the
     /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\\, I$.
     fn tangent_response(&mut self, e: DVec3, at_zero: bool) -> Result<(f64, usize), SolveError> {
+        let mut ws = std::mem::take(&mut self.scratch.gmres_ws);
+        let result = self.tangent_solve(e, at_zero, &mut ws);
+        self.scratch.gmres_ws = ws;
+        result
+    }
+
+    /// [`tangent_response`](Self::tangent_response) with the Krylov workspace `ws`; a query
+    /// (the field operator through its lock).
+    fn tangent_solve(
+        &self,
+        e: DVec3,
+        at_zero: bool,
+        ws: &mut solver::GmresWorkspace,
+    ) -> Result<(f64, usize), SolveError> {
         let n = self.models.n_magnetic;
         if n == 0 {
             return Ok((0.0, 0));
@@ -550,7 +564,11 @@ impl System {
         let rhs: Vec<DVec3> = jac.iter().map(|j| j.apply(e)).collect();
         let mut x = rhs.clone();
         let positions = &self.state.positions[..n];
-        let op = parts::Models::field_op_mut(&mut self.models.field_op);
+        let mut op = self
+            .models
+            .field_op
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner);
         let mut fields = vec![DVec3::ZERO; n];
         let mut evals = 0usize;
         let mut matvec = |v: &[DVec3], out: &mut [DVec3]| {
@@ -560,15 +578,8 @@ impl System {
                 out[i] = v[i] - jac[i].apply(fields[i]);
             }
         };
-        let (iterations, residual, converged) = solver::gmres(
-            &mut matvec,
-            &rhs,
-            &mut x,
-            TANGENT_TOLERANCE,
-            40,
-            400,
-            &mut self.scratch.gmres_ws,
-        );
+        let (iterations, residual, converged) =
+            solver::gmres(&mut matvec, &rhs, &mut x, TANGENT_TOLERANCE, 40, 400, ws);
         if !converged {
             return Err(SolveError::NotConverged {
                 report: Box::new(SolveReport {
@@ -615,9 +626,10 @@ impl System {
     ///
     /// # Errors
     /// [`SolveError::NotConverged`] if the tangent solve fails.
-    pub fn low_field_susceptibility(&mut self) -> Result<f64, SolveError> {
+    pub fn low_field_susceptibility(&self) -> Result<f64, SolveError> {
         let e = self.applied_direction();
-        Ok(self.tangent_response(e, true)?.0)
+        let mut ws = solver::GmresWorkspace::default();
+        Ok(self.tangent_solve(e, true, &mut ws)?.0)
     }
 
     /// Sweeps the applied field along the unit `direction` over `magnitudes` \[T\],

@@ -4,10 +4,22 @@
 //! $j$ to $i$; moments in [A m²]; fields in \[T\]; energies in \[J\]; forces in \[N\].
 //! The kernels are not defined at $\mathbf r_{ij} = 0$ (they return non-finite values);
 //! callers exclude self-pairs, and the system builder rejects coincident particles.
+//!
+//! These are the crate's one pair kernel (`field::pair`, the same algebra the direct sums
+//! and the multipole near field vectorise) evaluated for one pair in `f64`.
 
 use glam::DVec3;
 
 use crate::consts::MU0_OVER_4PI;
+use crate::field::pair::{dot, Pair};
+
+/// The pair of separation `r_ij` as one `f64` lane, with $u = 1/r$.
+#[inline(always)]
+fn pair(r_ij: DVec3) -> Pair<f64> {
+    let d = r_ij.to_array();
+    let r2 = dot(&d, &d);
+    Pair::new(d, 1.0 / r2.sqrt())
+}
 
 /// Field \[T\] at $\mathbf r_i$ of a dipole $\mathbf m_j$ at $\mathbf r_j$, with
 /// `r_ij` $= \mathbf r_i - \mathbf r_j$ (Eq. 8):
@@ -23,11 +35,10 @@ use crate::consts::MU0_OVER_4PI;
 /// ```
 #[inline]
 pub fn dipole_field(r_ij: DVec3, m_j: DVec3) -> DVec3 {
-    let r2 = r_ij.length_squared();
-    let inv_r2 = 1.0 / r2;
-    let inv_r3 = inv_r2 * inv_r2.sqrt();
-    let mr = m_j.dot(r_ij);
-    MU0_OVER_4PI * inv_r3 * (3.0 * mr * inv_r2 * r_ij - m_j)
+    let p = pair(r_ij);
+    let m = m_j.to_array();
+    let b = p.field_terms(&m, dot(&m, &p.d));
+    MU0_OVER_4PI * p.u3 * DVec3::from_array(b)
 }
 
 /// Interaction energy \[J\] of dipoles $\mathbf m_i$, $\mathbf m_j$ at separation `r_ij` (Eq. 2):
@@ -45,10 +56,10 @@ pub fn dipole_field(r_ij: DVec3, m_j: DVec3) -> DVec3 {
 /// ```
 #[inline]
 pub fn dipole_energy(r_ij: DVec3, m_i: DVec3, m_j: DVec3) -> f64 {
-    let r2 = r_ij.length_squared();
-    let inv_r2 = 1.0 / r2;
-    let inv_r3 = inv_r2 * inv_r2.sqrt();
-    MU0_OVER_4PI * inv_r3 * (m_i.dot(m_j) - 3.0 * m_i.dot(r_ij) * m_j.dot(r_ij) * inv_r2)
+    let p = pair(r_ij);
+    let (mi, mj) = (m_i.to_array(), m_j.to_array());
+    let b = p.field_terms(&mj, dot(&mj, &p.d));
+    -MU0_OVER_4PI * p.u3 * dot(&mi, &b)
 }
 
 /// Force \[N\] on dipole $i$ from dipole $j$ (Eq. 3), $\mathbf F_{ij} = -\nabla_i E_{ij}$ at
@@ -58,7 +69,7 @@ pub fn dipole_energy(r_ij: DVec3, m_i: DVec3, m_j: DVec3) -> f64 {
 ///   (\mathbf m_j\cdot\mathbf r_{ij})\mathbf m_i + (\mathbf m_i\cdot\mathbf r_{ij})\mathbf m_j}{r_{ij}^5} -
 ///   5\frac{(\mathbf m_i\cdot\mathbf r_{ij})(\mathbf m_j\cdot\mathbf r_{ij})\\,\mathbf r_{ij}}{r_{ij}^7}\right]. \tag{3} $$
 ///
-/// Antisymmetric: `dipole_force(-r, m_j, m_i) == -dipole_force(r, m_i, m_j)`.
+/// Antisymmetric up to rounding: `dipole_force(-r, m_j, m_i)` $= {}-$`dipole_force(r, m_i, m_j)`.
 ///
 /// ```
 /// use mrfluid::{dipole::dipole_force, glam::DVec3};
@@ -68,12 +79,8 @@ pub fn dipole_energy(r_ij: DVec3, m_i: DVec3, m_j: DVec3) -> f64 {
 /// ```
 #[inline]
 pub fn dipole_force(r_ij: DVec3, m_i: DVec3, m_j: DVec3) -> DVec3 {
-    let r2 = r_ij.length_squared();
-    let inv_r2 = 1.0 / r2;
-    let inv_r5 = inv_r2 * inv_r2 * inv_r2.sqrt();
-    let mi_r = m_i.dot(r_ij);
-    let mj_r = m_j.dot(r_ij);
-    3.0 * MU0_OVER_4PI
-        * inv_r5
-        * (m_i.dot(m_j) * r_ij + mj_r * m_i + mi_r * m_j - 5.0 * mi_r * mj_r * inv_r2 * r_ij)
+    let p = pair(r_ij);
+    let (mi, mj) = (m_i.to_array(), m_j.to_array());
+    let g = p.force_terms(&mi, &mj, dot(&mi, &p.d), dot(&mj, &p.d));
+    3.0 * MU0_OVER_4PI * p.u5() * DVec3::from_array(g)
 }

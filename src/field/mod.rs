@@ -15,8 +15,10 @@ use glam::DVec3;
 
 use crate::dipole::{dipole_field, dipole_force};
 
+pub(crate) mod lane;
+pub(crate) mod pair;
 pub mod periodic;
-pub mod simd;
+mod simd;
 pub mod tree;
 
 /// A method that evaluates the fields (Eqs. 7-8) and forces (Eqs. 3-4) of point dipoles.
@@ -62,8 +64,9 @@ pub trait FieldOperator: Debug + Send + Sync {
 ///
 /// All kernels compute the same sums (Eqs. 3-4 and 7-8) in `f64` and agree with
 /// [`Kernel::Scalar`] to about $10^{-15}$ relative (tested to $10^{-14}$); they differ in
-/// speed and in summation order. [`Kernel::best`] picks the fastest one this CPU supports;
-/// see [`simd`] for how each works.
+/// speed and in summation order. [`Kernel::best`] picks the fastest one this CPU supports.
+/// All evaluate the crate's one pair kernel, instantiated per instruction set and chosen
+/// at run time (`docs/design.md`, "Pair kernel and SIMD").
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum Kernel {

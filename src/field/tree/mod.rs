@@ -12,6 +12,8 @@ mod cells;
 mod dispatch;
 mod harmonics;
 mod near;
+#[cfg(test)]
+mod rates;
 
 use cells::Tree;
 use harmonics::{Batch, Operators, LANES, MAX_ORDER};

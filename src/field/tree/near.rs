@@ -1,11 +1,15 @@
 //! Direct (near-field) sums with the exact pair kernels of Eqs. 3 and 8, in a
 //! structure-of-arrays layout whose inner loops the compiler vectorizes.
 //!
-//! The expressions are those of [`crate::dipole::dipole_field`] and
-//! [`crate::dipole::dipole_force`], written for four pairs at a time and evaluated for both
-//! particles of a pair from one $1/r$; the prefactor $\mu_0/4\pi$ is applied by the
-//! caller, once. Results agree with those kernels to rounding (`tests`). Exactly coincident particles are skipped (their pair is treated
-//! as a self pair), so they cannot spoil the other particles.
+//! The pair algebra is the crate's one kernel ([`crate::field::pair`], also behind
+//! [`crate::dipole::dipole_field`] and [`crate::dipole::dipole_force`]), evaluated for four
+//! pairs at a time (unfused lanes, `Wide<4, false>`, then one `f64` lane for the remainder)
+//! and for both particles of a pair from one $1/r$; the prefactor $\mu_0/4\pi$ is applied
+//! by the caller, once. Unfused lanes execute the same IEEE operations on every
+//! instruction set, so the multi-versioned passes ([`super::dispatch`]) agree bitwise.
+//! Results agree with the pair functions to rounding (`tests`). Exactly coincident
+//! particles are skipped ($u = 0$ where $r = 0$, the kernel's rule for a dropped pair), so
+//! they cannot spoil the other particles.
 
 // Index loops over fixed-width lanes and coefficient tables are deliberate: they are
 // what the compiler vectorizes.
@@ -14,6 +18,9 @@
 use std::ops::Range;
 
 use glam::DVec3;
+
+use crate::field::lane::{Lane, Wide};
+use crate::field::pair::{accumulate, dot, Pair};
 
 /// Positions, moments and accumulated fields and forces of the sorted particles.
 #[derive(Debug, Clone, Default)]
@@ -198,139 +205,100 @@ impl Near<'_> {
         } else {
             (&mut fx[..0], &mut fy[..0], &mut fz[..0])
         };
-        let mut acc = [[0.0f64; W]; 6];
+        let mut acc = [[N4::splat(0.0); 3]; 2];
         let nb = n / W * W;
+        let pi = [N4::splat(xi), N4::splat(yi), N4::splat(zi)];
+        let mi = [N4::splat(mxi), N4::splat(myi), N4::splat(mzi)];
         let mut k = 0;
-        let pi = [xi, yi, zi];
-        let mi = [mxi, myi, mzi];
         while k < nb {
-            let s = k..k + W;
-            let mut pj = [[0.0; W]; 3];
-            let mut mj = [[0.0; W]; 3];
-            pj[0].copy_from_slice(&x[s.clone()]);
-            pj[1].copy_from_slice(&y[s.clone()]);
-            pj[2].copy_from_slice(&z[s.clone()]);
-            mj[0].copy_from_slice(&mx[s.clone()]);
-            mj[1].copy_from_slice(&my[s.clone()]);
-            mj[2].copy_from_slice(&mz[s.clone()]);
-            let (bj, fj) = lanes::<FORCES>(pi, mi, &pj, &mj, &mut acc);
-            for t in 0..W {
-                bx[k + t] += bj[0][t];
-                by[k + t] += bj[1][t];
-                bz[k + t] += bj[2][t];
+            let pj = [N4::load(&x[k..]), N4::load(&y[k..]), N4::load(&z[k..])];
+            let mj = [N4::load(&mx[k..]), N4::load(&my[k..]), N4::load(&mz[k..])];
+            let t = both_ways::<N4, FORCES>(&pi, &mi, &pj, &mj, &mut acc);
+            for (c, b) in [&mut *bx, &mut *by, &mut *bz].into_iter().enumerate() {
+                (N4::load(&b[k..]) + t.field_j[c]).store(&mut b[k..]);
             }
             if FORCES {
-                for t in 0..W {
-                    fx[k + t] -= fj[0][t];
-                    fy[k + t] -= fj[1][t];
-                    fz[k + t] -= fj[2][t];
+                for (c, f) in [&mut *fx, &mut *fy, &mut *fz].into_iter().enumerate() {
+                    (N4::load(&f[k..]) - t.force_i[c]).store(&mut f[k..]);
                 }
             }
             k += W;
         }
+        let pi1 = [xi, yi, zi];
+        let mi1 = [mxi, myi, mzi];
         for j in nb..n {
-            let t = j - nb;
-            let (dx, dy, dz) = (xi - x[j], yi - y[j], zi - z[j]);
-            let (mxj, myj, mzj) = (mx[j], my[j], mz[j]);
-            let r2 = dx * dx + dy * dy + dz * dz;
-            let inv_r2 = if r2 > 0.0 { 1.0 / r2 } else { 0.0 };
-            let inv_r1 = inv_r2.sqrt();
-            let inv_r3 = inv_r2 * inv_r1;
-            let mjr = mxj * dx + myj * dy + mzj * dz;
-            let mir = mxi * dx + myi * dy + mzi * dz;
-            let aj = 3.0 * mjr * inv_r2;
-            let ai = 3.0 * mir * inv_r2;
-            acc[0][t] += inv_r3 * (aj * dx - mxj);
-            acc[1][t] += inv_r3 * (aj * dy - myj);
-            acc[2][t] += inv_r3 * (aj * dz - mzj);
-            bx[j] += inv_r3 * (ai * dx - mxi);
-            by[j] += inv_r3 * (ai * dy - myi);
-            bz[j] += inv_r3 * (ai * dz - mzi);
+            let l = j - nb;
+            let mut tail = [[0.0f64; 3]; 2];
+            let t = both_ways::<f64, FORCES>(
+                &pi1,
+                &mi1,
+                &[x[j], y[j], z[j]],
+                &[mx[j], my[j], mz[j]],
+                &mut tail,
+            );
+            for c in 0..3 {
+                acc[0][c].0[l] += tail[0][c];
+            }
+            bx[j] += t.field_j[0];
+            by[j] += t.field_j[1];
+            bz[j] += t.field_j[2];
             if FORCES {
-                let inv_r5 = inv_r2 * inv_r2 * inv_r1;
-                let mm = mxi * mxj + myi * myj + mzi * mzj;
-                let q = 5.0 * mir * mjr * inv_r2;
-                let c = 3.0 * inv_r5;
-                let g = mm - q;
-                let gx = c * (g * dx + mjr * mxi + mir * mxj);
-                let gy = c * (g * dy + mjr * myi + mir * myj);
-                let gz = c * (g * dz + mjr * mzi + mir * mzj);
-                acc[3][t] += gx;
-                acc[4][t] += gy;
-                acc[5][t] += gz;
-                fx[j] -= gx;
-                fy[j] -= gy;
-                fz[j] -= gz;
+                for c in 0..3 {
+                    acc[1][c].0[l] += tail[1][c];
+                }
+                fx[j] -= t.force_i[0];
+                fy[j] -= t.force_i[1];
+                fz[j] -= t.force_i[2];
             }
         }
-        let sum = |a: &[f64; W]| (a[0] + a[2]) + (a[1] + a[3]);
-        self.bx[i] += sum(&acc[0]);
-        self.by[i] += sum(&acc[1]);
-        self.bz[i] += sum(&acc[2]);
+        self.bx[i] += acc[0][0].sum();
+        self.by[i] += acc[0][1].sum();
+        self.bz[i] += acc[0][2].sum();
         if FORCES {
-            self.fx[i] += sum(&acc[3]);
-            self.fy[i] += sum(&acc[4]);
-            self.fz[i] += sum(&acc[5]);
+            self.fx[i] += acc[1][0].sum();
+            self.fy[i] += acc[1][1].sum();
+            self.fz[i] += acc[1][2].sum();
         }
     }
 }
 
-/// Particle $i$ (position `pi`, moment `mi`) with the `W` particles `pj`, `mj`: adds the
-/// field at $i$ (and force on $i$) into `acc`, returns the fields at the $j$ and the forces
-/// on $i$ from each $j$ (to be subtracted from the $j$).
+/// Four unfused lanes: the same IEEE operations on every instruction set.
+type N4 = Wide<W, false>;
+
+/// What a pair gives the other particle: the field at $j$ and the force on $i$ (to be
+/// subtracted from $j$), without $\mu_0/4\pi$.
+struct Reverse<L> {
+    field_j: [L; 3],
+    force_i: [L; 3],
+}
+
+/// Particle $i$ (position `pi`, moment `mi`) with the lanes of particles `pj`, `mj`: adds
+/// the field at $i$ (and, with `FORCES`, the force on $i$) to `acc` and returns the field
+/// at each $j$ and the force on $i$ from each $j$. A pair at $r = 0$ is dropped.
 #[inline(always)]
-fn lanes<const FORCES: bool>(
-    pi: [f64; 3],
-    mi: [f64; 3],
-    pj: &[[f64; W]; 3],
-    mj: &[[f64; W]; 3],
-    acc: &mut [[f64; W]; 6],
-) -> ([[f64; W]; 3], [[f64; W]; 3]) {
-    let mut d = [[0.0; W]; 3];
-    for c in 0..3 {
-        for t in 0..W {
-            d[c][t] = pi[c] - pj[c][t];
-        }
-    }
-    let mut inv_r2 = [0.0; W];
-    let mut inv_r3 = [0.0; W];
-    let mut mjr = [0.0; W];
-    let mut mir = [0.0; W];
-    for t in 0..W {
-        let r2 = d[0][t] * d[0][t] + d[1][t] * d[1][t] + d[2][t] * d[2][t];
-        inv_r2[t] = if r2 > 0.0 { 1.0 / r2 } else { 0.0 };
-        inv_r3[t] = inv_r2[t] * inv_r2[t].sqrt();
-        mjr[t] = mj[0][t] * d[0][t] + mj[1][t] * d[1][t] + mj[2][t] * d[2][t];
-        mir[t] = mi[0] * d[0][t] + mi[1] * d[1][t] + mi[2] * d[2][t];
-    }
-    let mut bj = [[0.0; W]; 3];
-    for c in 0..3 {
-        for t in 0..W {
-            let aj = 3.0 * mjr[t] * inv_r2[t];
-            let ai = 3.0 * mir[t] * inv_r2[t];
-            acc[c][t] += inv_r3[t] * (aj * d[c][t] - mj[c][t]);
-            bj[c][t] = inv_r3[t] * (ai * d[c][t] - mi[c]);
-        }
-    }
-    let mut fj = [[0.0; W]; 3];
+fn both_ways<L: Lane, const FORCES: bool>(
+    pi: &[L; 3],
+    mi: &[L; 3],
+    pj: &[L; 3],
+    mj: &[L; 3],
+    acc: &mut [[L; 3]; 2],
+) -> Reverse<L> {
+    let (d, r2) = Pair::separation(pi, pj);
+    let p = Pair::new(d, r2.inv_sqrt().keep_positive(r2));
+    let (mjd, mid) = (dot(mj, &d), dot(mi, &d));
+    accumulate(&mut acc[0], p.u3, &p.field_terms(mj, mjd));
+    let bj = p.field_terms(mi, mid);
+    let field_j = [p.u3 * bj[0], p.u3 * bj[1], p.u3 * bj[2]];
+    let mut force_i = [L::splat(0.0); 3];
     if FORCES {
-        let mut g = [0.0; W];
-        let mut k = [0.0; W];
-        for t in 0..W {
-            let mm = mi[0] * mj[0][t] + mi[1] * mj[1][t] + mi[2] * mj[2][t];
-            let q = 5.0 * mir[t] * mjr[t] * inv_r2[t];
-            k[t] = 3.0 * inv_r3[t] * inv_r2[t];
-            g[t] = mm - q;
-        }
+        let s = L::splat(3.0) * p.u5();
+        let g = p.force_terms(mi, mj, mid, mjd);
+        force_i = [s * g[0], s * g[1], s * g[2]];
         for c in 0..3 {
-            for t in 0..W {
-                let f = k[t] * (g[t] * d[c][t] + mjr[t] * mi[c] + mir[t] * mj[c][t]);
-                acc[3 + c][t] += f;
-                fj[c][t] = f;
-            }
+            acc[1][c] = acc[1][c] + force_i[c];
         }
     }
-    (bj, fj)
+    Reverse { field_j, force_i }
 }
 
 #[cfg(test)]

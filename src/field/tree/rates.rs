@@ -1,0 +1,144 @@
+//! Pair-kernel rates, for `docs/performance.md`: the direct sum (`DirectSum::new()`, the
+//! best kernel, serial) and the multipole near field alone (the direct sums over the near
+//! lists of a built tree, in the instruction set the passes run with), each field-only and
+//! field + force. Not a test of correctness: ignored by default, run with
+//!
+//! `cargo test --release --lib rates -- --ignored --nocapture`
+//!
+//! (`RATES_ROUNDS`, default 5). Rates are ordered pairs $(i, j)$ per second: $N(N-1)$ per
+//! direct evaluation, twice the unordered near pairs per near-field pass (each unordered
+//! pair gives both particles their terms from one inverse distance). Per round each case
+//! is timed `REPS` times and the median kept; the line printed per case holds every
+//! round's median, then their median.
+
+use std::time::Instant;
+
+use glam::DVec3;
+
+use super::dispatch::Simd;
+use super::FastMultipole;
+use crate::field::{DirectSum, FieldOperator};
+
+const REPS: usize = 11;
+
+/// Seeded scene: `n` points uniform in a cube at about 2 um spacing, moments of random
+/// direction near saturation of a 1 um iron sphere (the scene of `benches/field.rs`).
+fn scene(n: usize) -> (Vec<DVec3>, Vec<DVec3>) {
+    let mut state = 0x1234_5678_9ABC_DEF0u64 ^ n as u64;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let half = 1e-6 * (n as f64).cbrt();
+    let mut v3 = move || DVec3::new(uniform(), uniform(), uniform());
+    let pos: Vec<DVec3> = (0..n).map(|_| half * v3()).collect();
+    let mom: Vec<DVec3> = (0..n)
+        .map(|_| 7e-13 * v3().try_normalize().unwrap_or(DVec3::Z))
+        .collect();
+    (pos, mom)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Median seconds of `REPS` runs of `f`.
+fn time(mut f: impl FnMut()) -> f64 {
+    f();
+    median(
+        (0..REPS)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+/// One near-field pass over the lists of `fmm`'s tree, accumulators zeroed first.
+fn near_pass(fmm: &mut FastMultipole, mom: &[DVec3], forces: bool) {
+    fmm.soa.set_moments(mom, &fmm.tree.perm, forces);
+    #[inline(always)]
+    fn run(fmm: &mut FastMultipole, forces: bool) {
+        let (_, near) = fmm.jobs();
+        if forces {
+            near.run::<true>();
+        } else {
+            near.run::<false>();
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2(fmm: &mut FastMultipole, forces: bool) {
+        run(fmm, forces);
+    }
+    match fmm.simd {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Simd::Avx2` comes from `Simd::detect`, which checked for AVX2.
+        Simd::Avx2 => unsafe { run_avx2(fmm, forces) },
+        _ => run(fmm, forces),
+    }
+}
+
+/// Ordered pairs of one near-field pass.
+fn near_pairs(fmm: &FastMultipole) -> f64 {
+    let cells = &fmm.tree.cells;
+    let len = |c: u32| (cells[c as usize].hi - cells[c as usize].lo) as f64;
+    let own: f64 = fmm.p2p_self.iter().map(|&a| len(a) * (len(a) - 1.0)).sum();
+    let pairs: f64 = fmm.p2p.iter().map(|&[a, b]| 2.0 * len(a) * len(b)).sum();
+    own + pairs
+}
+
+#[test]
+#[ignore = "a measurement, not a test: run with --ignored --nocapture"]
+fn rates() {
+    let rounds: usize = std::env::var("RATES_ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
+    let mut rows: Vec<(String, f64, Vec<f64>)> = Vec::new();
+    let mut record =
+        |name: String, pairs: f64, secs: f64| match rows.iter_mut().find(|r| r.0 == name) {
+            Some(r) => r.2.push(pairs / secs),
+            None => rows.push((name, pairs, vec![pairs / secs])),
+        };
+    for _ in 0..rounds {
+        for n in [1_000usize, 10_000] {
+            let (pos, mom) = scene(n);
+            let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+            let mut op = DirectSum::new();
+            let pairs = (n * (n - 1)) as f64;
+            let t = time(|| op.fields(&pos, &mom, &mut b));
+            record(format!("direct {} field N={n}", op.kernel()), pairs, t);
+            let t = time(|| op.fields_and_forces(&pos, &mom, &mut b, &mut f));
+            record(
+                format!("direct {} field+force N={n}", op.kernel()),
+                pairs,
+                t,
+            );
+        }
+        for n in [20_000usize, 100_000] {
+            let (pos, mom) = scene(n);
+            let mut b = vec![DVec3::ZERO; n];
+            let mut fmm = FastMultipole::new(1e-5).expect("valid accuracy");
+            fmm.fields(&pos, &mom, &mut b);
+            let pairs = near_pairs(&fmm);
+            let t = time(|| near_pass(&mut fmm, &mom, false));
+            record(format!("near {:?} field N={n}", fmm.simd), pairs, t);
+            let t = time(|| near_pass(&mut fmm, &mom, true));
+            record(format!("near {:?} field+force N={n}", fmm.simd), pairs, t);
+        }
+    }
+    for (name, pairs, r) in rows {
+        let list: Vec<String> = r.iter().map(|x| format!("{x:.3e}")).collect();
+        println!(
+            "RATE | {name} | pairs {pairs:.3e} | rounds {} | median {:.3e}",
+            list.join(" "),
+            median(r.clone())
+        );
+    }
+}

@@ -8,9 +8,11 @@
 //!   multiply-add), so the results are the same, bit for bit, on every instruction set:
 //!   the multipole near field relies on that. `FUSED = true` uses `f64::mul_add` and must
 //!   only run inside functions compiled with FMA (elsewhere it is a slow library call).
-//! - `x86::Avx2` (four lanes, AVX2 + FMA) and `x86::Avx512` (eight lanes, AVX-512F):
-//!   intrinsics, fused multiply-adds; the AVX-512 type takes $1/\sqrt x$ from the 14-bit
-//!   estimate `vrsqrt14pd` refined to full precision (see `x86::Avx512`).
+//! - `x86::Avx512` (eight lanes, AVX-512F): intrinsics, fused multiply-adds, and
+//!   $1/\sqrt x$ from the 14-bit estimate `vrsqrt14pd` refined to full precision. The one
+//!   intrinsic type: measured against portable lanes compiled for the same instruction set
+//!   it is about twice as fast (docs/performance.md); for AVX2 + FMA the portable
+//!   `Wide<4, true>` is as fast as intrinsics were, so none are kept there.
 //!
 //! All reductions ([`Lane::sum`]) add the upper half of the lanes onto the lower half until
 //! one is left, the same fixed order in every type.
@@ -230,10 +232,10 @@ impl<const N: usize, const FUSED: bool> Lane for Wide<N, FUSED> {
     }
 }
 
-/// Intrinsic lane types. Their methods execute AVX2 + FMA or AVX-512F instructions, so a
-/// value of these types may only be created and used inside a function compiled with that
-/// feature, after run-time detection: the types are private to the kernels of
-/// [`super::simd`], which instantiate them only in such functions. The methods are
+/// Intrinsic lane types. Their methods execute AVX-512F instructions, so a value of these
+/// types may only be created and used inside a function compiled with that feature, after
+/// run-time detection: the kernels of [`super::simd`] instantiate them only in such
+/// functions. The methods are
 /// `#[inline(always)]`, so they are compiled into (and with the features of) those
 /// functions.
 #[cfg(target_arch = "x86_64")]
@@ -305,94 +307,6 @@ pub(crate) mod x86 {
                 }
             }
         };
-    }
-
-    /// Four lanes, AVX2 + FMA; $1/\sqrt x$ from `vsqrtpd` and `vdivpd` (correctly rounded
-    /// up to the two roundings). A single-precision `vrsqrtps` estimate refined by a
-    /// Householder step was slower on an AMD EPYC: 0.55e9 against 0.73e9 pairs/s.
-    #[derive(Debug, Clone, Copy)]
-    pub(crate) struct Avx2(__m256d);
-
-    lane_ops!(
-        Avx2,
-        __m256d,
-        4,
-        _mm256_add_pd,
-        _mm256_sub_pd,
-        _mm256_mul_pd,
-        _mm256_set1_pd,
-        _mm256_fmadd_pd,
-        _mm256_fmsub_pd,
-        _mm256_fnmadd_pd,
-        _mm256_loadu_pd,
-        _mm256_storeu_pd
-    );
-
-    impl Lane for Avx2 {
-        const WIDTH: usize = 4;
-        #[inline(always)]
-        fn splat(x: f64) -> Self {
-            Avx2(Self::set1(x))
-        }
-        #[inline(always)]
-        fn mul_add(self, b: Self, c: Self) -> Self {
-            Avx2(Self::fmadd(self.0, b.0, c.0))
-        }
-        #[inline(always)]
-        fn mul_sub(self, b: Self, c: Self) -> Self {
-            Avx2(Self::fmsub(self.0, b.0, c.0))
-        }
-        #[inline(always)]
-        fn neg_mul_add(self, b: Self, c: Self) -> Self {
-            Avx2(Self::fnmadd(self.0, b.0, c.0))
-        }
-        #[inline(always)]
-        fn inv_sqrt(self) -> Self {
-            // SAFETY: see the module docs.
-            Avx2(unsafe { _mm256_div_pd(_mm256_set1_pd(1.0), _mm256_sqrt_pd(self.0)) })
-        }
-        #[inline(always)]
-        fn keep_positive(self, r2: Self) -> Self {
-            // SAFETY: see the module docs.
-            Avx2(unsafe {
-                let pos = _mm256_cmp_pd::<_CMP_GT_OQ>(r2.0, _mm256_setzero_pd());
-                _mm256_and_pd(self.0, pos)
-            })
-        }
-        #[inline(always)]
-        fn keep_lanes(self, j0: usize, n: usize, skip: usize) -> Self {
-            let keep = |l: usize| -> i64 {
-                let j = j0 + l;
-                if j < n && j != skip {
-                    -1
-                } else {
-                    0
-                }
-            };
-            // SAFETY: see the module docs.
-            Avx2(unsafe {
-                let mask = _mm256_setr_epi64x(keep(0), keep(1), keep(2), keep(3));
-                _mm256_and_pd(self.0, _mm256_castsi256_pd(mask))
-            })
-        }
-        #[inline(always)]
-        fn load(s: &[f64]) -> Self {
-            Avx2(Self::loadu(s))
-        }
-        #[inline(always)]
-        fn store(self, s: &mut [f64]) {
-            Self::storeu(self.0, s)
-        }
-        #[inline(always)]
-        fn sum(self) -> f64 {
-            // SAFETY: see the module docs.
-            unsafe {
-                let lo = _mm256_castpd256_pd128(self.0);
-                let hi = _mm256_extractf128_pd::<1>(self.0);
-                let s = _mm_add_pd(lo, hi);
-                _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)))
-            }
-        }
     }
 
     /// Eight lanes, AVX-512F; $1/\sqrt x$ from the 14-bit estimate `vrsqrt14pd` refined to

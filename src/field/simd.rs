@@ -13,13 +13,14 @@
 //! - **portable**: eight lanes as a plain array (`Wide<8, false>`), $u$ from `1 / sqrt`,
 //!   no fused multiply-add; the compiler vectorises it for the build target (SSE2 on any
 //!   x86-64, NEON on aarch64). The fallback on every CPU.
-//! - **AVX2 + FMA** (x86-64): four lanes of intrinsics, $u$ from `vsqrtpd` and `vdivpd`.
+//! - **AVX2 + FMA** (x86-64): four portable lanes with fused multiply-adds
+//!   (`Wide<4, true>`), compiled with AVX2 + FMA; $u$ from `vsqrtpd` and `vdivpd`.
 //! - **AVX-512F** (x86-64): eight lanes of intrinsics, $u$ from `vrsqrt14pd` refined to
-//!   about one ulp.
+//!   about one ulp (the one place where intrinsics were measurably faster than portable
+//!   lanes compiled for the same instruction set: about 2x, `docs/performance.md`).
 //!
 //! The x86 instantiations are compiled inside `#[target_feature]` functions and chosen at
-//! run time (`resolve`); measured against portable lanes compiled the same way in
-//! `docs/performance.md`.
+//! run time (`resolve`).
 //!
 //! # Self-pairs, tails and coincident particles
 //! The vector chunk that contains the target itself, and the last, zero-padded chunk, are
@@ -428,22 +429,20 @@ instantiate! {
 
 #[cfg(target_arch = "x86_64")]
 instantiate! {
-    /// AVX2 + FMA: four lanes of intrinsics, $u$ from `vsqrtpd` and `vdivpd`.
-    mod avx2, "avx2,fma", crate::field::lane::x86::Avx2
+    /// AVX2 + FMA: four portable fused lanes compiled with AVX2 + FMA, $u$ from `vsqrtpd`
+    /// and `vdivpd`. (Intrinsics for the same operations were no faster, and gave the same
+    /// bits; a single-precision `vrsqrtps` estimate refined by a Householder step, as
+    /// AVX-512 does, was slower on an AMD EPYC: 0.55e9 against 0.73e9 pairs/s.)
+    mod avx2, "avx2,fma", crate::field::lane::Wide<4, true>
 }
 
-/// Portable lanes compiled for AVX-512 and AVX2 + FMA (fused, $u$ from `1 / sqrt`): the
-/// multi-versioning alternative to the intrinsic lanes, measured against them in
-/// `docs/performance.md`.
+/// Alternatives to the kernels in use, for measurements: portable fused lanes compiled for
+/// AVX-512 (against the intrinsic lanes) and eight portable lanes for AVX2 (against four).
 #[cfg(all(test, target_arch = "x86_64"))]
 pub(crate) mod candidates {
     instantiate! {
         /// Eight portable fused lanes compiled with AVX-512F.
         mod wide8_avx512, "avx512f,fma", crate::field::lane::Wide<8, true>
-    }
-    instantiate! {
-        /// Four portable fused lanes compiled with AVX2 + FMA.
-        mod wide4_avx2, "avx2,fma", crate::field::lane::Wide<4, true>
     }
     instantiate! {
         /// Eight portable fused lanes compiled with AVX2 + FMA.
@@ -457,8 +456,8 @@ pub(crate) mod candidates {
 
     type Run = unsafe fn(&Sources, usize, &mut [DVec3], &mut [DVec3], bool);
 
-    /// The intrinsic lanes against the same generic loops on portable lanes compiled for
-    /// the same instruction set, field-only and field + force, serial, N = 1e3 and 1e4:
+    /// The kernels in use against the same generic loops on other lanes compiled for the
+    /// same instruction set, field-only and field + force, serial, N = 1e3 and 1e4:
     /// ordered pairs per second, median of 11 repetitions per round, the rounds
     /// interleaved. A measurement (`docs/performance.md`), run with
     /// `cargo test --release --lib candidate_rates -- --ignored --nocapture`.
@@ -467,7 +466,7 @@ pub(crate) mod candidates {
     fn candidate_rates() {
         let mut runs: Vec<(&str, Run)> = Vec::new();
         if Kernel::Avx512.is_available() {
-            runs.push(("avx512 intrinsics", |s, i, b, f, force| unsafe {
+            runs.push(("avx512 (in use) intrinsics", |s, i, b, f, force| unsafe {
                 if force {
                     super::avx512::fields_and_forces(s, i, b, f)
                 } else {
@@ -486,20 +485,16 @@ pub(crate) mod candidates {
             ));
         }
         if Kernel::Avx2.is_available() {
-            runs.push(("avx2 intrinsics", |s, i, b, f, force| unsafe {
-                if force {
-                    super::avx2::fields_and_forces(s, i, b, f)
-                } else {
-                    super::avx2::fields(s, i, b)
-                }
-            }));
-            runs.push(("avx2 portable Wide<4> fused", |s, i, b, f, force| unsafe {
-                if force {
-                    wide4_avx2::fields_and_forces(s, i, b, f)
-                } else {
-                    wide4_avx2::fields(s, i, b)
-                }
-            }));
+            runs.push((
+                "avx2 (in use) portable Wide<4> fused",
+                |s, i, b, f, force| unsafe {
+                    if force {
+                        super::avx2::fields_and_forces(s, i, b, f)
+                    } else {
+                        super::avx2::fields(s, i, b)
+                    }
+                },
+            ));
             runs.push(("avx2 portable Wide<8> fused", |s, i, b, f, force| unsafe {
                 if force {
                     wide8_avx2::fields_and_forces(s, i, b, f)

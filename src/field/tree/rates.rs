@@ -5,11 +5,14 @@
 //!
 //! `cargo test --release --lib rates -- --ignored --nocapture`
 //!
-//! (`RATES_ROUNDS`, default 5). Rates are ordered pairs $(i, j)$ per second: $N(N-1)$ per
+//! (`RATES_ROUNDS`, default 5; `RATES_ONLY=direct` or `near` or `fmm` runs one part, and
+//! `direct` adds the AVX2 kernel where it is not the best one). The
+//! `fmm` lines time whole evaluations (`fields`, `fields_and_forces` at accuracy 1e-5, tree
+//! kept) and count particles, not pairs. Rates are ordered pairs $(i, j)$ per second: $N(N-1)$ per
 //! direct evaluation, twice the unordered near pairs per near-field pass (each unordered
 //! pair gives both particles their terms from one inverse distance). Per round each case
-//! is timed `REPS` times and the median kept; the line printed per case holds every
-//! round's median, then their median.
+//! is timed `REPS` times and the median kept (and, in the `best` lines, the fastest); the
+//! line printed per case holds every round's value, then their median.
 
 use std::time::Instant;
 
@@ -17,7 +20,7 @@ use glam::DVec3;
 
 use super::dispatch::Simd;
 use super::FastMultipole;
-use crate::field::{DirectSum, FieldOperator};
+use crate::field::{DirectSum, FieldOperator, Kernel};
 
 const REPS: usize = 11;
 
@@ -45,17 +48,19 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Median seconds of `REPS` runs of `f`.
-fn time(mut f: impl FnMut()) -> f64 {
+/// Median and fastest seconds of `REPS` runs of `f`.
+fn time(mut f: impl FnMut()) -> (f64, f64) {
     f();
-    median(
-        (0..REPS)
-            .map(|_| {
-                let t = Instant::now();
-                f();
-                t.elapsed().as_secs_f64()
-            })
-            .collect(),
+    let t: Vec<f64> = (0..REPS)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    (
+        median(t.clone()),
+        t.iter().copied().fold(f64::INFINITY, f64::min),
     )
 }
 
@@ -100,32 +105,60 @@ fn rates() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(5);
+    let only = std::env::var("RATES_ONLY").unwrap_or_default();
+    let part = |p: &str| only.is_empty() || only == p;
     let mut rows: Vec<(String, f64, Vec<f64>)> = Vec::new();
-    let mut record =
-        |name: String, pairs: f64, secs: f64| match rows.iter_mut().find(|r| r.0 == name) {
-            Some(r) => r.2.push(pairs / secs),
-            None => rows.push((name, pairs, vec![pairs / secs])),
-        };
+    let mut record = |name: String, pairs: f64, (med, best): (f64, f64)| {
+        for (name, secs) in [(name.clone(), med), (format!("{name} best"), best)] {
+            match rows.iter_mut().find(|r| r.0 == name) {
+                Some(r) => r.2.push(pairs / secs),
+                None => rows.push((name, pairs, vec![pairs / secs])),
+            }
+        }
+    };
     for _ in 0..rounds {
         for n in [1_000usize, 10_000] {
+            if !part("direct") {
+                break;
+            }
             let (pos, mom) = scene(n);
             let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
-            let mut op = DirectSum::new();
             let pairs = (n * (n - 1)) as f64;
-            let t = time(|| op.fields(&pos, &mom, &mut b));
-            record(format!("direct {} field N={n}", op.kernel()), pairs, t);
-            let t = time(|| op.fields_and_forces(&pos, &mom, &mut b, &mut f));
-            record(
-                format!("direct {} field+force N={n}", op.kernel()),
-                pairs,
-                t,
-            );
+            let mut ops = vec![DirectSum::new()];
+            // the AVX2 kernel too where it is not the best one (`RATES_ONLY=direct`)
+            match DirectSum::with_kernel(Kernel::Avx2) {
+                Ok(op) if op.kernel() != ops[0].kernel() && !only.is_empty() => ops.push(op),
+                _ => {}
+            }
+            for op in &mut ops {
+                let t = time(|| op.fields(&pos, &mom, &mut b));
+                record(format!("direct {} field N={n}", op.kernel()), pairs, t);
+                let t = time(|| op.fields_and_forces(&pos, &mom, &mut b, &mut f));
+                record(
+                    format!("direct {} field+force N={n}", op.kernel()),
+                    pairs,
+                    t,
+                );
+            }
         }
         for n in [20_000usize, 100_000] {
+            if !part("near") && !part("fmm") {
+                break;
+            }
             let (pos, mom) = scene(n);
             let mut b = vec![DVec3::ZERO; n];
+            let mut f = vec![DVec3::ZERO; n];
             let mut fmm = FastMultipole::new(1e-5).expect("valid accuracy");
             fmm.fields(&pos, &mom, &mut b);
+            if part("fmm") {
+                let t = time(|| fmm.fields(&pos, &mom, &mut b));
+                record(format!("fmm 1e-5 fields N={n}"), n as f64, t);
+                let t = time(|| fmm.fields_and_forces(&pos, &mom, &mut b, &mut f));
+                record(format!("fmm 1e-5 fields+forces N={n}"), n as f64, t);
+            }
+            if !part("near") {
+                continue;
+            }
             let pairs = near_pairs(&fmm);
             let t = time(|| near_pass(&mut fmm, &mom, false));
             record(format!("near {:?} field N={n}", fmm.simd), pairs, t);

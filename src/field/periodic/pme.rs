@@ -26,8 +26,8 @@
 //! with cardinal B-splines $M_p$ of order $p$ approximates every structure factor by the
 //! discrete Fourier transform of a mesh quantity. The field is the gradient of a scalar:
 //! $\mathbf H_{\mathrm{rec}} = -\nabla\psi$ with
-//! $\hat\psi \propto -i\,\mathbf k\cdot S(\mathbf k)$, and
-//! $-i\,\mathbf k\cdot\mathbf m_j e^{-i\mathbf k\cdot\mathbf r_j} = \mathbf m_j\cdot\nabla_j e^{-i\mathbf k\cdot\mathbf r_j}$,
+//! $\hat\psi \propto -i\\,\mathbf k\cdot S(\mathbf k)$, and
+//! $-i\\,\mathbf k\cdot\mathbf m_j e^{-i\mathbf k\cdot\mathbf r_j} = \mathbf m_j\cdot\nabla_j e^{-i\mathbf k\cdot\mathbf r_j}$,
 //! so a dipole spreads as the derivative of its weights (as multipoles do in the
 //! particle-mesh Ewald of Sagui, Pedersen and Darden, J. Chem. Phys. 120, 73, 2004). One
 //! scalar source density, one forward and one inverse transform, and the field by the
@@ -36,7 +36,7 @@
 //! $$ \rho(g) = \sum_j \mathbf m_j\cdot\nabla W_j(g), \qquad
 //! P = \mathrm{DFT}^{-1} \left[ \frac{-1}{V} \frac{e^{-k^2/(4\alpha^2)}}{k^2}
 //! \left| b_1 b_2 b_3 \right|^2 \hat\rho \right],
-//! \qquad \mathbf H_i = \sum_g \nabla W_i(g)\, P(g), $$
+//! \qquad \mathbf H_i = \sum_g \nabla W_i(g)\\, P(g), $$
 //!
 //! where $W_i(g)$ is the product of the three B-spline weights of particle $i$ and
 //! $\nabla$ acts on the particle position. The force quantity is

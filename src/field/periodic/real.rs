@@ -30,7 +30,7 @@ pub(crate) fn screened(alpha: f64, r2: f64) -> (f64, f64, f64) {
     (b1, b2, b3)
 }
 
-/// The screened radial functions in reduced form, $f_l(x) = B_l(r)\,r^{2l+1}/(2l-1)!!$ at
+/// The screened radial functions in reduced form, $f_l(x) = B_l(r)\\,r^{2l+1}/(2l-1)!!$ at
 /// $x = \alpha r$: smooth, $f_l(0) = 1$, decaying like $e^{-x^2}$, with
 /// $$ f_1 = \operatorname{erfc} x + \frac{2x}{\sqrt\pi}e^{-x^2},\quad
 /// f_2 = f_1 + \frac{4x^3}{3\sqrt\pi}e^{-x^2},\quad

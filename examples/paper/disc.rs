@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use mrfluid::glam::DVec3;
-use mrfluid::{FarFieldFit, SolveReport, System};
+use mrfluid::{FarFieldFit, MagneticBoundary, SolveReport, System};
 
 use super::structure::{random_disc, relaxed_sample, Sample, RELAX_FIELD};
 use super::suspension::{iron, RADIUS};
@@ -121,7 +121,9 @@ pub fn compute(params: &DiscParams, fields: &[f64]) -> Result<DiscRun, Box<dyn E
     )?;
     let sample = match params.structure {
         Structure::Random => random,
-        Structure::Relaxed { steps } => relaxed_sample(&random, RELAX_FIELD, steps)?,
+        Structure::Relaxed { steps } => {
+            relaxed_sample(&random, RELAX_FIELD, steps, MagneticBoundary::Open)?
+        }
     };
     let l = params.extent();
     let fit_distances = log_space(FIT_NEAR * l, FIT_FAR * l, FIT_POINTS);

@@ -38,8 +38,9 @@ use std::fmt;
 
 use mrfluid::analysis::{contacts, AlignedContacts, ContactRule, Snapshot};
 use mrfluid::consts::sphere_volume;
+use mrfluid::force::{hertz_energy, hertz_force, ForceContext, ForceField};
 use mrfluid::glam::DVec3;
-use mrfluid::SimBox;
+use mrfluid::{MagneticBoundary, SimBox};
 
 /// The lattice is taken as melted when the RMS displacement from the starting sites
 /// exceeds this many lattice spacings.
@@ -159,10 +160,37 @@ impl Sample {
     /// (contact tolerance `CONTACT_RADII / 2 - 1`, open box), through the cell list, so it
     /// is $O(N)$.
     pub fn aligned_fraction(&self) -> f64 {
+        self.aligned_fraction_in(None)
+    }
+
+    /// As [`aligned_fraction`](Self::aligned_fraction), with contacts across the lateral
+    /// faces of a periodic cell of period `period` \[m\] (the cube's cell of a sample
+    /// measured or relaxed under a periodic boundary); `None`: open box.
+    pub fn aligned_fraction_in(&self, period: Option<f64>) -> f64 {
         let radii = vec![self.radius; self.positions.len()];
+        // A cell's box spans [0, L) laterally: shift the centred positions into it.
+        let (positions, sim_box) = match period {
+            None => (self.positions.clone(), Ok(SimBox::open())),
+            Some(l) => {
+                let (z_lo, z_hi) = self
+                    .positions
+                    .iter()
+                    .fold((-0.5 * l, 0.5 * l), |(a, b), p| (a.min(p.z), b.max(p.z)));
+                (
+                    self.positions
+                        .iter()
+                        .map(|p| DVec3::new(p.x + 0.5 * l, p.y + 0.5 * l, p.z))
+                        .collect(),
+                    SimBox::slab(l, l, z_lo, z_hi),
+                )
+            }
+        };
+        let Ok(sim_box) = sim_box else {
+            return f64::NAN;
+        };
         let aligned = ContactRule::new(0.5 * CONTACT_RADII - 1.0)
             .and_then(|rule| {
-                let snapshot = Snapshot::new(&self.positions, &radii, SimBox::open())?;
+                let snapshot = Snapshot::new(&positions, &radii, sim_box)?;
                 contacts(&snapshot, rule).aligned(DVec3::Z, ALIGNED_DEG)
             })
             .map(|a: AlignedContacts| a.particle_fraction);
@@ -173,13 +201,55 @@ impl Sample {
     /// Smallest centre distance over all pairs, in diameters (`>= 1` means no overlap).
     /// $O(N^2)$; for tests.
     pub fn min_gap_diameters(&self) -> f64 {
+        self.min_distance(None) / (2.0 * self.radius)
+    }
+
+    /// Smallest centre distance \[m\] over all pairs, with minimum-image separations in x
+    /// and y for a lateral period `period` \[m\] (`None`: plain distances). $O(N^2)$: a
+    /// diagnostic, about 0.1 s at $N = 2000$... 10 s at $2\cdot10^4$.
+    pub fn min_distance(&self, period: Option<f64>) -> f64 {
+        let image = |mut d: DVec3| {
+            if let Some(l) = period {
+                d.x -= l * (d.x / l).round();
+                d.y -= l * (d.y / l).round();
+            }
+            d
+        };
         let mut d2 = f64::INFINITY;
-        for i in 0..self.positions.len() {
-            for j in (i + 1)..self.positions.len() {
-                d2 = d2.min(self.positions[i].distance_squared(self.positions[j]));
+        for (i, &p) in self.positions.iter().enumerate() {
+            for &q in &self.positions[i + 1..] {
+                d2 = d2.min(image(p - q).length_squared());
             }
         }
-        d2.sqrt() / (2.0 * self.radius)
+        d2.sqrt()
+    }
+
+    /// The largest contact overlap $(2a - d_\mathrm{min})/a$ over all pairs, as a fraction of
+    /// the radius $a$ (negative: the smallest gap), with the separations of
+    /// [`min_distance`](Self::min_distance) for `period`.
+    pub fn largest_overlap(&self, period: Option<f64>) -> f64 {
+        (2.0 * self.radius - self.min_distance(period)) / self.radius
+    }
+
+    /// The largest overlap of a sphere with the walls $z = \pm L/2$ of the periodic cell of
+    /// its cube ($L = V^{1/3}$), $(a - \text{distance to the wall})/a$ (0 when none touches).
+    pub fn largest_wall_overlap(&self) -> f64 {
+        let l = self.volume.cbrt();
+        self.positions
+            .iter()
+            .map(|p| (self.radius - (0.5 * l - p.z.abs())) / self.radius)
+            .fold(0.0, f64::max)
+    }
+
+    /// How many centres lie outside the cube of the sample's volume centred on the origin
+    /// ($|x|, |y|$ or $|z| > V^{1/3}/2$): spheres that left a cube sample in an open-box
+    /// relaxation.
+    pub fn outside_cube(&self) -> usize {
+        let h = 0.5 * self.volume.cbrt();
+        self.positions
+            .iter()
+            .filter(|p| p.abs().max_element() > h)
+            .count()
     }
 }
 
@@ -203,6 +273,34 @@ fn check(
 /// [`StructureError::BadParameter`] for `n == 0`, a non-positive radius or $\phi \notin (0,
 /// 0.5)$; [`StructureError::TooDense`].
 pub fn random_cube(n: usize, phi: f64, radius: f64, seed: u64) -> Result<Sample, StructureError> {
+    cube_fluid(n, phi, radius, seed, false)
+}
+
+/// As [`random_cube`], but the hard-sphere fluid of the cube's laterally periodic cell: periodic in
+/// x and y with period $L$, between flat hard walls at $z = \pm L/2$ (centres within
+/// $|z| \le L/2 - a$); the start of the relaxation in the periodic cell ([`relaxed_sample`]
+/// under a periodic boundary). Same lattice start and sweeps as [`random_cube`] (the
+/// lattice start already keeps every sphere inside the walls); a trial move across a wall
+/// is rejected.
+///
+/// # Errors
+/// As [`random_cube`].
+pub fn random_cube_walls(
+    n: usize,
+    phi: f64,
+    radius: f64,
+    seed: u64,
+) -> Result<Sample, StructureError> {
+    cube_fluid(n, phi, radius, seed, true)
+}
+
+fn cube_fluid(
+    n: usize,
+    phi: f64,
+    radius: f64,
+    seed: u64,
+    walls: bool,
+) -> Result<Sample, StructureError> {
     check("particle count", n as f64, "must be at least 1", n > 0)?;
     check(
         "radius [m]",
@@ -213,7 +311,7 @@ pub fn random_cube(n: usize, phi: f64, radius: f64, seed: u64) -> Result<Sample,
     check("phi", phi, "must be in (0, 0.5)", phi > 0.0 && phi < 0.5)?;
     let side = (n as f64 * sphere_volume(radius) / phi).cbrt();
     let (positions, sweeps, acceptance) =
-        hard_sphere_fluid(DVec3::splat(side), n, radius, &mut Rng::new(seed))?;
+        hard_sphere_fluid(DVec3::splat(side), n, radius, walls, &mut Rng::new(seed))?;
     Ok(Sample {
         positions,
         radius,
@@ -260,7 +358,7 @@ pub fn random_disc(
     let size = DVec3::new(2.0 * disc_radius, 2.0 * disc_radius, thickness);
     let n = (phi * size.element_product() / sphere_volume(radius)).round() as usize;
     let (mut positions, sweeps, acceptance) =
-        hard_sphere_fluid(size, n.max(1), radius, &mut Rng::new(seed))?;
+        hard_sphere_fluid(size, n.max(1), radius, false, &mut Rng::new(seed))?;
     positions.retain(|p| p.x * p.x + p.y * p.y < disc_radius * disc_radius);
     Ok(Sample {
         positions,
@@ -353,40 +451,64 @@ pub const CONTACT_RADII: f64 = 2.04;
 /// ...and as aligned with the field when it is within this angle of z, in degrees.
 pub const ALIGNED_DEG: f64 = 30.0;
 
+/// The largest contact overlap, as a fraction of the radius, that the relaxation accepts
+/// (`SystemBuilder::max_overlap`; a step beyond it fails) and the stages' systems accept in
+/// a relaxed sample (`allow_overlap`).
+pub const MAX_OVERLAP: f64 = 0.4;
+
 /// Young's modulus of the relaxation's contacts \[Pa\]: softened from iron's 200 GPa so
 /// the step can be long (as in `examples/chain_formation.rs`); in the relaxation field of
 /// 0.42 T chain contacts overlap by about a tenth of the radius.
 pub const YOUNG_RELAX: f64 = 3e7;
 
+/// Requested relative field error of the periodic sums ([`mrfluid::PeriodicSum`]) during a
+/// relaxation in the periodic cell ([`relaxed_sample`]): 1e-3, a compromise for speed (about
+/// four times faster per step than the library default 1e-7 at $N = 800$); the
+/// magnetization stages then measure the relaxed samples at the default 1e-7.
+/// `docs/validation.md` ("The magnetic boundary") gives the measured cost and effect.
+pub const RELAX_ACCURACY: f64 = 1e-3;
+
 /// The DEM-relaxed structure: the random sample relaxed by `steps` DEM steps in the applied
 /// field `b_applied` \[T\] along z (chains and columns form along it), as the paper's Sec. 5
-/// does.
+/// does, under the magnetic boundary `boundary`.
 ///
 /// The run: overdamped dynamics (`mrfluid::Overdamped`) with dipole forces (Eqs. 3-4),
 /// Hertz contacts (Eq. 6, Young's modulus softened to [`YOUNG_RELAX`]) and Stokes drag (Eq. 5,
-/// eta = 0.1 Pa s), moments re-solved every step; `steps` steps ([`RELAX_STEPS`] per mode) of the recommended
-/// `mrfluid::integrate::TimeStep`. The sample is finite, as in the magnetization stages, so
-/// the run is in an open box; over this short relaxation the sample keeps its volume (the
-/// aggregation is local), and the returned sample keeps `random`'s fluid volume. Contact
-/// overlaps of the relaxed state are allowed by the stages' systems through
-/// `allow_overlap`.
+/// eta = 0.1 Pa s), moments re-solved every step; `steps` steps ([`RELAX_STEPS`] per mode)
+/// of the recommended `mrfluid::integrate::TimeStep`. The returned sample keeps `random`'s
+/// fluid volume. Contact overlaps of the relaxed state are allowed by the stages' systems
+/// through `allow_overlap`.
+///
+/// - [`MagneticBoundary::Open`]: the sample is finite, as in the magnetization stages, so
+///   the run is in an open box; over this short relaxation the sample keeps its volume (the
+///   aggregation is local), but some spheres leave the cube.
+/// - A periodic boundary (`Slab`, `Poles`): the run is in the cell the stages then measure
+///   in, `SimBox::slab(L, L, -L/2, L/2)` with the stage's magnetic boundary (field error
+///   [`RELAX_ACCURACY`]), so contacts and dipole forces act across the lateral faces, and
+///   flat Hertz walls ([`FlatWalls`], the same contact law against a plane) at the cell's
+///   faces $z = \pm L/2$ (the poles, or the non-magnetic walls), $L = V^{1/3}$ of the cube
+///   sample. `random` must be a sample of that cell ([`random_cube_walls`]); the relaxed
+///   centres are wrapped back into $[-L/2, L/2)$ in x and y.
 ///
 /// # Errors
-/// [`StructureError::Dem`] if the system cannot be built or a step fails.
+/// [`StructureError::Dem`] if the system cannot be built or a step fails;
+/// [`StructureError::BadParameter`] for a periodic boundary and a `random` that is not a
+/// sample of the periodic cell.
 pub fn relaxed_sample(
     random: &Sample,
     b_applied: f64,
     steps: usize,
+    boundary: MagneticBoundary,
 ) -> Result<Sample, StructureError> {
     use mrfluid::integrate::{TimeStep, TimeStepScales};
-    use mrfluid::{DipoleForce, Hertz, Overdamped, Stokes, System, MU0};
+    use mrfluid::{DipoleForce, FieldMethod, Hertz, Overdamped, Stokes, System, MU0};
     let dem = |e: &dyn std::fmt::Display| StructureError::Dem(e.to_string());
     let r = random.radius;
     let iron = super::suspension::iron().map_err(|e| dem(&e))?;
     let hertz = Hertz::new(YOUNG_RELAX, 0.3).map_err(|e| dem(&e))?;
     let eta = 0.1;
     let b = b_applied.max(0.05);
-    let mut sys = System::builder()
+    let mut builder = System::builder()
         .magnetic_particles(&random.positions, r, iron.clone())
         .applied_field(DVec3::new(0.0, 0.0, b))
         .fluid_volume(random.volume)
@@ -395,8 +517,37 @@ pub fn relaxed_sample(
         .force(Stokes::new(eta).map_err(|e| dem(&e))?)
         .integrator(Overdamped::new())
         .solver(mrfluid::Anderson::new(1e-6, 20, 200).map_err(|e| dem(&e))?)
-        .build()
-        .map_err(|e| dem(&e))?;
+        // Between ideal poles, gap-spanning chains carry about 1.3 times the contact load of
+        // the open cube's chains (no demagnetizing field, infinite-chain moments): their
+        // softened contacts reach 0.29 R, above the library's default limit of 0.3 R.
+        .max_overlap(MAX_OVERLAP);
+    let period = match boundary {
+        MagneticBoundary::Open => None,
+        periodic => {
+            let l = random.volume.cbrt();
+            if let Some(p) = random.positions.iter().find(|p| p.z.abs() > 0.5 * l - r) {
+                return Err(StructureError::BadParameter(
+                    "z of a centre [m]",
+                    p.z,
+                    "a periodic boundary relaxes a sample of the cube's periodic cell, centres \
+                     within |z| <= L/2 - a (random_cube_walls)",
+                ));
+            }
+            builder = builder
+                .sim_box(SimBox::slab(l, l, -0.5 * l, 0.5 * l).map_err(|e| dem(&e))?)
+                .magnetic_boundary(periodic)
+                .field_method(FieldMethod::Fast {
+                    accuracy: RELAX_ACCURACY,
+                })
+                .force(FlatWalls {
+                    z_lo: -0.5 * l,
+                    z_hi: 0.5 * l,
+                    modulus: 2.0 * hertz.modulus(),
+                });
+            Some(l)
+        }
+    };
+    let mut sys = builder.build().map_err(|e| dem(&e))?;
     // Time step from the contact loaded by a touching pair with 1.5 times the isolated moment.
     let v = sphere_volume(r);
     let m = 1.5 * iron.magnetization(b / MU0) * v;
@@ -414,8 +565,70 @@ pub fn relaxed_sample(
     sys.run(steps as u64, dt, |_| {}).map_err(|e| dem(&e))?;
     let mut out = random.clone();
     out.positions = sys.positions().to_vec();
+    if let Some(l) = period {
+        for p in &mut out.positions {
+            p.x -= l * (p.x / l).round();
+            p.y -= l * (p.y / l).round();
+        }
+    }
     out.relax_steps = random.relax_steps + steps;
     Ok(out)
+}
+
+/// Flat rigid walls at `z_lo` and `z_hi` with the Hertz contact of a sphere against a
+/// rigid plane, $F = \frac43 E^*\sqrt{a}\,\xi^{3/2}$ with $E^* = Y/(1-\nu^2)$ and the
+/// overlap $\xi = a - $ (distance to the plane): in the crate's form of Eq. 6,
+/// `hertz_force(2 Y/(1-nu^2), a, inf, xi)`, twice the contact modulus of a sphere pair of
+/// the same material (the rigid plane does not deform). The poles or the non-magnetic walls
+/// of the periodic cell in [`relaxed_sample`]; the same load then gives a sphere and its
+/// pole image the centre distance of a loaded sphere pair. Acts on the mobile particles
+/// only.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlatWalls {
+    /// Lower wall \[m\].
+    pub z_lo: f64,
+    /// Upper wall \[m\].
+    pub z_hi: f64,
+    /// The `modulus` argument of `hertz_force` \[Pa\]: $2Y/(1-\nu^2)$ for a rigid plane,
+    /// twice `Hertz::modulus`.
+    pub modulus: f64,
+}
+
+impl ForceField for FlatWalls {
+    fn name(&self) -> &'static str {
+        "flat walls (Hertz)"
+    }
+
+    fn add_forces(&mut self, ctx: &mut ForceContext<'_>, forces: &mut [DVec3]) {
+        let (p, r) = (ctx.positions(), ctx.radii());
+        for i in 0..ctx.n_mobile() {
+            let lo = r[i] - (p[i].z - self.z_lo);
+            let hi = r[i] - (self.z_hi - p[i].z);
+            forces[i].z += hertz_force(self.modulus, r[i], f64::INFINITY, lo)
+                - hertz_force(self.modulus, r[i], f64::INFINITY, hi);
+        }
+    }
+
+    fn energy(&mut self, ctx: &mut ForceContext<'_>) -> Option<f64> {
+        let (p, r) = (ctx.positions(), ctx.radii());
+        Some(
+            (0..ctx.n_mobile())
+                .map(|i| {
+                    hertz_energy(
+                        self.modulus,
+                        r[i],
+                        f64::INFINITY,
+                        r[i] - (p[i].z - self.z_lo),
+                    ) + hertz_energy(
+                        self.modulus,
+                        r[i],
+                        f64::INFINITY,
+                        r[i] - (self.z_hi - p[i].z),
+                    )
+                })
+                .sum(),
+        )
+    }
 }
 
 /// Cell grid over a periodic box: cells at least `min_cell` wide, lists of particle indices.
@@ -536,11 +749,15 @@ fn lattice_dims(size: DVec3, n: usize, diameter: f64) -> Option<[usize; 3]> {
 }
 
 /// Hard-sphere Monte Carlo in a periodic box `size` \[m\] centred on the origin: `n`
-/// spheres of radius `radius`; returns (centres, sweeps, acceptance).
+/// spheres of radius `radius`; returns (centres, sweeps, acceptance). With `walls`, z is
+/// bounded by flat hard walls at $\pm$`size.z`/2 instead of periodic: a move that takes a
+/// sphere across a wall is rejected. (The overlap test may keep using minimum images in z:
+/// two spheres inside the walls are at least a diameter apart across the z face.)
 fn hard_sphere_fluid(
     size: DVec3,
     n: usize,
     radius: f64,
+    walls: bool,
     rng: &mut Rng,
 ) -> Result<(Vec<DVec3>, usize, f64), StructureError> {
     let diameter = 2.0 * radius;
@@ -573,6 +790,7 @@ fn hard_sphere_fluid(
     }
     let contact2 = diameter * diameter * (1.0 + 1e-9);
     let melt2 = (MELT_SPACINGS * spacing.min_element()).powi(2);
+    let z_max = 0.5 * size.z - radius;
     let mut delta = 0.2 * radius;
     let max_delta = diameter.min(0.25 * size.min_element());
     let (mut tried, mut accepted) = (0usize, 0usize);
@@ -587,8 +805,12 @@ fn hard_sphere_fluid(
                     2.0 * rng.uniform() - 1.0,
                     2.0 * rng.uniform() - 1.0,
                 );
-            let trial = wrap(positions[i] + step, size);
+            let trial = positions[i] + step;
             t += 1;
+            if walls && trial.z.abs() > z_max {
+                continue;
+            }
+            let trial = wrap(trial, size);
             if !grid.overlaps(trial, i, &positions, contact2) {
                 grid.remove(i, positions[i]);
                 positions[i] = trial;

@@ -28,7 +28,10 @@ use std::sync::atomic::{AtomicU8, Ordering};
 
 use mrfluid::{MagneticBoundary, SimBox};
 
-use super::structure::{random_cube, relaxed_sample, Sample, StructureError, RELAX_FIELD};
+use super::structure::{
+    random_cube, random_cube_walls, relaxed_sample, Sample, StructureError, MAX_OVERLAP,
+    RELAX_FIELD,
+};
 use super::{Config, Structure};
 
 /// Particle radius \[m\]: spheres of 1 um diameter (Sec. 5).
@@ -126,13 +129,15 @@ pub fn seed_count(cfg: &Config) -> u64 {
     cfg.pick(3, 3, 8)
 }
 
-type SampleKey = (Structure, usize, u64, u64);
+type SampleKey = (Structure, usize, u64, u64, MagneticBoundary);
 static RELAXED: Mutex<Vec<(SampleKey, Sample)>> = Mutex::new(Vec::new());
 
 /// A sample of `n` spheres at volume fraction `phi` in a cube, for `structure`. A relaxed
-/// sample is relaxed in [`RELAX_FIELD`] on first use (printing one progress line with the
-/// aligned-contact fraction before and after) and kept for later calls with the same
-/// arguments, so the stages share it.
+/// sample is relaxed in [`RELAX_FIELD`] on first use, under the stages' [`boundary`] (in the
+/// periodic cell of the cube for `slab` and `poles`, from a hard-sphere fluid between its
+/// walls, [`random_cube_walls`]; see [`relaxed_sample`]), printing one progress line with
+/// the aligned-contact fraction before and after and the largest contact overlap, and kept
+/// for later calls with the same arguments and boundary, so the stages share it.
 ///
 /// # Errors
 /// [`StructureError`] from the generator or the DEM relaxation.
@@ -142,11 +147,11 @@ pub fn sample(
     phi: f64,
     seed: u64,
 ) -> Result<Sample, StructureError> {
-    let random = random_cube(n, phi, RADIUS, seed)?;
     let Structure::Relaxed { steps } = structure else {
-        return Ok(random);
+        return random_cube(n, phi, RADIUS, seed);
     };
-    let key = (structure, n, phi.to_bits(), seed);
+    let boundary = boundary();
+    let key = (structure, n, phi.to_bits(), seed, boundary);
     let poisoned = || StructureError::Dem("relaxed-sample cache poisoned".into());
     if let Some((_, s)) = RELAXED
         .lock()
@@ -157,13 +162,40 @@ pub fn sample(
         return Ok(s.clone());
     }
     let t = Instant::now();
-    let relaxed = relaxed_sample(&random, RELAX_FIELD, steps)?;
+    let random = match boundary {
+        MagneticBoundary::Open => random_cube(n, phi, RADIUS, seed)?,
+        _ => random_cube_walls(n, phi, RADIUS, seed)?,
+    };
+    let relaxed = relaxed_sample(&random, RELAX_FIELD, steps, boundary)?;
+    let seconds = t.elapsed().as_secs_f64();
+    // The overlaps as the stage's system sees them: minimum images across the lateral faces
+    // in the periodic cell; for an open-box sample also as wrapped into the cube's cell (the
+    // periodic boundaries' view of an open-relaxed sample, docs/validation.md).
+    let l = relaxed.volume.cbrt();
+    let period = (boundary != MagneticBoundary::Open).then_some(l);
+    let overlaps = match boundary {
+        MagneticBoundary::Open => format!(
+            "largest overlap {:.3} R (wrapped into the periodic cell of the cube: {:.3} R, {} \
+             centres outside the cube)",
+            relaxed.largest_overlap(None),
+            relaxed.largest_overlap(Some(l)),
+            relaxed.outside_cube()
+        ),
+        _ => format!(
+            "largest overlap {:.3} R (minimum images), with the walls {:.3} R",
+            relaxed.largest_overlap(Some(l)),
+            relaxed.largest_wall_overlap()
+        ),
+    };
     println!(
-        "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {steps} DEM steps in {RELAX_FIELD} T, \
-         aligned-contact fraction {:.3} -> {:.3}, {:.1} s",
-        random.aligned_fraction(),
-        relaxed.aligned_fraction(),
-        t.elapsed().as_secs_f64()
+        "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {steps} DEM steps in {RELAX_FIELD} T \
+         ({}), aligned-contact fraction {:.3} -> {:.3}, {overlaps}, {seconds:.1} s",
+        match boundary {
+            MagneticBoundary::Open => "open box".to_string(),
+            b => format!("periodic cell, {b}"),
+        },
+        random.aligned_fraction_in(period),
+        relaxed.aligned_fraction_in(period),
     );
     RELAXED
         .lock()
@@ -181,7 +213,9 @@ pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfl
     let builder = System::builder()
         .magnetic_particles(&sample.positions, sample.radius, material)
         .applied_field(DVec3::new(0.0, 0.0, b))
-        .allow_overlap(0.25); // relaxed samples keep Hertz overlaps of ~0.1 R
+        // Relaxed samples keep Hertz overlaps of 0.2-0.3 R (docs/validation.md); the
+        // relaxation's own limit.
+        .allow_overlap(MAX_OVERLAP);
     match boundary() {
         MagneticBoundary::Open => builder.fluid_volume(sample.volume).build(),
         periodic => {
@@ -189,6 +223,14 @@ pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfl
             // its faces, moved out to hold every centre of a relaxed sample); the fluid
             // volume is the cell between the walls.
             let l = sample.volume.cbrt();
+            if sample.relax_steps > 0 {
+                // Under a periodic boundary a relaxed sample was relaxed in this very cell
+                // (`sample`): its walls are the cell's faces, and they hold every centre.
+                return builder
+                    .sim_box(SimBox::slab(l, l, -0.5 * l, 0.5 * l)?)
+                    .magnetic_boundary(periodic)
+                    .build();
+            }
             let (zmin, zmax) = sample
                 .positions
                 .iter()
@@ -310,7 +352,10 @@ pub fn sweeps(params: &SweepParams) -> Result<Arc<Vec<Sweep>>, Box<dyn Error>> {
             n: s.len(),
             rows,
             field_evaluations: evals,
-            aligned: s.aligned_fraction(),
+            // Contacts across the lateral faces count under a periodic boundary.
+            aligned: s.aligned_fraction_in(
+                (boundary() != MagneticBoundary::Open).then(|| s.volume.cbrt()),
+            ),
             seconds,
         });
     }

@@ -8,17 +8,24 @@
 //! ($\phi\mu_0 M_S$ with $\mu_0 M_S = 1.709$ T against $1.91\,\phi^{1.133}$), the initial
 //! slope, and the shape through the field at half saturation.
 //!
-//! Files: `carlson_comparison.csv`, `carlson_comparison.svg`.
+//! Under the ideal-pole boundary (`--boundary poles`) the stage also compares the
+//! closed-circuit B-H curve itself ([`bh_poles`]): the applied quantity is then
+//! $\mu_0 H_\mathrm{gap}$, the mean field in the gap, and the flux density through the gap
+//! is $B = \mu_0(H_\mathrm{gap} + M_z)$ with no demagnetizing correction, which is what
+//! Carlson's fit describes, $B = 1.91\,\phi^{1.133}[1 - e^{-10.97\,\mu_0 H}] + \mu_0 H$.
+//!
+//! Files: `carlson_comparison.csv`, `carlson_comparison.svg`; under `poles` also
+//! `carlson_bh_poles.csv`, `carlson_bh_poles.svg`.
 
 use std::error::Error;
 
-use mrfluid::MU0;
+use mrfluid::{MagneticBoundary, MU0};
 
 use super::csv::Csv;
 use super::fig1::MU0_MS;
 use super::inverse::{carlson_chi, carlson_mu0_m};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
-use super::suspension::{demag, intrinsic, sweeps, SweepParams};
+use super::suspension::{boundary, demag, intrinsic, sweeps, Sweep, SweepParams};
 use super::{Config, Output};
 
 /// Volume fractions compared.
@@ -54,12 +61,17 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         })
         .collect();
 
+    let h_in_header = format!(
+        "mu0*H_in = mu0*H_applied - {:.4} mu0*M [T] ({} boundary)",
+        demag(),
+        boundary()
+    );
     let mut csv = Csv::create(
         &out.path("carlson_comparison.csv"),
         &[
             "phi",
             "mu0*H_applied [T]",
-            "mu0*H_in = mu0*H_applied - mu0*M/3 [T]",
+            &h_in_header,
             "mu0*M simulated [T]",
             "mu0*M Carlson (2005) at H_in [T]",
         ],
@@ -132,6 +144,161 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 field_at_fraction(&carlson, sat_c, 0.5)
             ),
             "Carlson (2005): ln 2 / 10.97 = 0.063 T",
+        );
+    }
+    if boundary() == MagneticBoundary::Poles {
+        bh_poles(cfg, out, &all)?;
+    }
+    Ok(())
+}
+
+/// Carlson (2005)'s B-H fit, $B = 1.91\,\phi^{1.133}[1 - e^{-10.97\,\mu_0 H}] + \mu_0 H$
+/// \[T\] at `mu0_h` \[T\].
+pub fn carlson_b(phi: f64, mu0_h: f64) -> f64 {
+    carlson_mu0_m(phi, mu0_h) + mu0_h
+}
+
+/// The applied fields \[T\] at which the B-H curves are compared point by point (grid points
+/// of every sweep, [`super::suspension::TABLE1_FIELDS`]).
+pub const BH_FIELDS: [f64; 3] = [0.14, 0.42, 1.4];
+
+/// The closed-circuit B-H curves under ideal poles: $B = \mu_0(H_\mathrm{gap} + M_z)$
+/// against $\mu_0 H_\mathrm{gap}$ (the applied field of the `poles` boundary) for the
+/// stage's sweeps, against Carlson's fit, with no demagnetizing correction. Rows: the
+/// saturation ($\phi\mu_0 M_S$, and $B - \mu_0 H$ at the top field), the initial slope
+/// $\mathrm dB/\mathrm d(\mu_0 H)$ at 0 ($\mu_{r,\mathrm{dif}}(0)$ from the tangent problem,
+/// against $1 + 20.95\,\phi^{1.133}$), the field at half saturation and $B$ at
+/// [`BH_FIELDS`]. Files `carlson_bh_poles.csv`, `carlson_bh_poles.svg`.
+///
+/// # Errors
+/// Writing the files failed.
+pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box<dyn Error>> {
+    // (mu0 H_gap, B) per volume fraction.
+    let sim: Vec<Vec<(f64, f64)>> = all
+        .iter()
+        .map(|s| {
+            s.rows
+                .iter()
+                .map(|r| (r.b_applied, r.b_applied + MU0 * r.magnetization))
+                .collect()
+        })
+        .collect();
+    let mut csv = Csv::create(
+        &out.path("carlson_bh_poles.csv"),
+        &[
+            "phi",
+            "mu0*H_gap [T]",
+            "B = mu0*(H_gap + M_z) simulated, ideal poles [T]",
+            "B Carlson (2005) [T]",
+        ],
+    )?;
+    for (s, c) in all.iter().zip(&sim) {
+        for &(h, b) in c {
+            csv.row(&[s.phi, h, b, carlson_b(s.phi, h)])?;
+        }
+    }
+    csv.finish()?;
+
+    let h_max = sim.iter().flatten().map(|p| p.0).fold(0.0f64, f64::max);
+    let dense: Vec<f64> = (0..=200).map(|i| h_max * i as f64 / 200.0).collect();
+    let mut plot = Plot::new(
+        format!(
+            "Closed-circuit B-H between ideal poles: simulated MRF (N = {}, χ_mat = 5.7, {}) vs \
+             Carlson (2005)",
+            all[0].n, cfg.structure
+        ),
+        Axis::linear("field in the gap μ₀H_gap [T]").range(0.0, h_max),
+        Axis::linear("flux density B = μ₀(H_gap + M_z) [T]"),
+    )
+    .legend(Legend::LowerRight)
+    .size(900, 640);
+    for (k, (s, c)) in all.iter().zip(&sim).enumerate() {
+        plot.push(
+            Series::line(format!("simulated φ = {:.2}", s.phi), c.clone())
+                .marker(Marker::Circle)
+                .color(k),
+        );
+        plot.push(
+            Series::line(
+                format!("Carlson φ = {:.2}", s.phi),
+                dense.iter().map(|&h| (h, carlson_b(s.phi, h))).collect(),
+            )
+            .color(k)
+            .style(LineStyle::Dashed),
+        );
+    }
+    plot.push(
+        Series::line("vacuum B = μ₀H", vec![(0.0, 0.0), (h_max, h_max)])
+            .rgb(120, 120, 120)
+            .style(LineStyle::Dotted),
+    );
+    plot.save_svg(&out.path("carlson_bh_poles.svg"))?;
+
+    for (s, c) in all.iter().zip(&sim) {
+        let sat_sim = s.phi * MU0_MS;
+        let sat_c = 1.91 * s.phi.powf(1.133);
+        let (h_top, b_top) = c.last().copied().unwrap_or((f64::NAN, f64::NAN));
+        let polarization: Vec<(f64, f64)> = c.iter().map(|&(h, b)| (h, b - h)).collect();
+        let carlson: Vec<(f64, f64)> = dense
+            .iter()
+            .map(|&h| (h, carlson_mu0_m(s.phi, h)))
+            .collect();
+        out.row(
+            format!(
+                "poles B-H, phi = {:.2}: saturation phi*mu0*M_S (B - mu0*H at {h_top:.1} T) [T], \
+                 sim / Carlson",
+                s.phi
+            ),
+            format!(
+                "{sat_sim:.3} ({:.3}) / {sat_c:.3} ({:.3})",
+                b_top - h_top,
+                carlson_mu0_m(s.phi, h_top)
+            ),
+            "Carlson (2005) B-H fit",
+        );
+        out.row(
+            format!(
+                "poles B-H, phi = {:.2}: initial slope dB/d(mu0*H_gap), sim / Carlson",
+                s.phi
+            ),
+            format!(
+                "{:.3} / {:.3}",
+                s.rows[0].mu_r_dif,
+                1.0 + carlson_chi(s.phi)
+            ),
+            "Carlson (2005): 1 + 20.95 phi^1.133",
+        );
+        out.row(
+            format!(
+                "poles B-H, phi = {:.2}: mu0*H_gap at half saturation [T], sim / Carlson",
+                s.phi
+            ),
+            format!(
+                "{:.3} / {:.3}",
+                field_at_fraction(&polarization, sat_sim, 0.5),
+                field_at_fraction(&carlson, sat_c, 0.5)
+            ),
+            "Carlson (2005): ln 2 / 10.97 = 0.063 T",
+        );
+        let at = |h: f64| {
+            c.iter()
+                .min_by(|p, q| (p.0 - h).abs().total_cmp(&(q.0 - h).abs()))
+                .map_or(f64::NAN, |p| p.1)
+        };
+        out.row(
+            format!(
+                "poles B-H, phi = {:.2}: B at mu0*H_gap = {} T [T], sim / Carlson",
+                s.phi,
+                BH_FIELDS.map(|h| format!("{h}")).join(" / ")
+            ),
+            format!(
+                "{} / {}",
+                BH_FIELDS.map(|h| format!("{:.3}", at(h))).join(", "),
+                BH_FIELDS
+                    .map(|h| format!("{:.3}", carlson_b(s.phi, h)))
+                    .join(", ")
+            ),
+            "Carlson (2005) B-H fit",
         );
     }
     Ok(())

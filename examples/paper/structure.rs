@@ -520,7 +520,10 @@ pub fn relaxed_sample(
         // Between ideal poles, gap-spanning chains carry about 1.3 times the contact load of
         // the open cube's chains (no demagnetizing field, infinite-chain moments): their
         // softened contacts reach 0.29 R, above the library's default limit of 0.3 R.
-        .max_overlap(MAX_OVERLAP);
+        .run_parameters(mrfluid::RunParameters {
+            max_overlap: MAX_OVERLAP,
+            ..Default::default()
+        });
     let period = match boundary {
         MagneticBoundary::Open => None,
         periodic => {
@@ -609,7 +612,7 @@ impl ForceField for FlatWalls {
         }
     }
 
-    fn energy(&mut self, ctx: &mut ForceContext<'_>) -> Option<f64> {
+    fn energy(&self, ctx: &mut ForceContext<'_>) -> Option<f64> {
         let (p, r) = (ctx.positions(), ctx.radii());
         Some(
             (0..ctx.n_mobile())

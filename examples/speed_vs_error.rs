@@ -787,8 +787,18 @@ fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
             }
             times.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (w, c) = times[1];
+            // And at unchanged positions (what LAMMPS's `run 1` of atoms that do not move
+            // pays: its neighbour list is not rebuilt).
+            let mut still = Vec::new();
+            for _ in 0..3 {
+                let (t, c) = (Instant::now(), cpu_seconds());
+                op.fields_and_forces(&moved, &mom, &mut b, &mut f);
+                still.push((t.elapsed().as_secs_f64(), cpu_seconds() - c));
+            }
+            still.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (ws, cs) = still[1];
             println!(
-                "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu (median of 3)"
+                "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu; positions unchanged {ws:.3} s wall, {cs:.2} s cpu (medians of 3)"
             );
         }
     }

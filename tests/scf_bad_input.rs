@@ -61,6 +61,37 @@ fn overlapping_magnetic_particles_are_rejected_naming_the_pair() {
 }
 
 #[test]
+fn overlap_across_a_periodic_face_is_rejected_naming_the_pair() {
+    // In a periodic cell 20 a wide, particle 0 at x = 0.05 a and particle 2 at x = 19.0 a
+    // are 1.05 a apart through the face x = 0 (minimum image), though 18.95 a apart in the
+    // plain coordinates; particle 1 is far from both.
+    let l = 20.0 * A;
+    let pos = [
+        DVec3::new(0.05 * A, 5.0 * A, 5.0 * A),
+        DVec3::new(10.0 * A, 5.0 * A, 5.0 * A),
+        DVec3::new(19.0 * A, 5.0 * A, 5.0 * A),
+    ];
+    let err = System::builder()
+        .magnetic_particles(&pos, A, iron())
+        .sim_box(mrfluid::SimBox::slab(l, l, 0.0, l).unwrap())
+        .build()
+        .unwrap_err();
+    match err {
+        BuildError::Overlap { i, j, distance, .. } => {
+            assert_eq!((i, j), (0, 2));
+            // 1.05 a to rounding of the coordinates (a few ulp of 20 a).
+            assert!(rel(distance, 1.05 * A) < 1e-12, "{distance:e}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // The same three particles in an open box are far apart: the build succeeds.
+    assert!(System::builder()
+        .magnetic_particles(&pos, A, iron())
+        .build()
+        .is_ok());
+}
+
+#[test]
 fn coincident_particles_are_always_rejected() {
     let pos = [DVec3::new(1e-6, 2e-6, 3e-6), DVec3::new(1e-6, 2e-6, 3e-6)];
     for allow in [0.0, 0.5, 0.99] {

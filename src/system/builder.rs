@@ -491,9 +491,12 @@ impl SystemBuilder {
             }
         }
         let allowed = self.allow_overlap.max(TOUCH_TOLERANCE);
-        if let Some((i, j, distance)) =
-            find_overlap(&positions[..n_magnetic], &radii[..n_magnetic], allowed)
-        {
+        if let Some((i, j, distance)) = find_overlap(
+            &positions[..n_magnetic],
+            &radii[..n_magnetic],
+            allowed,
+            &self.sim_box,
+        ) {
             return Err(BuildError::Overlap {
                 i,
                 j,
@@ -733,17 +736,24 @@ fn default_volume(sim_box: &SimBox, positions: &[DVec3], radii: &[f64]) -> f64 {
 /// First pair (lowest `i`, then lowest `j`) whose overlap exceeds `allowed` times the
 /// smaller radius, or whose centres coincide, from the crate's cell list
 /// ([`NeighbourList`] with no skin, open boundaries), $O(N)$ for bounded radius ratios.
-fn find_overlap(positions: &[DVec3], radii: &[f64], allowed: f64) -> Option<(usize, usize, f64)> {
+fn find_overlap(
+    positions: &[DVec3],
+    radii: &[f64],
+    allowed: f64,
+    sim_box: &SimBox,
+) -> Option<(usize, usize, f64)> {
     if positions.len() < 2 {
         return None;
     }
+    // Distances by minimum image: in a periodic box two spheres can overlap across a
+    // periodic face.
     let mut list = NeighbourList::new(0.0).ok()?;
-    list.rebuild(positions, radii, positions.len(), &SimBox::open());
+    list.rebuild(positions, radii, positions.len(), sim_box);
     list.pairs()
         .iter()
         .filter_map(|&(i, j)| {
             let (i, j) = (i as usize, j as usize);
-            let d = (positions[i] - positions[j]).length();
+            let d = sim_box.minimum_image(positions[i] - positions[j]).length();
             let limit = radii[i] + radii[j] - allowed * radii[i].min(radii[j]);
             (d == 0.0 || d < limit).then_some((i, j, d))
         })

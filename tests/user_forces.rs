@@ -342,3 +342,36 @@ fn a_user_force_loading_the_contacts_enters_the_time_step() {
     let tau_c = 6.0 * PI * ETA * R / (2.0 * k);
     assert!((ts.contact_relaxation.unwrap() - tau_c).abs() < 1e-14 * tau_c);
 }
+
+#[test]
+fn the_time_step_getter_is_the_limit_the_step_check_enforces() {
+    // Under velocity Verlet (the bound is the Hertz collision time): a step just above
+    // `time_step().limit()` is refused with the typed error and leaves the state as it
+    // was; one at the limit itself is accepted. After the applied field changes (the
+    // bound is re-estimated for the new dipole load), the getter still reports exactly the
+    // bound the check enforces.
+    let mut sys = chain()
+        .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(VelocityVerlet::new())
+        .build()
+        .unwrap();
+    let ts = sys.time_step().expect("a bounded step");
+    assert!(ts.recommended() <= ts.limit());
+    let before = sys.positions().to_vec();
+    // 1e-9 above the limit: far above rounding, far below any physical change.
+    match sys.step(ts.limit() * (1.0 + 1e-9)) {
+        Err(StepError::TimeStepTooLarge { .. }) => {}
+        other => panic!("expected TimeStepTooLarge, got {other:?}"),
+    }
+    assert_eq!(sys.positions(), &before[..]);
+    assert!(sys.step(ts.limit()).is_ok());
+
+    sys.set_applied_field(DVec3::new(0.0, 0.0, 1.0)).unwrap();
+    let stronger = sys.time_step().expect("a bounded step");
+    match sys.step(stronger.limit() * (1.0 + 1e-9)) {
+        Err(StepError::TimeStepTooLarge { .. }) => {}
+        other => panic!("expected TimeStepTooLarge, got {other:?}"),
+    }
+    assert!(sys.step(stronger.limit()).is_ok());
+}

@@ -20,7 +20,7 @@
 //!
 //! Writes to `out/chain_formation/` (or `DIR`): `frame_K.xyz` (extended XYZ, a handful of
 //! frames for OVITO or ASE; wall spheres are labelled `W`), `chain_formation.csv` (time
-//! series) and `chain_formation.svg` (M_MRF/M_S,MRF and the aligned fraction over time).
+//! series) and `chain_formation.svg` (M_MRF/M_S_MRF and the aligned fraction over time).
 //! The structure measure is the fraction of magnetic particles with at least one partner
 //! closer than 2.04 R whose bond lies within 30 degrees of the field. Exits with a nonzero
 //! status on any error.
@@ -38,12 +38,10 @@ use mrfluid::{
     DipoleForce, Hertz, MagneticBoundary, Material, Overdamped, SimBox, Stokes, System, Tanh, MU0,
 };
 
-#[path = "support/csv.rs"]
-mod csv;
 #[path = "support/plot.rs"]
 mod plot;
 
-use csv::Csv;
+use mrfluid::io::CsvWriter;
 use plot::{Axis, Legend, LineStyle, Plot, Series};
 
 /// Particle radius \[m\] (1 um diameter, paper Sec. 5).
@@ -237,16 +235,18 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     );
 
     let csv_path = opts.out.join("chain_formation.csv");
-    let mut table = Csv::create(
-        &csv_path,
+    let file =
+        std::fs::File::create(&csv_path).map_err(|e| format!("{}: {e}", csv_path.display()))?;
+    let mut table = CsvWriter::new(
+        std::io::BufWriter::new(file),
         &[
-            "t [s]",
-            "M_MRF [A/m]",
-            "M_MRF/M_S,MRF",
-            "aligned fraction",
-            "contacts",
-            "largest overlap / R",
-            "field evaluations per step",
+            ("t", "s"),
+            ("M_MRF", "A/m"),
+            ("M_MRF/M_S_MRF", ""),
+            ("aligned fraction", ""),
+            ("contacts", ""),
+            ("largest overlap / R", ""),
+            ("field evaluations per step", ""),
         ],
     )?;
     let mut files = vec![csv_path.clone()];
@@ -265,7 +265,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         let (contacts, overlap) = (summary.count, summary.max_relative_overlap);
         let scaled = sys.scaled_magnetization();
         let aligned = aligned_fraction(sys, n);
-        table.row(&[
+        table.write_row(&[
             sys.time(),
             sys.magnetization().z,
             scaled,
@@ -307,7 +307,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         }
     }
     eprintln!();
-    table.finish()?;
+    table.flush()?;
 
     let svg_path = opts.out.join("chain_formation.svg");
     let t_us: Vec<f64> = series.iter().map(|r| r[0] * 1e6).collect();

@@ -36,15 +36,24 @@ use std::time::Instant;
 use mrfluid::dipole::dipole_field;
 use mrfluid::field::{DirectSum, FieldOperator, Kernel};
 use mrfluid::glam::DVec3;
+use mrfluid::io::CsvWriter;
 use mrfluid::rng::Rng;
 use mrfluid::{Anderson, FastMultipole, Material, Picard, SelfConsistentSolver, System, Tanh, MU0};
 
-#[path = "support/csv.rs"]
-mod csv;
 #[path = "support/plot.rs"]
 mod plot;
 
 const RADIUS: f64 = 0.5e-6;
+
+/// Creates (or truncates) `path` and writes the header of `columns` (name, unit).
+fn csv_file(
+    path: &Path,
+    columns: &[(&str, &str)],
+) -> std::io::Result<CsvWriter<std::io::BufWriter<std::fs::File>>> {
+    let file = std::fs::File::create(path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+    CsvWriter::new(std::io::BufWriter::new(file), columns)
+}
 
 /// Random non-overlapping spheres at volume fraction ~0.3 in a cube (jittered simple cubic
 /// lattice: spacing 2R/0.9 phi-scaled, each centre moved by up to 5 % of the gap).
@@ -533,19 +542,19 @@ fn main() -> Result<(), Box<dyn Error>> {
             );
         }
     }
-    let mut c = csv::Csv::create(
+    let mut c = csv_file(
         Path::new("out/speed_vs_error.csv"),
         &[
-            "method",
-            "n",
-            "seconds_per_eval",
-            "us_per_particle",
-            "rms_error",
-            "max_error",
+            ("method", ""),
+            ("n", ""),
+            ("seconds_per_eval", ""),
+            ("us_per_particle", ""),
+            ("rms_error", ""),
+            ("max_error", ""),
         ],
     )?;
     for r in &field_rows {
-        c.record(&[
+        c.write_record(&[
             r.method.clone(),
             r.n.to_string(),
             format!("{:e}", r.seconds),
@@ -554,20 +563,20 @@ fn main() -> Result<(), Box<dyn Error>> {
             format!("{:e}", r.max_error),
         ])?;
     }
-    c.finish()?;
-    let mut c = csv::Csv::create(
+    c.flush()?;
+    let mut c = csv_file(
         Path::new("out/speed_vs_error_solvers.csv"),
         &[
-            "scene",
-            "method",
-            "field_evaluations",
-            "seconds",
-            "true_error",
-            "converged",
+            ("scene", ""),
+            ("method", ""),
+            ("field_evaluations", ""),
+            ("seconds", ""),
+            ("true_error", ""),
+            ("converged", ""),
         ],
     )?;
     for r in &solver_rows {
-        c.record(&[
+        c.write_record(&[
             r.scene.to_string(),
             r.method.clone(),
             r.evaluations.to_string(),
@@ -576,7 +585,7 @@ fn main() -> Result<(), Box<dyn Error>> {
             r.converged.to_string(),
         ])?;
     }
-    c.finish()?;
+    c.flush()?;
 
     let mut p = plot::Plot::new(
         "Field evaluation: time against error",

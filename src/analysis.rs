@@ -62,6 +62,7 @@ use glam::DVec3;
 use crate::error::ParameterError;
 use crate::geometry::SimBox;
 use crate::neighbour::NeighbourList;
+use crate::validate;
 
 /// Bad input to a structure analysis.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -535,13 +536,7 @@ impl ContactRule {
     /// [`ParameterError::Negative`] (inside [`AnalysisError::Parameter`]) for a negative,
     /// NaN or infinite tolerance.
     pub fn new(tolerance: f64) -> Result<Self, AnalysisError> {
-        if !(tolerance >= 0.0 && tolerance.is_finite()) {
-            return Err(ParameterError::Negative {
-                name: "contact tolerance (relative)",
-                value: tolerance,
-            }
-            .into());
-        }
+        validate::non_negative("contact tolerance (relative)", tolerance)?;
         Ok(Self { tolerance })
     }
 
@@ -1512,10 +1507,7 @@ fn check_cutoff(sim_box: &SimBox, cutoff: f64) -> Result<(), AnalysisError> {
 }
 
 fn positive(name: &'static str, value: f64) -> Result<f64, AnalysisError> {
-    if !(value > 0.0 && value.is_finite()) {
-        return Err(ParameterError::NotPositive { name, value }.into());
-    }
-    Ok(value)
+    Ok(validate::positive(name, value)?)
 }
 
 fn unit(name: &'static str, v: DVec3) -> Result<DVec3, AnalysisError> {

@@ -365,6 +365,43 @@ impl<W: Write> CsvWriter<W> {
         self.out.write_all(b"\n")
     }
 
+    /// Writes one row of text fields (labels beside numbers, e.g. a method's name), one
+    /// per column; a field holding a comma, quote or line break is quoted as in RFC 4180
+    /// (in double quotes, inner quotes doubled). Format numbers with `{:e}` to match
+    /// [`CsvWriter::write_row`].
+    ///
+    /// ```
+    /// use mrfluid::io::CsvWriter;
+    /// let mut csv = CsvWriter::new(Vec::new(), &[("method", ""), ("time", "s")])?;
+    /// csv.write_record(&["fmm, 1e-6", &format!("{:e}", 0.25)])?;
+    /// let text = String::from_utf8(csv.into_inner()).unwrap();
+    /// assert_eq!(text, "method,time [s]\n\"fmm, 1e-6\",2.5e-1\n");
+    /// # Ok::<(), std::io::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// Any error of the output; [`io::ErrorKind::InvalidInput`] for a wrong count.
+    pub fn write_record<T: AsRef<str>>(&mut self, fields: &[T]) -> io::Result<()> {
+        if fields.len() != self.columns {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "CSV row: one field per column",
+            ));
+        }
+        for (k, f) in fields.iter().enumerate() {
+            if k > 0 {
+                self.out.write_all(b",")?;
+            }
+            let f = f.as_ref();
+            if f.contains([',', '"', '\n', '\r']) {
+                write!(self.out, "\"{}\"", f.replace('"', "\"\""))?;
+            } else {
+                self.out.write_all(f.as_bytes())?;
+            }
+        }
+        self.out.write_all(b"\n")
+    }
+
     /// Flushes the output.
     ///
     /// # Errors

@@ -72,6 +72,7 @@ pub mod rng;
 pub mod scene;
 pub mod solver;
 pub mod system;
+mod validate;
 
 pub use analysis::{
     AlignedContacts, AnalysisError, AngularDistribution, Chain, Cluster, ClusterReport, Contact,

@@ -14,6 +14,7 @@ use crate::error::{ParameterError, SceneError};
 use crate::geometry::SimBox;
 use crate::neighbour::NeighbourList;
 use crate::rng::Rng;
+use crate::validate::{finite, finite_vec, positive};
 
 /// Largest number of particles a builder creates.
 pub const MAX_PARTICLES: usize = 10_000_000;
@@ -23,29 +24,6 @@ pub const MAX_RANDOM_PHI: f64 = 0.45;
 
 /// Relative margin kept between particles (and to the walls) by [`random_suspension`].
 const MARGIN: f64 = 1e-4;
-
-fn positive(name: &'static str, value: f64) -> Result<f64, ParameterError> {
-    if value > 0.0 && value.is_finite() {
-        Ok(value)
-    } else {
-        Err(ParameterError::NotPositive { name, value })
-    }
-}
-
-fn finite(name: &'static str, value: f64) -> Result<f64, ParameterError> {
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(ParameterError::NotFinite { name, value })
-    }
-}
-
-fn finite_vec(name: &'static str, v: DVec3) -> Result<DVec3, ParameterError> {
-    match v.to_array().into_iter().find(|c| !c.is_finite()) {
-        None => Ok(v),
-        Some(value) => Err(ParameterError::NotFinite { name, value }),
-    }
-}
 
 fn check_count(count: f64) -> Result<usize, SceneError> {
     if count > MAX_PARTICLES as f64 || !count.is_finite() {

@@ -29,6 +29,7 @@ use glam::DVec3;
 
 use crate::consts::MU0;
 use crate::error::ParameterError;
+use crate::validate::{finite, non_negative, positive};
 
 mod frohlich_kennelly;
 mod langevin;
@@ -227,12 +228,7 @@ impl Material {
         builtin: Builtin,
         alpha: f64,
     ) -> Result<Self, ParameterError> {
-        if !alpha.is_finite() {
-            return Err(ParameterError::NotFinite {
-                name: "alpha",
-                value: alpha,
-            });
-        }
+        finite("alpha", alpha)?;
         let ms = law.saturation();
         let chi = law.susceptibility();
         positive("saturation magnetization Ms [A/m]", ms)?;
@@ -463,14 +459,6 @@ impl Material {
     }
 }
 
-fn positive(name: &'static str, value: f64) -> Result<f64, ParameterError> {
-    if value > 0.0 && value.is_finite() {
-        Ok(value)
-    } else {
-        Err(ParameterError::NotPositive { name, value })
-    }
-}
-
 /// Validates the common constructor arguments of the shipped laws.
 pub(crate) fn check_law_parameters(ms: f64, chi: f64) -> Result<(), ParameterError> {
     positive("saturation magnetization Ms [A/m]", ms)?;
@@ -515,12 +503,7 @@ pub fn suspension_saturation(phi: f64, ms_bulk: f64) -> Result<f64, ParameterErr
             range: "[0, 1]",
         });
     }
-    if !(ms_bulk >= 0.0 && ms_bulk.is_finite()) {
-        return Err(ParameterError::Negative {
-            name: "bulk saturation magnetization [A/m]",
-            value: ms_bulk,
-        });
-    }
+    non_negative("bulk saturation magnetization [A/m]", ms_bulk)?;
     Ok(phi * ms_bulk)
 }
 

@@ -25,22 +25,15 @@
 use std::time::Instant;
 
 use mrfluid::dipole::{dipole_field, dipole_force};
+use mrfluid::rng::Rng;
 use mrfluid::{glam::DVec3, DirectSum, FastMultipole, FieldOperator};
 
-/// xorshift64* generator: deterministic scenes without a dependency.
-struct Rng(u64);
+/// Points of a box from the crate's seeded generator (the same scenes on every platform).
+trait InBox {
+    fn in_box(&mut self, size: DVec3) -> DVec3;
+}
 
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
+impl InBox for Rng {
     fn in_box(&mut self, size: DVec3) -> DVec3 {
         DVec3::new(self.uniform(), self.uniform(), self.uniform()) * size
     }
@@ -285,7 +278,7 @@ fn table(sizes: &[usize], accuracies: &[f64]) {
         "B/part",
         "RSS [MB]"
     );
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut rng = Rng::new(0x9e37_79b9_7f4a_7c15);
     for &n in sizes {
         let pos = suspension(n, 0.3, &mut rng);
         let mom = moments(n, false, &mut rng);
@@ -325,7 +318,7 @@ fn table(sizes: &[usize], accuracies: &[f64]) {
 }
 
 fn calibrate(n: usize) {
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let theta: f64 = std::env::var("THETA").map_or(0.7, |v| v.parse().unwrap_or(0.7));
     let leaf: usize = std::env::var("LEAF").map_or(32, |v| v.parse().unwrap_or(32));
     let scenes: Vec<(&str, Vec<DVec3>, bool)> = vec![
@@ -359,7 +352,7 @@ fn calibrate(n: usize) {
 
 /// Times field evaluations at explicit parameters (no direct sum): `--time N p theta leaf`.
 fn time_parameters(n: usize, p: usize, theta: f64, leaf: usize) {
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let pos = suspension(n, 0.3, &mut rng);
     let mom = moments(n, false, &mut rng);
     let mut fmm = FastMultipole::with_parameters(p, theta, leaf).expect("parameters");
@@ -387,7 +380,7 @@ fn time_parameters(n: usize, p: usize, theta: f64, leaf: usize) {
 /// results agree bit for bit.
 #[cfg(feature = "rayon")]
 fn time_threads(n: usize, eps: f64, leaf: Option<usize>) {
-    let mut rng = Rng(11);
+    let mut rng = Rng::new(11);
     let pos = suspension(n, 0.3, &mut rng);
     let mom = moments(n, false, &mut rng);
     let mut out = Vec::new();

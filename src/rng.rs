@@ -1,4 +1,5 @@
-//! A small deterministic pseudo-random number generator for scene building and tests.
+//! The crate's one reproducible pseudo-random number generator: the scene builders, the
+//! tests and the examples all draw from [`Rng`], so a seed names the same scene everywhere.
 //!
 //! [`Rng`] is xoshiro256++ (Blackman and Vigna, 2019: 256 bits of state, period
 //! $2^{256}-1$, passes the usual statistical batteries) seeded from one `u64` through
@@ -15,14 +16,10 @@ use glam::DVec3;
 use crate::error::ParameterError;
 
 /// One step of SplitMix64 (Steele, Lea and Flood, 2014): advances `state` by the golden
-/// gamma and returns the mixed output.
-///
-/// ```
-/// let mut s = 0;
-/// assert_eq!(mrfluid::rng::splitmix64(&mut s), 0xe220_a839_7b1d_cdaf);
-/// ```
+/// gamma and returns the mixed output (the seeding of [`Rng::new`]; checked against the
+/// reference outputs in the tests below).
 #[inline]
-pub fn splitmix64(state: &mut u64) -> u64 {
+fn splitmix64(state: &mut u64) -> u64 {
     *state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
     let mut z = *state;
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
@@ -167,13 +164,8 @@ impl Rng {
 /// $m \in [\sqrt{1/2}, \sqrt 2)$ and $s = (m-1)/(m+1)$,
 /// $\ln x = e\ln 2 + 2\\,\mathrm{artanh}\\,s$, the series truncated after $s^{25}$
 /// ($|s| \le 0.172$, so the first omitted term is below $10^{-20}$).
-/// Non-positive, subnormal and non-finite arguments give NaN.
-///
-/// ```
-/// let x = 0.3;
-/// assert!((mrfluid::rng::ln(x) - x.ln()).abs() < 4e-16);
-/// ```
-pub fn ln(x: f64) -> f64 {
+/// Non-positive, subnormal and non-finite arguments give NaN. Internal to [`Rng::normal`].
+fn ln(x: f64) -> f64 {
     if !(x >= f64::MIN_POSITIVE && x.is_finite()) {
         return f64::NAN;
     }

@@ -21,6 +21,7 @@
 use mrfluid::dipole::{dipole_field, dipole_force};
 use mrfluid::field::{FieldError, Kernel};
 use mrfluid::glam::DVec3;
+use mrfluid::rng::Rng;
 use mrfluid::{DirectSum, FieldOperator};
 
 const TOL: f64 = 1e-14;
@@ -29,45 +30,26 @@ const SPACING: f64 = 2e-6;
 /// Typical moment [A m^2]: a saturated 1 um sphere, mu0 Ms = 1.709 T.
 const MOMENT: f64 = 7e-13;
 
-/// SplitMix64: a small seeded generator, so every run sees the same inputs.
-struct Rng(u64);
+/// Points of the cube [-1, 1)^3 from the crate's seeded generator, so every run sees the
+/// same inputs.
+trait Cube {
+    fn cube(&mut self) -> DVec3;
+}
 
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in [-1, 1)^3.
+impl Cube for Rng {
     fn cube(&mut self) -> DVec3 {
         DVec3::new(self.uniform(), self.uniform(), self.uniform()) * 2.0 - DVec3::ONE
-    }
-    /// Random direction.
-    fn unit(&mut self) -> DVec3 {
-        loop {
-            let v = self.cube();
-            let l = v.length();
-            if l > 0.1 && l <= 1.0 {
-                return v / l;
-            }
-        }
     }
 }
 
 /// `n` particles uniform in a cube with about `SPACING` between neighbours, moments of
 /// random direction and magnitude in [0.2, 1] `MOMENT`.
 fn uniform_scene(n: usize, seed: u64) -> (Vec<DVec3>, Vec<DVec3>) {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let half = 0.5 * SPACING * (n as f64).cbrt();
     let pos = (0..n).map(|_| half * rng.cube()).collect();
     let mom = (0..n)
-        .map(|_| MOMENT * (0.2 + 0.8 * rng.uniform()) * rng.unit())
+        .map(|_| MOMENT * (0.2 + 0.8 * rng.uniform()) * rng.unit_vector())
         .collect();
     (pos, mom)
 }
@@ -76,12 +58,12 @@ fn uniform_scene(n: usize, seed: u64) -> (Vec<DVec3>, Vec<DVec3>) {
 /// particles 0, 2, 4 and particles n-1, n-2, n-3 are 1e6 `SPACING` away from the rest.
 fn extreme_scene(n: usize, seed: u64) -> (Vec<DVec3>, Vec<DVec3>) {
     let (mut pos, mom) = uniform_scene(n, seed);
-    let mut rng = Rng(seed ^ 0xDEAD_BEEF);
+    let mut rng = Rng::new(seed ^ 0xDEAD_BEEF);
     for k in [1, 3, 5] {
-        pos[k] = pos[k - 1] + 1e-6 * SPACING * rng.unit();
+        pos[k] = pos[k - 1] + 1e-6 * SPACING * rng.unit_vector();
     }
     for k in [n - 1, n - 2, n - 3] {
-        pos[k] = 1e6 * SPACING * rng.unit();
+        pos[k] = 1e6 * SPACING * rng.unit_vector();
     }
     (pos, mom)
 }
@@ -316,7 +298,7 @@ fn field_at_points_matches_direct_evaluation() {
     // Probe points off the dipoles: compare with the compensated pure-kernel sum, with the
     // RMS-floored relative error (no near-coincident points here).
     let (pos, mom) = uniform_scene(101, 7);
-    let mut rng = Rng(8);
+    let mut rng = Rng::new(8);
     let points: Vec<DVec3> = (0..37).map(|_| 3.0 * SPACING * rng.cube()).collect();
     let exact: Vec<DVec3> = points
         .iter()

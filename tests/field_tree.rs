@@ -10,24 +10,15 @@
 //! unfavourable cell corners, measured up to ~15x). Scenes have 4000 particles so that the
 //! reference direct sum stays fast.
 
+use mrfluid::rng::Rng;
 use mrfluid::{glam::DVec3, DirectSum, FastMultipole, FieldOperator, ParameterError};
 
-/// SplitMix64: a small deterministic generator for the scenes.
-struct Rng(u64);
+/// Points of the cube [-1, 1)^3 from the crate's seeded generator.
+trait Cube {
+    fn cube(&mut self) -> DVec3;
+}
 
-impl Rng {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    /// Uniform in [-1, 1)^3.
+impl Cube for Rng {
     fn cube(&mut self) -> DVec3 {
         DVec3::new(self.uniform(), self.uniform(), self.uniform()) * 2.0 - DVec3::ONE
     }
@@ -199,7 +190,7 @@ fn assert_monotone(name: &str, e: [f64; 3]) {
 
 #[test]
 fn suspension_phi_0_3() {
-    let mut rng = Rng(1);
+    let mut rng = Rng::new(1);
     let pos = suspension(N, &mut rng);
     let mom = moments(N, false, &mut rng);
     assert_monotone("suspension", check_scene("suspension", &pos, &mom));
@@ -207,7 +198,7 @@ fn suspension_phi_0_3() {
 
 #[test]
 fn suspension_random_moment_directions() {
-    let mut rng = Rng(2);
+    let mut rng = Rng::new(2);
     let pos = suspension(N, &mut rng);
     let mom = moments(N, true, &mut rng);
     assert_monotone("random", check_scene("random", &pos, &mom));
@@ -215,7 +206,7 @@ fn suspension_random_moment_directions() {
 
 #[test]
 fn touching_chains() {
-    let mut rng = Rng(3);
+    let mut rng = Rng::new(3);
     let pos = chains(N);
     let mom = moments(N, false, &mut rng);
     assert_monotone("chains", check_scene("chains", &pos, &mom));
@@ -223,7 +214,7 @@ fn touching_chains() {
 
 #[test]
 fn dense_bundle_of_chains() {
-    let mut rng = Rng(4);
+    let mut rng = Rng::new(4);
     let pos = bundle(N);
     let mom = moments(N, false, &mut rng);
     assert_monotone("bundle", check_scene("bundle", &pos, &mom));
@@ -231,7 +222,7 @@ fn dense_bundle_of_chains() {
 
 #[test]
 fn thin_slab() {
-    let mut rng = Rng(5);
+    let mut rng = Rng::new(5);
     let pos = slab(N, &mut rng);
     let mom = moments(N, false, &mut rng);
     assert_monotone("slab", check_scene("slab", &pos, &mom));
@@ -239,7 +230,7 @@ fn thin_slab() {
 
 #[test]
 fn cluster_with_distant_outliers() {
-    let mut rng = Rng(6);
+    let mut rng = Rng::new(6);
     let pos = outliers(N, &mut rng);
     let mom = moments(N, false, &mut rng);
     assert_monotone("outliers", check_scene("outliers", &pos, &mom));
@@ -249,7 +240,7 @@ fn cluster_with_distant_outliers() {
 fn new_moments_new_positions_and_cache() {
     // Changing the moments at fixed positions reuses the tree; moving a particle rebuilds
     // it; both must agree with a fresh operator to rounding (same tree => same operations).
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let n = 1500;
     let mut pos = suspension(n, &mut rng);
     let mom1 = moments(n, false, &mut rng);
@@ -279,7 +270,7 @@ fn coincident_particles_do_not_spoil_the_others() {
     // Particles 0..5 all at the same point (and particle 9 duplicated): their mutual pairs
     // are skipped; every field stays finite, and the others match the direct sum over the
     // distinct pairs.
-    let mut rng = Rng(8);
+    let mut rng = Rng::new(8);
     let n = 600;
     let mut pos = suspension(n, &mut rng);
     let mom = moments(n, false, &mut rng);
@@ -377,7 +368,7 @@ fn parameters_are_validated() {
 fn extreme_outlier_stays_finite_and_accurate() {
     // A cluster of 800 and one particle 1e7 diameters away: the depth limit stops the tree
     // before the translation factors could overflow; the result must stay accurate.
-    let mut rng = Rng(9);
+    let mut rng = Rng::new(9);
     let mut pos = suspension(800, &mut rng);
     pos.push(D * DVec3::new(1e7, -3e6, 2e6));
     let mom = moments(pos.len(), false, &mut rng);
@@ -408,7 +399,7 @@ fn extreme_outlier_stays_finite_and_accurate() {
 #[cfg(feature = "rayon")]
 #[test]
 fn threads_give_bitwise_identical_results() {
-    let mut rng = Rng(0x5eed);
+    let mut rng = Rng::new(0x5eed);
     let scenes = [
         ("suspension", suspension(3000, &mut rng), 1e-5),
         ("bundle", bundle(3000), 1e-7),

@@ -1,6 +1,7 @@
 //! Hertz contacts (paper Eq. 6): closed form, energy consistency, unequal radii, the
 //! neighbour-list path, fixed particles and damping.
 
+use approx::assert_relative_eq;
 use mrfluid::force::ContactStats;
 use mrfluid::force::{hertz_energy, hertz_force};
 use mrfluid::glam::DVec3;
@@ -106,7 +107,7 @@ fn unequal_radii_and_wall_limit() {
     // R_eff = 0.36e-6 / 1.5e-6 = 0.24 um
     let expect = (2.0 / 3.0) * (Y / (1.0 - NU * NU)) * 0.24e-6f64.sqrt() * xi.powf(1.5);
     // overlap recovered to ~1e-21 m out of 2e-9 m: 1e-12 relative is ample
-    assert!((f[1].length() - expect).abs() < 1e-10 * expect);
+    assert_relative_eq!(f[1].length(), expect, epsilon = 0.0, max_relative = 1e-10);
     assert!((f[1].normalize() - dir).length() < 1e-12);
     assert!((f[0] + f[1]).length() < 1e-12 * expect);
     // order does not matter
@@ -117,9 +118,10 @@ fn unequal_radii_and_wall_limit() {
     // a flat wall is the limit R_j -> infinity: R_eff = R_i
     let e = Y / (1.0 - NU * NU);
     let flat = hertz_force(e, r1, f64::INFINITY, xi);
-    assert!((flat - (2.0 / 3.0) * e * r1.sqrt() * xi.powf(1.5)).abs() < 1e-14 * flat);
+    let closed = (2.0 / 3.0) * e * r1.sqrt() * xi.powf(1.5);
+    assert_relative_eq!(flat, closed, epsilon = 0.0, max_relative = 1e-14);
     let huge = hertz_force(e, r1, 1e3, xi);
-    assert!((huge - flat).abs() < 1e-9 * flat);
+    assert_relative_eq!(huge, flat, epsilon = 0.0, max_relative = 1e-9);
 }
 
 #[test]
@@ -167,7 +169,7 @@ fn neighbour_list_path_equals_all_pairs_path() {
         // same pair terms summed in a different order: rounding only
         assert!((*a - *b).length() <= 1e-12 * scale);
     }
-    assert!((e_list - e_brute).abs() <= 1e-12 * e_brute);
+    assert_relative_eq!(e_list, e_brute, epsilon = 0.0, max_relative = 1e-12);
     // Newton's third law: the forces sum to zero
     let total: DVec3 = with_list.iter().sum();
     assert!(total.length() <= 1e-12 * scale * n as f64);

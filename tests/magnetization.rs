@@ -4,9 +4,13 @@
 //! Every check states its tolerance and why. "Relative error" of a computed `a` against a
 //! reference `r` is `|a - r| / max(|r|, f64::MIN_POSITIVE)`: a result in the subnormal range
 //! has no relative precision to speak of, so there it is an absolute error in units of the
-//! smallest normal number.
+//! smallest normal number. Where a check uses `approx::relative_eq!` instead, the measure is
+//! `|a - r| / max(|a|, |r|)` (the same to first order) with `epsilon = 0.0`, so no absolute
+//! floor hides an error in small results.
 
 use std::sync::Arc;
+
+use approx::{assert_relative_eq, relative_eq};
 
 use mrfluid::magnetization::{
     chi_material, chi_particle, langevin_derivative, langevin_function, suspension_saturation,
@@ -166,7 +170,7 @@ fn frohlich_kennelly_closed_form() {
             let m = mat.magnetization(h) / MS;
             let m_ref = closed(chi, alpha, h / MS);
             assert!(
-                rel(m, m_ref) <= 1e-12,
+                relative_eq!(m, m_ref, epsilon = 0.0, max_relative = 1e-12),
                 "chi {chi} alpha {alpha} h {h}: {m} vs {m_ref}"
             );
         }
@@ -416,7 +420,10 @@ fn zero_and_huge_arguments() {
             for h in [1e300, f64::MAX, f64::INFINITY] {
                 for s in [1.0, -1.0] {
                     let (m, d) = l.magnetization_and_derivative(s * h);
-                    assert!(rel(m, s * ms) <= 1e-15, "{kind:?} {h}: {m}");
+                    assert!(
+                        relative_eq!(m, s * ms, epsilon = 0.0, max_relative = 1e-15),
+                        "{kind:?} {h}: {m}"
+                    );
                     assert!(m.is_finite() && m.abs() <= ms, "{kind:?} {h}");
                     assert!(d.is_finite() && d >= 0.0, "{kind:?} {h}: {d}");
                     assert_eq!(l.magnetization(s * h), m);
@@ -435,7 +442,10 @@ fn zero_and_huge_arguments() {
                         let sol = mat.solve(s * h, f64::NAN);
                         let (m, d, _) = (sol.magnetization, sol.derivative, sol.iterations);
                         assert!(m.is_finite() && d.is_finite() && d >= 0.0, "{kind:?} {h}");
-                        assert!(rel(m, s * ms) <= 1e-15, "{kind:?} {h}: {m}");
+                        assert!(
+                            relative_eq!(m, s * ms, epsilon = 0.0, max_relative = 1e-15),
+                            "{kind:?} {h}: {m}"
+                        );
                         let dd = mat.magnetization_derivative(s * h);
                         assert!(dd.is_finite() && dd >= 0.0);
                     }
@@ -608,12 +618,12 @@ fn solve_iteration_counts() {
                     let sol = mat.solve(h, m);
                     let (m2, _, it) = (sol.magnetization, sol.derivative, sol.iterations);
                     assert!(it <= 2, "{kind:?} h {h}: warm start took {it}");
-                    assert!(rel(m2, m) <= 8.0 * f64::EPSILON);
+                    assert_relative_eq!(m2, m, epsilon = 0.0, max_relative = 8.0 * f64::EPSILON);
                     // a guess 1 % off, as from a self-consistency iteration
                     let sol = mat.solve(h, 0.99 * m);
                     let (m3, _, it) = (sol.magnetization, sol.derivative, sol.iterations);
                     assert!(it <= 5, "{kind:?} h {h}: warm start took {it}");
-                    assert!(rel(m3, m) <= 8.0 * f64::EPSILON);
+                    assert_relative_eq!(m3, m, epsilon = 0.0, max_relative = 8.0 * f64::EPSILON);
                 }
             }
         }
@@ -782,7 +792,12 @@ fn material_constructor_rejections() {
 fn suspension_saturation_values_and_rejections() {
     assert_eq!(suspension_saturation(0.0, MS).unwrap(), 0.0);
     assert_eq!(suspension_saturation(1.0, MS).unwrap(), MS);
-    assert!(rel(suspension_saturation(0.3, MS).unwrap(), 0.3 * MS) <= f64::EPSILON);
+    assert_relative_eq!(
+        suspension_saturation(0.3, MS).unwrap(),
+        0.3 * MS,
+        epsilon = 0.0,
+        max_relative = f64::EPSILON
+    );
     for phi in [f64::NAN, -0.1, 1.0 + 1e-12, f64::INFINITY] {
         let err = suspension_saturation(phi, MS).unwrap_err();
         assert!(matches!(err, ParameterError::OutOfRange { .. }));

@@ -62,47 +62,17 @@ pub fn volume(a: f64) -> f64 {
     4.0 / 3.0 * std::f64::consts::PI * a * a * a
 }
 
-/// SplitMix64: a tiny, seeded, reproducible generator (no dependency needed).
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
+pub use mrfluid::rng::Rng;
 
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Self(seed ^ 0x9E37_79B9_7F4A_7C15)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in [lo, hi).
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.uniform()
-    }
-
+/// Uniform points of a cube from the crate's seeded generator ([`mrfluid::rng::Rng`]).
+pub trait InCube {
     /// Uniform in the cube [-h, h)^3.
-    pub fn in_cube(&mut self, h: f64) -> DVec3 {
-        DVec3::new(self.range(-h, h), self.range(-h, h), self.range(-h, h))
-    }
+    fn in_cube(&mut self, h: f64) -> DVec3;
+}
 
-    /// Uniform on the unit sphere.
-    pub fn unit_vector(&mut self) -> DVec3 {
-        loop {
-            let v = self.in_cube(1.0);
-            let l = v.length();
-            if l > 1e-3 && l <= 1.0 {
-                return v / l;
-            }
-        }
+impl InCube for Rng {
+    fn in_cube(&mut self, h: f64) -> DVec3 {
+        DVec3::new(self.range(-h, h), self.range(-h, h), self.range(-h, h))
     }
 }
 

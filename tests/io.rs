@@ -206,6 +206,22 @@ fn csv_time_series() {
 }
 
 #[test]
+fn csv_text_records_are_quoted_where_needed() {
+    let mut csv = CsvWriter::new(Vec::new(), &[("scene", ""), ("seconds", "s")]).unwrap();
+    csv.write_record(&["plain", "1e-3"]).unwrap();
+    csv.write_record(&["a \"b\", c", "line\nbreak"]).unwrap();
+    assert_eq!(
+        csv.write_record(&["one"]).unwrap_err().kind(),
+        ErrorKind::InvalidInput
+    );
+    let text = String::from_utf8(csv.into_inner()).unwrap();
+    assert_eq!(
+        text,
+        "scene,seconds [s]\nplain,1e-3\n\"a \"\"b\"\", c\",\"line\nbreak\"\n"
+    );
+}
+
+#[test]
 fn inconsistent_frames_are_rejected() {
     let d = data();
     let check = |frame: Frame<'_>| {

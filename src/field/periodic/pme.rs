@@ -861,10 +861,12 @@ impl Pme {
 /// gradient), relative to `COST_MESH`. Measured (ignored test `timing`, one core): about
 /// 4 ns per node, and 2 to 3.5 ns per mesh point and $\log_2 M$ (the larger value for
 /// meshes of $10^7$ points, which no longer fit in cache), so the two weights are taken
-/// equal.
+/// equal. Those were measured with the earlier six-transform scheme; with the scalar mesh
+/// both parts became cheaper by similar factors, and at N = 1e5, eps = 1e-5 the choice it
+/// makes (order 10) measured 20 % faster than order 8 (docs/performance.md).
 const COST_PARTICLE: f64 = 1.0;
 
-/// Cost weight per mesh point and $\log_2$ of the mesh size (six real FFTs, transposes).
+/// Cost weight per mesh point and $\log_2$ of the mesh size (two real FFTs, transposes).
 const COST_MESH: f64 = 1.0;
 
 /// Largest $\alpha h$ in calibration row `row` that meets `target` (log-linear

@@ -618,11 +618,7 @@ impl Pme {
         self.update_cache(positions);
         self.sorted_m.clear();
         // Moments in mesh units: the spreading uses derivatives with respect to u.
-        let scale = DVec3::new(
-            self.mesh[0] as f64 / self.lengths.x,
-            self.mesh[1] as f64 / self.lengths.y,
-            self.mesh[2] as f64 / self.lengths.z,
-        );
+        let scale = self.gather_context().geometry.scale();
         self.sorted_m
             .extend(self.z_order.iter().map(|&j| moments[j as usize] * scale));
         let [k1, k2, k3] = self.mesh;

@@ -3,7 +3,8 @@
 //! Conventions as in the paper: $\mathbf r_{ij} = \mathbf r_i - \mathbf r_j$ points from
 //! $j$ to $i$; moments in [A m²]; fields in \[T\]; energies in \[J\]; forces in \[N\].
 //! The kernels are not defined at $\mathbf r_{ij} = 0$ (they return non-finite values);
-//! callers exclude self-pairs, and the system builder rejects coincident particles.
+//! callers exclude self-pairs; the field sums drop coincident pairs (the rule of
+//! `field::pair`), and the system builder rejects coincident particles.
 //!
 //! These are the crate's one pair kernel (`field::pair`, the same algebra the direct sums
 //! and the multipole near field vectorise) evaluated for one pair in `f64`.

@@ -382,16 +382,39 @@ fn kernel_selection_and_errors() {
 }
 
 #[test]
-fn coincident_particles_are_not_silently_dropped() {
-    // Exclusion is by index, not by r = 0: two distinct particles at the same place give a
-    // non-finite field in every kernel, as in the scalar reference.
+fn coincident_particles_contribute_nothing_in_every_kernel() {
+    // The crate's one rule for coincident particles (`field::pair`, the same as the
+    // multipole method's in tests/field_tree.rs): a pair of distinct particles at zero
+    // separation is dropped like the self pair. Expected values: the scalar pair functions
+    // of `mrfluid::dipole` summed here over the pairs with r > 0 (an independent loop).
+    // Tolerance 1e-14 relative to the field scale: the kernels' stated agreement with the
+    // scalar reference (module docs), on a scene without near-coincident pairs.
     let (mut pos, mom) = uniform_scene(12, 3);
     pos[7] = pos[2];
+    let mut expected = vec![DVec3::ZERO; pos.len()];
+    let mut expected_f = vec![DVec3::ZERO; pos.len()];
+    for i in 0..pos.len() {
+        for j in 0..pos.len() {
+            let r = pos[i] - pos[j];
+            if r.length_squared() > 0.0 {
+                expected[i] += dipole_field(r, mom[j]);
+                expected_f[i] += dipole_force(r, mom[i], mom[j]);
+            }
+        }
+    }
+    let scale_b = expected.iter().map(|b| b.length()).fold(0.0, f64::max);
+    let scale_f = expected_f.iter().map(|f| f.length()).fold(0.0, f64::max);
     let mut kernels = fast_kernels();
     kernels.push(Kernel::Scalar);
     for k in kernels {
         let b = eval_fields(&mut op(k), &pos, &mom);
-        assert!(!b[2].is_finite() && !b[7].is_finite(), "{k}");
+        let (mut b2, mut f2) = (vec![DVec3::ZERO; pos.len()], vec![DVec3::ZERO; pos.len()]);
+        op(k).fields_and_forces(&pos, &mom, &mut b2, &mut f2);
+        for i in 0..pos.len() {
+            assert!((b[i] - expected[i]).length() <= 1e-14 * scale_b, "{k} field {i}");
+            assert!((b2[i] - expected[i]).length() <= 1e-14 * scale_b, "{k} field+force {i}");
+            assert!((f2[i] - expected_f[i]).length() <= 1e-14 * scale_f, "{k} force {i}");
+        }
     }
 }
 

@@ -28,6 +28,11 @@ pub mod tree;
 /// (trees, SIMD copies) between calls without allocating.
 pub trait FieldOperator: Debug + Send + Sync {
     /// Dipolar field $\sum_{j\ne i}\mathbf B_{ij}$ \[T\] at every dipole $i$.
+    ///
+    /// *Coincident dipoles*: a pair of distinct dipoles at zero separation contributes
+    /// nothing, like the self pair, in every method of the crate (the rule of the pair
+    /// kernel; the system builder rejects such scenes, so this only concerns direct use of
+    /// an operator). Near-coincident pairs are summed as they are.
     fn fields(&mut self, positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]);
 
     /// Fields \[T\] as [`fields`](Self::fields) and dipole forces $\mathbf F_i$ \[N\] (Eq. 4).
@@ -40,7 +45,8 @@ pub trait FieldOperator: Debug + Send + Sync {
     );
 
     /// Field \[T\] of all dipoles at arbitrary `points` \[m\] (no self-exclusion; a point on a
-    /// dipole gives a non-finite value).
+    /// dipole gives a non-finite value: the point field of a dipole is undefined at its
+    /// centre).
     fn field_at_points(
         &mut self,
         positions: &[DVec3],
@@ -302,6 +308,9 @@ fn scalar_fields(positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]) {
         let mut bi = DVec3::ZERO;
         for j in (i + 1)..n {
             let r = ri - positions[j];
+            if r == DVec3::ZERO {
+                continue; // coincident: dropped, the rule of `pair`
+            }
             bi += dipole_field(r, moments[j]);
             fields[j] += dipole_field(r, mi);
         }
@@ -326,6 +335,9 @@ fn scalar_fields_and_forces(
         let mut fi = DVec3::ZERO;
         for j in (i + 1)..n {
             let r = ri - positions[j];
+            if r == DVec3::ZERO {
+                continue; // coincident: dropped, the rule of `pair`
+            }
             let mj = moments[j];
             bi += dipole_field(r, mj);
             fields[j] += dipole_field(r, mi);
@@ -335,6 +347,50 @@ fn scalar_fields_and_forces(
         }
         fields[i] += bi;
         forces[i] += fi;
+    }
+}
+
+/// The vectorised kernels never test $r = 0$ in their inner loop (they exclude the self
+/// pair by index). A target with a coincident partner therefore comes out non-finite;
+/// this sums such targets again pair by pair, dropping every pair at $r = 0$, so that the
+/// direct sums follow the crate's one rule for coincident particles (`pair`). Costs one
+/// pass over the outputs when nothing coincides; deterministic, so serial and parallel
+/// runs stay bitwise equal.
+fn drop_coincident(
+    positions: &[DVec3],
+    moments: &[DVec3],
+    fields: &mut [DVec3],
+    mut forces: Option<&mut [DVec3]>,
+) {
+    let mut inputs_checked = false;
+    for i in 0..positions.len() {
+        let bad = !fields[i].is_finite() || forces.as_ref().is_some_and(|f| !f[i].is_finite());
+        if !bad {
+            continue;
+        }
+        if !inputs_checked {
+            // non-finite inputs give non-finite sums whatever is dropped: leave them
+            if !positions.iter().chain(moments).all(|v| v.is_finite()) {
+                return;
+            }
+            inputs_checked = true;
+        }
+        let (ri, mi) = (positions[i], moments[i]);
+        let (mut b, mut f) = (DVec3::ZERO, DVec3::ZERO);
+        for (&rj, &mj) in positions.iter().zip(moments) {
+            let r = ri - rj;
+            if r == DVec3::ZERO {
+                continue;
+            }
+            b += dipole_field(r, mj);
+            if forces.is_some() {
+                f += dipole_force(r, mi, mj);
+            }
+        }
+        fields[i] = b;
+        if let Some(out) = forces.as_deref_mut() {
+            out[i] = f;
+        }
     }
 }
 
@@ -355,10 +411,11 @@ impl FieldOperator for DirectSum {
                 .par_chunks_mut(chunk)
                 .enumerate()
                 .for_each(|(c, out)| simd::fields(kernel, src, c * chunk, out));
-            return;
+            return drop_coincident(positions, moments, fields, None);
         }
         debug_assert_eq!(parts, 1);
         simd::fields(kernel, src, 0, fields);
+        drop_coincident(positions, moments, fields, None);
     }
 
     fn fields_and_forces(
@@ -384,10 +441,11 @@ impl FieldOperator for DirectSum {
                 .zip(forces.par_chunks_mut(chunk))
                 .enumerate()
                 .for_each(|(c, (b, f))| simd::fields_and_forces(kernel, src, c * chunk, b, f));
-            return;
+            return drop_coincident(positions, moments, fields, Some(forces));
         }
         debug_assert_eq!(parts, 1);
         simd::fields_and_forces(kernel, src, 0, fields, forces);
+        drop_coincident(positions, moments, fields, Some(forces));
     }
 
     /// Vectorised (and split over threads) like [`fields`](FieldOperator::fields); the

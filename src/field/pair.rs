@@ -23,12 +23,18 @@
 //! bracketed vectors stay finite for finite inputs), and that is how every caller drops
 //! pairs: the self pair, the padding of the last vector, and whatever the caller excludes
 //! ([`Lane::keep_lanes`], [`Lane::keep_positive`]). A pair at $r = 0$ that is not dropped
-//! has $u = \infty$ and gives non-finite terms. Which pairs a method drops is the method's
-//! contract: the direct sums drop the self pair by index (two distinct particles at one
-//! point give non-finite fields, as the pair functions of `crate::dipole` do), the
-//! multipole near field drops every pair at $r = 0$ (its tree may put any two particles in
-//! one leaf, and coincident ones are skipped there so that they cannot spoil the rest).
+//! has $u = \infty$ and gives non-finite terms.
 //!
+//! The crate has one rule for coincident particles: **a pair of distinct particles at zero
+//! separation contributes nothing**, like the self pair, in every field method (direct sums,
+//! multipole method, periodic sums). How each method keeps it: the multipole near field
+//! drops every pair at $r = 0$ with [`Lane::keep_positive`] (its leaves hold the target
+//! itself too); the direct sums drop the self pair by index in the hot loop and sum a target
+//! that came out non-finite again pair by pair without its $r = 0$ pairs (`drop_coincident`
+//! in `super`), which costs nothing when no two particles coincide; the periodic real-space
+//! sum skips zero separations. The system builder rejects coincident particles, so the rule
+//! only matters to direct users of a [`FieldOperator`](super::FieldOperator).
+
 //! # Rounding
 //! With a fused lane type ([`Lane::mul_add`] with one rounding) the dot products and the
 //! accumulations are fused multiply-adds; with an unfused one every operation is one IEEE

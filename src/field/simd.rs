@@ -26,10 +26,10 @@
 //! The vector chunk that contains the target itself, and the last, zero-padded chunk, are
 //! evaluated with a lane mask that sets $u = 0$ in the excluded lanes (the self lane and the
 //! padding), which makes their contributions exactly zero (the rule of [`super::pair`]).
-//! The exclusion is by *index*, as in the scalar reference: two distinct particles at the
-//! same position still give a non-finite field, which is how the reference behaves too
-//! (the system builder rejects such scenes).
-//!
+//! The exclusion here is by *index*: two distinct particles at the same position give a
+//! non-finite sum, which the caller (`DirectSum`) then redoes without the coincident pairs,
+//! so that the crate's one rule (coincident pairs contribute nothing) holds.
+
 //! # Determinism
 //! The sum for each target runs over the sources in a fixed order (chunk by chunk, lanes
 //! reduced in a fixed order at the end), independent of which thread evaluates it and of

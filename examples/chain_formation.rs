@@ -217,7 +217,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         .with_force(load)?;
     let dt = TimeStep::estimate(&scales, &Overdamped::new())?.recommended();
 
-    let walls = sys.wall_ranges();
+    let walls = sys.walls().particles;
     let (lower, upper) = (walls.lower, walls.upper);
     println!(
         "chain formation: {n} magnetic spheres (R = {:.2} um) at phi = {:.3}, box {:.1} x {:.1} x \

@@ -301,7 +301,7 @@ impl<'a> Snapshot<'a> {
         let crate::system::Walls {
             lower: lower_wall,
             upper: upper_wall,
-        } = system.wall_ranges();
+        } = system.walls().particles;
         Self {
             positions: system.positions(),
             radii: system.radii(),

@@ -97,7 +97,7 @@ pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{
     BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MomentPolicy, RunParameters,
-    StepReport, SweepError, System, SystemBuilder, Walls,
+    StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
 };
 
 /// The README's code examples, compiled and run as doctests.

@@ -113,7 +113,7 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
         .drag(Stokes::new(ETA).unwrap())
         .build()
         .unwrap();
-    let walls = probe.wall_ranges();
+    let walls = probe.walls().particles;
     let (lower, upper) = (walls.lower, walls.upper);
     assert!(!lower.is_empty() && upper.len() == lower.len());
     let w = probe.positions();
@@ -160,7 +160,7 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
     let p = sys.positions()[0];
     assert!(p.z > z_lo && p.z < z_hi);
     assert_eq!(sys.contacts().count, 4);
-    let walls = sys.wall_forces();
+    let walls = sys.walls().force;
     let (f_lo, f_hi) = (walls.lower, walls.upper);
     eprintln!(
         "height {:.6e} m (ref {:.6e}), overlap {:.3e} m, lower wall force {:?} N, drag {drag:.4e} N",
@@ -179,7 +179,7 @@ fn wall_holds_a_particle_pushed_by_the_flow_and_carries_the_drag() {
     assert!(f_lo.x.abs() < 1e-9 * drag && f_lo.y.abs() < 1e-9 * drag);
     assert_eq!(f_hi, DVec3::ZERO);
     // normal stress = wall force / area
-    let walls = sys.wall_stresses();
+    let walls = sys.walls().stress;
     let (s_lo, s_hi) = (walls.lower, walls.upper);
     let area = lx * ly;
     assert!((s_lo.z - f_lo.z / area).abs() < 1e-15 * (drag / area));

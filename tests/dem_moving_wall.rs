@@ -30,7 +30,7 @@ fn upper_wall_moves_rigidly_and_stresses_are_forces_over_area() {
         })
         .build()
         .unwrap();
-    let walls = sys.wall_ranges();
+    let walls = sys.walls().particles;
     let (lower, upper) = (walls.lower, walls.upper);
     assert!(!lower.is_empty() && upper.len() == lower.len());
     let start: Vec<DVec3> = sys.positions().to_vec();
@@ -57,7 +57,7 @@ fn upper_wall_moves_rigidly_and_stresses_are_forces_over_area() {
         assert_eq!(sys.velocities()[i], DVec3::ZERO);
     }
     // the sphere rests on the lower wall: the flow's drag 6 pi eta R u is carried by it
-    let walls = sys.wall_forces();
+    let walls = sys.walls().force;
     let (f_lo, f_hi) = (walls.lower, walls.upper);
     let drag = 6.0 * std::f64::consts::PI * 0.1 * 0.5e-6 * 0.02;
     assert!(
@@ -65,7 +65,7 @@ fn upper_wall_moves_rigidly_and_stresses_are_forces_over_area() {
         "lower wall force {f_lo}, drag {drag}"
     );
     assert_eq!(f_hi, DVec3::ZERO);
-    let walls = sys.wall_stresses();
+    let walls = sys.walls().stress;
     let (s_lo, s_hi) = (walls.lower, walls.upper);
     assert!((s_lo - f_lo / (lx * ly)).length() <= 1e-15 * s_lo.length());
     assert_eq!(s_hi, DVec3::ZERO);

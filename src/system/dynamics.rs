@@ -36,14 +36,25 @@ pub struct ContactSummary {
     pub max_relative_overlap: f64,
 }
 
-/// One value for each wall ([`System::wall_forces`], [`System::wall_stresses`],
-/// [`System::wall_ranges`]).
+/// One value for each wall (the fields of [`WallReport`]).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Walls<T> {
     /// The lower wall's (at `z_lo`).
     pub lower: T,
     /// The upper wall's (at `z_hi`).
     pub upper: T,
+}
+
+/// The walls of the current state ([`System::walls`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct WallReport {
+    /// Index ranges of each wall's particles (walls come last, after the mobile ones).
+    pub particles: Walls<Range<usize>>,
+    /// Total force \[N\] that the other particles exert on each wall.
+    pub force: Walls<DVec3>,
+    /// [`force`](Self::force) divided by the wall area $L_x L_y$ \[Pa\]: `z` is the normal
+    /// stress, `x` and `y` the shear stresses; zero without walls.
+    pub stress: Walls<DVec3>,
 }
 
 impl System {
@@ -165,35 +176,30 @@ impl System {
         }
     }
 
-    /// Total force \[N\] that the other particles exert on each wall.
-    pub fn wall_forces(&self) -> Walls<DVec3> {
-        let sum = |r: &Range<usize>| self.state.forces[r.clone()].iter().copied().sum::<DVec3>();
-        Walls {
-            lower: sum(&self.models.lower_wall),
-            upper: sum(&self.models.upper_wall),
-        }
-    }
-
-    /// Stress \[Pa\] on each wall: wall force divided by the wall area $L_x L_y$; `z` is the
-    /// normal stress, `x` and `y` the shear stresses. Zero without walls.
-    pub fn wall_stresses(&self) -> Walls<DVec3> {
-        match self.models.sim_box.wall_area() {
-            Some(a) if !self.models.lower_wall.is_empty() => {
-                let f = self.wall_forces();
-                Walls {
-                    lower: f.lower / a,
-                    upper: f.upper / a,
-                }
-            }
-            _ => Walls::default(),
-        }
-    }
-
-    /// Index ranges of the wall particles.
-    pub fn wall_ranges(&self) -> Walls<Range<usize>> {
-        Walls {
+    /// The walls: which particles they are, the total force \[N\] that the other particles
+    /// exert on each, and that force per wall area $L_x L_y$ \[Pa\] (`z` the normal stress,
+    /// `x` and `y` the shear stresses). Empty ranges and zeros without walls.
+    pub fn walls(&self) -> WallReport {
+        let particles = Walls {
             lower: self.models.lower_wall.clone(),
             upper: self.models.upper_wall.clone(),
+        };
+        let sum = |r: &Range<usize>| self.state.forces[r.clone()].iter().copied().sum::<DVec3>();
+        let force = Walls {
+            lower: sum(&particles.lower),
+            upper: sum(&particles.upper),
+        };
+        let stress = match self.models.sim_box.wall_area() {
+            Some(a) if !particles.lower.is_empty() => Walls {
+                lower: force.lower / a,
+                upper: force.upper / a,
+            },
+            _ => Walls::default(),
+        };
+        WallReport {
+            particles,
+            force,
+            stress,
         }
     }
 

@@ -411,9 +411,18 @@ fn coincident_particles_contribute_nothing_in_every_kernel() {
         let (mut b2, mut f2) = (vec![DVec3::ZERO; pos.len()], vec![DVec3::ZERO; pos.len()]);
         op(k).fields_and_forces(&pos, &mom, &mut b2, &mut f2);
         for i in 0..pos.len() {
-            assert!((b[i] - expected[i]).length() <= 1e-14 * scale_b, "{k} field {i}");
-            assert!((b2[i] - expected[i]).length() <= 1e-14 * scale_b, "{k} field+force {i}");
-            assert!((f2[i] - expected_f[i]).length() <= 1e-14 * scale_f, "{k} force {i}");
+            assert!(
+                (b[i] - expected[i]).length() <= 1e-14 * scale_b,
+                "{k} field {i}"
+            );
+            assert!(
+                (b2[i] - expected[i]).length() <= 1e-14 * scale_b,
+                "{k} field+force {i}"
+            );
+            assert!(
+                (f2[i] - expected_f[i]).length() <= 1e-14 * scale_f,
+                "{k} force {i}"
+            );
         }
     }
 }

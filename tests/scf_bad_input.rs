@@ -506,3 +506,86 @@ fn non_magnetic_particles_never_change_the_moments() {
         without.differential_permeability().unwrap()
     );
 }
+
+#[test]
+fn a_suspension_that_overlaps_the_wall_spheres_is_rejected_naming_both() {
+    // The trap of a first day: `random_suspension` keeps centres at least R from z_lo and
+    // z_hi, while `SystemBuilder::walls` centres its wall spheres on those very planes, so
+    // filling [z_lo, z_hi] puts spheres into the walls. The build must say so, naming the
+    // particle and the wall sphere, and the suggested fix (fill [z_lo + R_w, z_hi - R_w])
+    // must build.
+    let (lx, ly, z_lo, z_hi) = (8e-6, 8e-6, 0.0, 6e-6);
+    let r_wall = A;
+    let sim_box = mrfluid::geometry::SimBox::slab(lx, ly, z_lo, z_hi).unwrap();
+    let pos = mrfluid::scene::random_suspension(0.2, A, lx, ly, z_lo, z_hi, 3).unwrap();
+    let err = System::builder()
+        .magnetic_particles(&pos, A, iron())
+        .sim_box(sim_box)
+        .walls(2.0 * r_wall, r_wall)
+        .build()
+        .unwrap_err();
+    let BuildError::WallOverlap {
+        particle,
+        wall_particle,
+        distance,
+        contact,
+        clearance,
+        needed,
+        ..
+    } = err
+    else {
+        panic!("expected WallOverlap, got {err:?}");
+    };
+    assert!(
+        particle < pos.len() && wall_particle >= pos.len(),
+        "{err:?}"
+    );
+    // the reported numbers are the geometry's: contact = R + R_w, the particle's centre is
+    // closer to its plane than R + R_w, and the distance is below the contact; `needed` is
+    // R + R_w less the builder's touching tolerance (1e-9 of the radius: rounding of
+    // touching coordinates)
+    assert_eq!(contact, A + r_wall);
+    assert!(distance < contact && clearance < needed, "{err:?}");
+    assert!((needed - (A + r_wall)).abs() <= 1e-8 * A, "{err:?}");
+    let plane = if err.to_string().contains("lower wall") {
+        z_lo
+    } else {
+        z_hi
+    };
+    assert!(((pos[particle].z - plane).abs() - clearance).abs() < 1e-18);
+    let msg = err.to_string();
+    assert!(msg.contains(&particle.to_string()) && msg.contains(&wall_particle.to_string()));
+    // the fix the message names
+    let pos =
+        mrfluid::scene::random_suspension(0.2, A, lx, ly, z_lo + r_wall, z_hi - r_wall, 3).unwrap();
+    System::builder()
+        .magnetic_particles(&pos, A, iron())
+        .sim_box(sim_box)
+        .walls(2.0 * r_wall, r_wall)
+        .build()
+        .expect("centres at least R + R_w from the planes fit the walls");
+}
+
+#[test]
+fn a_particle_touching_a_wall_sphere_is_fine_and_allow_overlap_covers_wall_contacts() {
+    // One magnetic sphere right above a wall sphere of the lower wall (`scene::wall_layer`
+    // puts its sites at ((i + 1/2) s, (j + 1/2) s), here s = 2R).
+    let (lx, ly) = (8e-6, 8e-6);
+    let sim_box = mrfluid::geometry::SimBox::slab(lx, ly, 0.0, 6e-6).unwrap();
+    let build = |z: f64, allow: f64| {
+        System::builder()
+            .magnetic_particles(&[DVec3::new(A, A, z)], A, iron())
+            .sim_box(sim_box)
+            .walls(2.0 * A, A)
+            .allow_overlap(allow)
+            .build()
+    };
+    // touching (centre 2R above the plane): accepted
+    assert!(build(2.0 * A, 0.0).is_ok());
+    // overlapping by 0.1 R: rejected by default, accepted with allow_overlap(0.2)
+    assert!(matches!(
+        build(1.9 * A, 0.0),
+        Err(BuildError::WallOverlap { particle: 0, .. })
+    ));
+    assert!(build(1.9 * A, 0.2).is_ok());
+}

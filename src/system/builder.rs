@@ -391,10 +391,10 @@ impl SystemBuilder {
         self
     }
 
-    /// Accepts magnetic particles that overlap by up to `fraction` of the smaller radius
-    /// (default 0: touching is fine, overlap is an error). Use it to restart from a relaxed
-    /// DEM state, where Hertz contacts leave small overlaps; coincident centres are always
-    /// rejected.
+    /// Accepts magnetic particles that overlap each other, and particles that overlap wall
+    /// spheres, by up to `fraction` of the smaller radius (default 0: touching is fine,
+    /// overlap is an error; non-magnetic particles may overlap each other freely). Use it to restart from a relaxed DEM state, where Hertz contacts leave small
+    /// overlaps; coincident centres are always rejected.
     pub fn allow_overlap(mut self, fraction: f64) -> Self {
         self.allow_overlap = fraction;
         self
@@ -405,7 +405,9 @@ impl SystemBuilder {
     /// # Errors
     /// [`BuildError::Parameter`] for a non-positive radius or fluid volume, a non-finite
     /// field or an overlap fraction outside `[0, 1)`; [`BuildError::NonFinitePosition`];
-    /// [`BuildError::Overlap`] naming the first overlapping (or coincident) magnetic pair.
+    /// [`BuildError::Overlap`] naming the first overlapping (or coincident) pair of magnetic
+    /// particles, by minimum image across periodic faces; [`BuildError::WallOverlap`] for a
+    /// particle that overlaps a wall sphere.
     pub fn build(self) -> Result<System, BuildError> {
         let b = self.b_applied;
         if !b.is_finite() {
@@ -491,17 +493,38 @@ impl SystemBuilder {
             }
         }
         let allowed = self.allow_overlap.max(TOUCH_TOLERANCE);
+        // every pair but two wall spheres (whose layer may be denser than touching)
         if let Some((i, j, distance)) = find_overlap(
-            &positions[..n_magnetic],
-            &radii[..n_magnetic],
+            &positions,
+            &radii,
+            n_magnetic,
+            n_mobile,
             allowed,
             &self.sim_box,
         ) {
+            let contact = radii[i] + radii[j];
+            if j >= n_mobile {
+                let (plane, wall_z) = if lower_wall.contains(&j) {
+                    ("lower", self.sim_box.z_lo())
+                } else {
+                    ("upper", self.sim_box.z_hi())
+                };
+                return Err(BuildError::WallOverlap {
+                    particle: i,
+                    wall_particle: j,
+                    wall: plane,
+                    distance,
+                    contact,
+                    clearance: (positions[i].z - wall_z).abs(),
+                    needed: radii[i] + radii[j] - allowed * radii[i].min(radii[j]),
+                    allowed: self.allow_overlap,
+                });
+            }
             return Err(BuildError::Overlap {
                 i,
                 j,
                 distance,
-                contact: radii[i] + radii[j],
+                contact,
                 allowed: self.allow_overlap,
             });
         }
@@ -735,10 +758,15 @@ fn default_volume(sim_box: &SimBox, positions: &[DVec3], radii: &[f64]) -> f64 {
 
 /// First pair (lowest `i`, then lowest `j`) whose overlap exceeds `allowed` times the
 /// smaller radius, or whose centres coincide, from the crate's cell list
-/// ([`NeighbourList`] with no skin, open boundaries), $O(N)$ for bounded radius ratios.
+/// ([`NeighbourList`] with no skin, distances by minimum image), $O(N)$ for bounded radius
+/// ratios. Tested: pairs of two magnetic particles (`..n_magnetic`, where the point-dipole
+/// model fails) and pairs of a mobile particle with a wall sphere (`n_mobile..`, a scene
+/// that does not fit its walls); pairs of two non-magnetic or two wall spheres are not.
 fn find_overlap(
     positions: &[DVec3],
     radii: &[f64],
+    n_magnetic: usize,
+    n_mobile: usize,
     allowed: f64,
     sim_box: &SimBox,
 ) -> Option<(usize, usize, f64)> {
@@ -748,11 +776,14 @@ fn find_overlap(
     // Distances by minimum image: in a periodic box two spheres can overlap across a
     // periodic face.
     let mut list = NeighbourList::new(0.0).ok()?;
-    list.rebuild(positions, radii, positions.len(), sim_box);
+    list.rebuild(positions, radii, n_mobile, sim_box);
     list.pairs()
         .iter()
         .filter_map(|&(i, j)| {
-            let (i, j) = (i as usize, j as usize);
+            let (i, j) = (i.min(j) as usize, i.max(j) as usize);
+            if !(j < n_magnetic || j >= n_mobile) {
+                return None;
+            }
             let d = sim_box.minimum_image(positions[i] - positions[j]).length();
             let limit = radii[i] + radii[j] - allowed * radii[i].min(radii[j]);
             (d == 0.0 || d < limit).then_some((i, j, d))
@@ -779,13 +810,13 @@ pub enum BuildError {
         /// z \[m\].
         z: f64,
     },
-    /// Two magnetic particles overlap by more than the allowed fraction of the smaller
-    /// radius. The point-dipole model is not valid there; set
-    /// `SystemBuilder::allow_overlap` to restart from a relaxed DEM state with small
-    /// contact overlaps.
+    /// Two magnetic particles (distances by minimum image across periodic faces) overlap by
+    /// more than the allowed fraction of the smaller radius. The point-dipole
+    /// model is not valid there; set `SystemBuilder::allow_overlap` to restart from a
+    /// relaxed DEM state with small contact overlaps.
     #[error(
-        "magnetic particles {i} and {j} overlap: centre distance {distance} m < \
-         sum of radii {contact} m (allowed overlap fraction {allowed}); \
+        "magnetic particles {i} and {j} overlap: centre distance {distance:.4e} m < \
+         sum of radii {contact:.4e} m (allowed overlap fraction {allowed}); \
          the point-dipole model is invalid there: separate them or raise allow_overlap"
     )]
     Overlap {
@@ -797,6 +828,35 @@ pub enum BuildError {
         distance: f64,
         /// Sum of radii \[m\].
         contact: f64,
+        /// Allowed overlap as a fraction of the smaller radius.
+        allowed: f64,
+    },
+    /// A particle overlaps a sphere of a wall layer ([`SystemBuilder::walls`]): its centre
+    /// is too close to the wall plane. Wall spheres are centred on the planes `z_lo` and
+    /// `z_hi`, so a particle of radius $R$ needs its centre at least $R + R_w$ from the
+    /// plane ($R_w$ the wall spheres' radius); fill the gap between `z_lo + R_w` and
+    /// `z_hi - R_w` (for example with `scene::random_suspension`).
+    #[error(
+        "particle {particle} overlaps sphere {wall_particle} of the {wall} wall: centre \
+         distance {distance:.4e} m < sum of radii {contact:.4e} m (allowed overlap fraction \
+         {allowed}); its centre is {clearance:.4e} m from the wall plane, it needs \
+         {needed:.4e} m: keep particle centres at least R + R_wall from the wall planes"
+    )]
+    WallOverlap {
+        /// The mobile particle's index in build order.
+        particle: usize,
+        /// The wall sphere's index in build order (walls come last).
+        wall_particle: usize,
+        /// `"lower"` or `"upper"`.
+        wall: &'static str,
+        /// Centre distance \[m\].
+        distance: f64,
+        /// Sum of radii \[m\].
+        contact: f64,
+        /// Distance of the particle's centre from the wall plane \[m\].
+        clearance: f64,
+        /// The smallest distance from the plane that avoids the overlap \[m\].
+        needed: f64,
         /// Allowed overlap as a fraction of the smaller radius.
         allowed: f64,
     },

@@ -8,7 +8,9 @@
 //! [m/s], forces in \[N\], time in \[s\]. Errors are [`std::io::Error`]s; inconsistent
 //! input (slice lengths, labels with white space) is [`std::io::ErrorKind::InvalidInput`].
 
-use std::io::{self, Write};
+use std::fs::File;
+use std::io::{self, BufWriter, Write};
+use std::path::Path;
 
 use glam::DVec3;
 
@@ -307,10 +309,66 @@ pub fn write_vtk(mut out: impl Write, frame: &Frame<'_>) -> io::Result<()> {
 /// assert_eq!(text, "time [s],M_MRF [A/m]\n0e0,1.5e5\n1e-6,2.5e5\n");
 /// # Ok::<(), std::io::Error>(())
 /// ```
+///
+/// Numbers are written in Rust's shortest round-trip scientific form (`{:e}`: `1.5e5`,
+/// `0e0`), so parsing a field with `str::parse::<f64>` gives the written value bit for
+/// bit. For a file, [`CsvWriter::create`] opens it and names its path in every error.
 #[derive(Debug)]
 pub struct CsvWriter<W: Write> {
     out: W,
     columns: usize,
+    /// Prefix of error messages (the file's path), if any.
+    name: Option<Box<str>>,
+}
+
+/// Writes `field` as CSV: as is, or in double quotes with inner quotes doubled (RFC 4180)
+/// if it holds a comma, quote or line break.
+fn csv_field(out: &mut impl Write, field: &str) -> io::Result<()> {
+    if field.contains([',', '"', '\n', '\r']) {
+        write!(out, "\"{}\"", field.replace('"', "\"\""))
+    } else {
+        out.write_all(field.as_bytes())
+    }
+}
+
+impl CsvWriter<BufWriter<File>> {
+    /// Creates (or truncates) the file `path`, buffered, and writes `header` as with
+    /// [`CsvWriter::with_header`]: one field per column, each holding its unit (e.g.
+    /// `"mu0*H [T]"`). Every error of this writer, from here on, starts with the path.
+    ///
+    /// ```
+    /// use mrfluid::io::CsvWriter;
+    /// let path = std::env::temp_dir().join(format!("mrfluid_doc_csv_{}.csv", std::process::id()));
+    /// let mut csv = CsvWriter::create(&path, &["mu0*H [T]", "M/M_S, Eq. 10"])?;
+    /// csv.write_row(&[0.5, 0.25])?;
+    /// let e = csv.write_row(&[1.0]).unwrap_err();
+    /// assert!(e.to_string().starts_with(&path.display().to_string()));
+    /// csv.flush()?;
+    /// let text = std::fs::read_to_string(&path)?;
+    /// assert_eq!(text, "mu0*H [T],\"M/M_S, Eq. 10\"\n5e-1,2.5e-1\n");
+    /// std::fs::remove_file(&path)?;
+    /// # Ok::<(), std::io::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// Those of [`File::create`] and [`CsvWriter::with_header`], with the path in the
+    /// message.
+    pub fn create<T: AsRef<str>>(path: impl AsRef<Path>, header: &[T]) -> io::Result<Self> {
+        let path = path.as_ref();
+        let name: Box<str> = path.display().to_string().into();
+        let annotate = |e: io::Error| io::Error::new(e.kind(), format!("{name}: {e}"));
+        if header.is_empty() {
+            // refuse before creating (or truncating) the file
+            return Err(annotate(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "CSV header: at least one column",
+            )));
+        }
+        let file = File::create(path).map_err(annotate)?;
+        let mut csv = Self::with_header(BufWriter::new(file), header).map_err(annotate)?;
+        csv.name = Some(name);
+        Ok(csv)
+    }
 }
 
 impl<W: Write> CsvWriter<W> {
@@ -342,7 +400,53 @@ impl<W: Write> CsvWriter<W> {
         Ok(Self {
             out,
             columns: columns.len(),
+            name: None,
         })
+    }
+
+    /// Writes the header fields `header` as given (each should name its unit, e.g.
+    /// `"mu0*H [T]"`, or `"M/M_S"` for a ratio), quoted like [`CsvWriter::write_record`]
+    /// where needed, and returns the writer; for headers that are composed already or hold
+    /// commas, which [`CsvWriter::new`] refuses.
+    ///
+    /// ```
+    /// use mrfluid::io::CsvWriter;
+    /// let mut csv = CsvWriter::with_header(Vec::new(), &["z [um]", "B_z, mean [mT]"])?;
+    /// csv.write_row(&[1.0, -0.5])?;
+    /// let text = String::from_utf8(csv.into_inner()).unwrap();
+    /// assert_eq!(text, "z [um],\"B_z, mean [mT]\"\n1e0,-5e-1\n");
+    /// # Ok::<(), std::io::Error>(())
+    /// ```
+    ///
+    /// # Errors
+    /// Any error of `out`; [`io::ErrorKind::InvalidInput`] for an empty header.
+    pub fn with_header<T: AsRef<str>>(mut out: W, header: &[T]) -> io::Result<Self> {
+        if header.is_empty() {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidInput,
+                "CSV header: at least one column",
+            ));
+        }
+        for (k, f) in header.iter().enumerate() {
+            if k > 0 {
+                out.write_all(b",")?;
+            }
+            csv_field(&mut out, f.as_ref())?;
+        }
+        out.write_all(b"\n")?;
+        Ok(Self {
+            out,
+            columns: header.len(),
+            name: None,
+        })
+    }
+
+    /// `e` with the writer's name (the file's path) in front of its message, if it has one.
+    fn annotate(&self, e: io::Error) -> io::Error {
+        match &self.name {
+            Some(name) => io::Error::new(e.kind(), format!("{name}: {e}")),
+            None => e,
+        }
     }
 
     /// Writes one row; `values` has one number per column.
@@ -350,6 +454,10 @@ impl<W: Write> CsvWriter<W> {
     /// # Errors
     /// Any error of the output; [`io::ErrorKind::InvalidInput`] for a wrong count.
     pub fn write_row(&mut self, values: &[f64]) -> io::Result<()> {
+        self.write_numbers(values).map_err(|e| self.annotate(e))
+    }
+
+    fn write_numbers(&mut self, values: &[f64]) -> io::Result<()> {
         if values.len() != self.columns {
             return Err(io::Error::new(
                 io::ErrorKind::InvalidInput,
@@ -382,6 +490,10 @@ impl<W: Write> CsvWriter<W> {
     /// # Errors
     /// Any error of the output; [`io::ErrorKind::InvalidInput`] for a wrong count.
     pub fn write_record<T: AsRef<str>>(&mut self, fields: &[T]) -> io::Result<()> {
+        self.write_fields(fields).map_err(|e| self.annotate(e))
+    }
+
+    fn write_fields<T: AsRef<str>>(&mut self, fields: &[T]) -> io::Result<()> {
         if fields.len() != self.columns {
             return Err(io::Error::new(
                 io::ErrorKind::InvalidInput,
@@ -392,22 +504,18 @@ impl<W: Write> CsvWriter<W> {
             if k > 0 {
                 self.out.write_all(b",")?;
             }
-            let f = f.as_ref();
-            if f.contains([',', '"', '\n', '\r']) {
-                write!(self.out, "\"{}\"", f.replace('"', "\"\""))?;
-            } else {
-                self.out.write_all(f.as_bytes())?;
-            }
+            csv_field(&mut self.out, f.as_ref())?;
         }
         self.out.write_all(b"\n")
     }
 
-    /// Flushes the output.
+    /// Flushes the output; call it before dropping a file writer to see write errors
+    /// (dropping a [`BufWriter`] flushes too, but ignores them).
     ///
     /// # Errors
     /// Any error of the output.
     pub fn flush(&mut self) -> io::Result<()> {
-        self.out.flush()
+        self.out.flush().map_err(|e| self.annotate(e))
     }
 
     /// The underlying writer.

@@ -1,5 +1,6 @@
 //! Writers: extended XYZ and legacy VTK read back by small independent parsers (every
-//! number must round-trip bit for bit), CSV header and rows, input errors.
+//! number must round-trip bit for bit), CSV header and rows (in memory and to a file),
+//! input errors.
 
 use std::io::ErrorKind;
 
@@ -219,6 +220,67 @@ fn csv_text_records_are_quoted_where_needed() {
         text,
         "scene,seconds [s]\nplain,1e-3\n\"a \"\"b\"\", c\",\"line\nbreak\"\n"
     );
+}
+
+#[test]
+fn csv_file_with_composed_header_round_trips_and_names_its_path() {
+    let dir = std::env::temp_dir().join(format!("mrfluid_io_csv_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("t.csv");
+    // awkward values: not exactly representable, subnormal-adjacent, extremes
+    let rows = [
+        [0.1 + 0.2, -1e-300, 0.0],
+        [f64::MAX, 1.0 / 3.0, -f64::MIN_POSITIVE],
+    ];
+    let mut csv = CsvWriter::create(&path, &["a [m]", "b, c [T]", "say \"hi\""]).unwrap();
+    for r in &rows {
+        csv.write_row(r).unwrap();
+    }
+    let e = csv.write_row(&[1.0]).unwrap_err();
+    assert_eq!(e.kind(), ErrorKind::InvalidInput);
+    let name = path.display().to_string();
+    assert!(e.to_string().starts_with(&name), "{e}");
+    csv.write_record(&["text", "1e0", "x"]).unwrap();
+    csv.flush().unwrap();
+    drop(csv);
+    let text = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines[0], "a [m],\"b, c [T]\",\"say \"\"hi\"\"\"");
+    assert_eq!(
+        lines.len(),
+        4,
+        "header, two rows, one record; the bad row wrote nothing"
+    );
+    for (line, row) in lines[1..3].iter().zip(&rows) {
+        let back: Vec<f64> = line.split(',').map(|v| v.parse().unwrap()).collect();
+        // exact: shortest round-trip formatting parses back to the same bits
+        assert_eq!(
+            back.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            row.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+    assert_eq!(lines[3], "text,1e0,x");
+
+    // a file that cannot be created: the error names the path
+    let missing = dir.join("no_such_dir").join("t.csv");
+    let e = CsvWriter::create(&missing, &["x"]).unwrap_err();
+    assert!(
+        e.to_string().starts_with(&missing.display().to_string()),
+        "{e}"
+    );
+    // an empty header is refused, in memory and for a file
+    let none: [&str; 0] = [];
+    assert_eq!(
+        CsvWriter::with_header(Vec::new(), &none)
+            .unwrap_err()
+            .kind(),
+        ErrorKind::InvalidInput
+    );
+    assert_eq!(
+        CsvWriter::create(&path, &none).unwrap_err().kind(),
+        ErrorKind::InvalidInput
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]

@@ -40,6 +40,7 @@ use mrfluid::analysis::{contacts, AlignedContacts, ContactRule, Snapshot};
 use mrfluid::consts::sphere_volume;
 use mrfluid::force::{hertz_energy, hertz_force, ForceContext, ForceField};
 use mrfluid::glam::DVec3;
+use mrfluid::rng::Rng;
 use mrfluid::{MagneticBoundary, SimBox};
 
 /// The lattice is taken as melted when the RMS displacement from the starting sites
@@ -50,40 +51,6 @@ pub const MIN_SWEEPS: usize = 40;
 /// Maximum number of Monte Carlo sweeps (the melting criterion is normally met long
 /// before, below $\phi \approx 0.45$).
 pub const MAX_SWEEPS: usize = 4000;
-
-/// A small, fast, seedable pseudo-random generator (SplitMix64, Steele, Lea and Flood 2014):
-/// enough for sampling positions, and free of dependencies.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    /// A generator for `seed`; different seeds give independent-looking streams.
-    pub fn new(seed: u64) -> Self {
-        // Mix the seed once so that seeds 0, 1, 2... start far apart.
-        let mut r = Self(seed ^ 0x5DEE_CE66_D1CE_4E5B);
-        r.next_u64();
-        r
-    }
-
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform integer in `0..n` (`n > 0`).
-    pub fn below(&mut self, n: usize) -> usize {
-        ((self.next_u64() >> 11) as f64 * (n as f64 / (1u64 << 53) as f64)) as usize % n.max(1)
-    }
-}
 
 /// Why a sample could not be made.
 #[derive(Debug, Clone, PartialEq)]
@@ -413,10 +380,8 @@ pub fn chains_cube(n: usize, phi: f64, radius: f64, seed: u64) -> Result<Sample,
     let mut positions = Vec::with_capacity(nx * nx * k);
     for ix in 0..nx {
         for iy in 0..nx {
-            let x =
-                -0.5 * side + (ix as f64 + 0.5) * spacing + jitter * (2.0 * rng.uniform() - 1.0);
-            let y =
-                -0.5 * side + (iy as f64 + 0.5) * spacing + jitter * (2.0 * rng.uniform() - 1.0);
+            let x = -0.5 * side + (ix as f64 + 0.5) * spacing + jitter * rng.range(-1.0, 1.0);
+            let y = -0.5 * side + (iy as f64 + 0.5) * spacing + jitter * rng.range(-1.0, 1.0);
             let z0 = -0.5 * side + radius + d * rng.uniform();
             for iz in 0..k {
                 positions.push(DVec3::new(x, y, z0 + d * iz as f64));
@@ -435,8 +400,11 @@ pub fn chains_cube(n: usize, phi: f64, radius: f64, seed: u64) -> Result<Sample,
 
 /// Steps of the DEM relaxation of [`relaxed_sample`] in the quick / default / full modes.
 /// Aligned-contact fractions ([`Sample::aligned_fraction`]) at $\phi = 0.05 / 0.20 / 0.35$:
-/// 0.20 / 0.64 / 0.75 after 300 steps ($N = 800$), 0.44 / 0.83 / 0.90 after 700 steps
-/// ($N = 2000$), against 0.003 / 0.02 / 0.08 for the random start (`docs/validation.md`).
+/// 0.23 / 0.60 / 0.70 after 300 steps ($N = 800$, seed 0, `--quick`; random start
+/// 0.003 / 0.015 / 0.043). With the example's former SplitMix64 stream (before it drew
+/// from `mrfluid::rng::Rng`; `docs/validation.md`): 0.20 / 0.64 / 0.75 after 300 steps,
+/// 0.44 / 0.83 / 0.90 after 700 steps ($N = 2000$), against 0.003 / 0.02 / 0.08 for the
+/// random start.
 /// The 2000 steps of the full mode were not run here.
 pub const RELAX_STEPS: [usize; 3] = [300, 700, 2000];
 
@@ -771,7 +739,7 @@ fn hard_sphere_fluid(
     let total = dims.iter().product::<usize>();
     let mut sites: Vec<usize> = (0..total).collect();
     for k in 0..n {
-        let j = k + rng.below(total - k);
+        let j = k + rng.below((total - k) as u64) as usize;
         sites.swap(k, j);
     }
     let mut positions: Vec<DVec3> = sites[..n]
@@ -801,12 +769,12 @@ fn hard_sphere_fluid(
     while sweeps < MAX_SWEEPS {
         let (mut t, mut a) = (0usize, 0usize);
         for _ in 0..n {
-            let i = rng.below(n);
+            let i = rng.below(n as u64) as usize;
             let step = delta
                 * DVec3::new(
-                    2.0 * rng.uniform() - 1.0,
-                    2.0 * rng.uniform() - 1.0,
-                    2.0 * rng.uniform() - 1.0,
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
                 );
             let trial = positions[i] + step;
             t += 1;

@@ -1,5 +1,6 @@
 //! The `paper` example: its command line, the Fig. 1 stage (paper Sec. 3.2.3, Eqs. 10,
-//! 12-14) and the plot and CSV helpers shared by all examples.
+//! 12-14) and the plot helpers shared by all examples (the CSV writer is
+//! `mrfluid::io::CsvWriter`, tested in `tests/io.rs`).
 //!
 //! The example's sources are compiled into this test, so the stage runs in-process on a
 //! temporary output directory.
@@ -10,7 +11,6 @@ mod paper;
 
 use std::path::PathBuf;
 
-use paper::csv::{quote, write_csv, Csv};
 use paper::plot::{
     pow10_label, tick_label, Axis, Legend, LineStyle, Marker, Plot, PlotError, Series,
 };
@@ -366,43 +366,6 @@ fn tick_labels_are_short() {
     assert_eq!(pow10_label(2e-6), "2×10⁻⁶");
     assert_eq!(pow10_label(-5e7), "−5×10⁷");
     assert_eq!(pow10_label(0.999_999_999_9e3), "10³");
-}
-
-#[test]
-fn csv_round_trips_numbers_and_quotes_text() {
-    let tmp = TempDir::new("paper_csv");
-    let path = tmp.0.join("t.csv");
-    let rows = [[0.1 + 0.2, -1e-300], [f64::MAX, 1.0 / 3.0]];
-    write_csv(&path, &["a [m]", "b, c [T]"], rows).expect("write");
-    let text = std::fs::read_to_string(&path).expect("read");
-    let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("a [m],\"b, c [T]\""));
-    for row in rows {
-        let back: Vec<f64> = lines
-            .next()
-            .expect("row")
-            .split(',')
-            .map(|v| v.parse().expect("number"))
-            .collect();
-        assert_eq!(back, row, "shortest round-trip formatting is exact");
-    }
-    // Tiny and huge magnitudes in scientific notation, the rest positional.
-    assert_eq!(paper::csv::number(3.8133e-10), "3.8133e-10");
-    assert_eq!(paper::csv::number(-1e-300), "-1e-300");
-    assert_eq!(paper::csv::number(0.14), "0.14");
-    assert_eq!(paper::csv::number(0.0), "0");
-    assert_eq!(quote("say \"hi\""), "\"say \"\"hi\"\"\"");
-    assert_eq!(quote("plain"), "plain");
-
-    let mut csv = Csv::create(&path, &["x", "y"]).expect("create");
-    let e = csv.row(&[1.0]).expect_err("too short");
-    assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput);
-    csv.record(&["text", "more"]).expect("text row");
-    csv.finish().expect("flush");
-    assert_eq!(
-        std::fs::read_to_string(&path).expect("read"),
-        "x,y\ntext,more\n"
-    );
 }
 
 #[test]

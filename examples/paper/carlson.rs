@@ -21,12 +21,12 @@ use std::error::Error;
 
 use mrfluid::{MagneticBoundary, MU0};
 
-use super::csv::Csv;
 use super::fig1::MU0_MS;
 use super::inverse::{carlson_chi, carlson_mu0_m};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::suspension::{boundary, demag, intrinsic, sweeps, Sweep, SweepParams};
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// Volume fractions compared.
 pub const PHIS: [f64; 3] = [0.22, 0.32, 0.40];
@@ -66,7 +66,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         demag(),
         boundary()
     );
-    let mut csv = Csv::create(
+    let mut csv = CsvWriter::create(
         &out.path("carlson_comparison.csv"),
         &[
             "phi",
@@ -78,10 +78,10 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     )?;
     for (s, c) in all.iter().zip(&sim) {
         for (r, (h, m)) in s.rows.iter().zip(c) {
-            csv.row(&[s.phi, r.b_applied, *h, *m, carlson_mu0_m(s.phi, *h)])?;
+            csv.write_row(&[s.phi, r.b_applied, *h, *m, carlson_mu0_m(s.phi, *h)])?;
         }
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let h_max = sim.iter().flatten().map(|p| p.0).fold(0.0f64, f64::max);
     let dense: Vec<f64> = (0..=200).map(|i| h_max * i as f64 / 200.0).collect();
@@ -183,7 +183,7 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
                 .collect()
         })
         .collect();
-    let mut csv = Csv::create(
+    let mut csv = CsvWriter::create(
         &out.path("carlson_bh_poles.csv"),
         &[
             "phi",
@@ -194,10 +194,10 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
     )?;
     for (s, c) in all.iter().zip(&sim) {
         for &(h, b) in c {
-            csv.row(&[s.phi, h, b, carlson_b(s.phi, h)])?;
+            csv.write_row(&[s.phi, h, b, carlson_b(s.phi, h)])?;
         }
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let h_max = sim.iter().flatten().map(|p| p.0).fold(0.0f64, f64::max);
     let dense: Vec<f64> = (0..=200).map(|i| h_max * i as f64 / 200.0).collect();

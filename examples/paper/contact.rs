@@ -26,11 +26,11 @@
 
 use std::error::Error;
 
-use super::csv::Csv;
 use super::fig1::CHI_MAT;
 use super::plot::{Axis, Legend, LineStyle, Plot, Series};
 use super::suspension::beta;
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// Multipole order of the exact solution on the gap curve (default mode).
 pub const L_CURVE: usize = 400;
@@ -117,7 +117,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("m/m0 point dipole chi_mat = {c}"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("contact_pair_enhancement.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("contact_pair_enhancement.csv"), &header)?;
     let mut exact = vec![Vec::new(); CHI_MATS.len()];
     for &g in &gaps {
         let mut row = vec![g];
@@ -127,9 +127,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             row.push(e);
             row.push(dipole_pair(beta(c), 2.0 + g));
         }
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let mut plot = Plot::new(
         "Touching pair along the field: moment enhancement, exact vs point dipoles",

@@ -15,9 +15,9 @@ use std::error::Error;
 
 use mrfluid::{FrohlichKennelly, Langevin, Material, ParameterError, Tanh, MU0};
 
-use super::csv::Csv;
 use super::plot::{Axis, Legend, LineStyle, Plot, Series};
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// Saturation induction $\mu_0 M_S$ \[T\] of carbonyl iron (the paper's ref. \[4\]).
 pub const MU0_MS: f64 = 1.709;
@@ -107,14 +107,14 @@ pub fn run(_cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu0*M {key} sphere vs H_ext [T]"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig1_magnetization_laws.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig1_magnetization_laws.csv"), &header)?;
     for (i, &h) in c.mu0_h.iter().enumerate() {
         let mut row = vec![h];
         row.extend(c.law.iter().map(|v| v[i]));
         row.extend(c.sphere.iter().map(|v| v[i]));
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let mut plot = Plot::new(
         "Fig. 1: magnetization laws (μ₀M_S = 1.709 T, χ_mat = 5.7, α = −1/3)",

@@ -20,10 +20,10 @@ use std::error::Error;
 
 use mrfluid::glam::DVec3;
 
-use super::csv::Csv;
 use super::disc::{disc, DiscRun, HALF_THICKNESS};
 use super::plot::{Axis, Legend, LineStyle, Plot, Series};
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// The averaged profile of one field.
 #[derive(Debug, Clone)]
@@ -125,13 +125,13 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("<B_z - B_applied> at {} T [mT]", p.b));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig2_local_field.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig2_local_field.csv"), &header)?;
     for (i, z) in z0.iter().enumerate() {
         let mut row = vec![z * 1e6];
         row.extend(prof.iter().map(|p| p.delta_bz[i] * 1e3));
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
     let mut header = vec!["z0 [um]".to_string()];
     for p in &plane {
         header.push(format!(
@@ -140,13 +140,13 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         ));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig2_local_field_plane.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig2_local_field_plane.csv"), &header)?;
     for (i, z) in z_plane.iter().enumerate() {
         let mut row = vec![z * 1e6];
         row.extend(plane.iter().map(|p| p.delta_bz[i] * 1e3));
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     // The y range shows every value of both kinds of curve, the negative spikes too.
     let (ymin, ymax) = prof

@@ -12,11 +12,11 @@ use std::error::Error;
 
 use mrfluid::glam::DVec3;
 
-use super::csv::Csv;
 use super::disc::{disc, log_space, DiscRun, FIT_FAR, FIT_NEAR, HALF_THICKNESS};
 use super::plot::{pow10_label, Axis, Legend, LineStyle, Plot, Series};
 use super::suspension::line_fit;
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// $\lvert\mathbf B - \mathbf B_\mathrm{applied}\rvert$ \[T\] on the axis at each `z` \[m\],
 /// one vector per field of the run.
@@ -53,16 +53,16 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("fit c/z^3 at {} T [T]", f.b));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig3_far_field.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig3_far_field.csv"), &header)?;
     for (i, zz) in z.iter().enumerate() {
         let mut row = vec![zz * 1e6];
         for (k, f) in run.fields.iter().enumerate() {
             row.push(tail[k][i]);
             row.push(f.fit.c / zz.powi(3));
         }
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let (lo, hi) = tail
         .iter()

@@ -22,9 +22,9 @@
 
 use std::error::Error;
 
+use mrfluid::io::CsvWriter;
 use mrfluid::MU0;
 
-use super::csv::write_csv;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::{chains_cube, random_cube};
 use super::suspension::{curve, iron, row_near, sweeps, SweepParams, B_MAX, PHIS, RADIUS};
@@ -52,23 +52,24 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         chain_rows.len()
     );
 
-    write_csv(
-        &out.path("fig4_scaled_magnetization.csv"),
+    let mut csv = CsvWriter::create(
+        out.path("fig4_scaled_magnetization.csv"),
         &[
             "mu0*H_applied [T]",
             "M_MRF/M_S,MRF (phi = 0.35, Eq. 27, run's structure)",
             "single sphere M/M_S (Eq. 10)",
             "idealized chains M/M_S (Eq. 27)",
         ],
-        sweep.rows.iter().zip(&chain_rows).map(|(r, c)| {
-            [
-                r.b_applied,
-                r.scaled_magnetization,
-                sphere(r.b_applied),
-                c.scaled_magnetization,
-            ]
-        }),
     )?;
+    for (r, c) in sweep.rows.iter().zip(&chain_rows) {
+        csv.write_row(&[
+            r.b_applied,
+            r.scaled_magnetization,
+            sphere(r.b_applied),
+            c.scaled_magnetization,
+        ])?;
+    }
+    csv.flush()?;
 
     let dense: Vec<(f64, f64)> = (0..=200)
         .map(|i| {

@@ -11,11 +11,11 @@ use std::error::Error;
 
 use mrfluid::MU0;
 
-use super::csv::Csv;
 use super::fig1::MU0_MS;
 use super::plot::{Axis, Legend, Marker, Plot, Series};
 use super::suspension::{sweeps, SweepParams, B_MAX, PHIS};
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// The stage.
 pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
@@ -25,13 +25,13 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu0*M_MRF phi = {:.2} [T]", s.phi));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig5_magnetization_curves.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig5_magnetization_curves.csv"), &header)?;
     for i in 0..all[0].rows.len() {
         let mut row = vec![all[0].rows[i].b_applied];
         row.extend(all.iter().map(|s| MU0 * s.rows[i].magnetization));
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let mut plot = Plot::new(
         format!(

@@ -10,10 +10,10 @@
 
 use std::error::Error;
 
-use super::csv::Csv;
 use super::plot::{Axis, Legend, Marker, Plot, Series};
 use super::suspension::{sweeps, SweepParams, B_MAX, PHIS};
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// The stage.
 pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
@@ -23,13 +23,13 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu_r,dif phi = {:.2}", s.phi));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig6_differential_permeability.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig6_differential_permeability.csv"), &header)?;
     for i in 0..all[0].rows.len() {
         let mut row = vec![all[0].rows[i].b_applied];
         row.extend(all.iter().map(|s| s.rows[i].mu_r_dif));
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let mut plot = Plot::new(
         format!(

@@ -16,7 +16,6 @@
 use std::error::Error;
 use std::time::Instant;
 
-use super::csv::Csv;
 use super::fig1::CHI_MAT;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::suspension::{
@@ -24,6 +23,7 @@ use super::suspension::{
     seed_count, LineFit, PHIS,
 };
 use super::{Config, Output, Structure};
+use mrfluid::io::CsvWriter;
 
 /// REFERENCE.md section 3 at $\beta = 0.655172$: ($\phi$, Maxwell-Garnett, Bruggeman).
 pub const REFERENCE_MIXING: [(f64, f64, f64); 5] = [
@@ -110,7 +110,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let lf = fit(&points);
     let b = beta(CHI_MAT);
 
-    let mut csv = Csv::create(
+    let mut csv = CsvWriter::create(
         &out.path("fig7_chi_vs_phi.csv"),
         &[
             "phi",
@@ -124,7 +124,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         ],
     )?;
     for p in &points {
-        csv.row(&[
+        csv.write_row(&[
             p.phi,
             p.mean,
             p.std,
@@ -135,7 +135,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             lf.slope * p.phi + lf.intercept,
         ])?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let grid: Vec<f64> = (0..=80).map(|i| 0.4 * i as f64 / 80.0).collect();
     let curve = |f: &dyn Fn(f64) -> f64| grid.iter().map(|&p| (p, f(p))).collect::<Vec<_>>();

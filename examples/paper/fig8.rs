@@ -13,11 +13,11 @@
 use std::error::Error;
 use std::time::Instant;
 
-use super::csv::Csv;
 use super::disc::log_space;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::suspension::{beta, chi_mrf, material, sample};
 use super::{Config, Output, Structure};
+use mrfluid::io::CsvWriter;
 
 /// Volume fractions of Fig. 8.
 pub const PHIS: [f64; 4] = [0.05, 0.15, 0.25, 0.35];
@@ -62,16 +62,16 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("3 phi beta phi = {phi:.2}"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = Csv::create(&out.path("fig8_chi_vs_chi_mat.csv"), &header)?;
+    let mut csv = CsvWriter::create(&out.path("fig8_chi_vs_chi_mat.csv"), &header)?;
     for (i, &c) in chi_mats.iter().enumerate() {
         let mut row = vec![c];
         for (k, phi) in PHIS.iter().enumerate() {
             row.push(curves[k][i]);
             row.push(3.0 * phi * beta(c));
         }
-        csv.row(&row)?;
+        csv.write_row(&row)?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let mut plot = Plot::new(
         format!(

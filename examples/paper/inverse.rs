@@ -32,12 +32,12 @@ use std::time::Instant;
 
 use mrfluid::inverse::{fit_chi_mat, InverseError, InverseFit};
 
-use super::csv::Csv;
 use super::disc::log_space;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Sample;
 use super::suspension::{chi_mrf, demag, intrinsic, material, sample, seed_count};
 use super::{Config, Output, Structure};
+use mrfluid::io::CsvWriter;
 
 /// Volume fraction of the inverse problem (Lord MRF-132DG is about 32 vol% iron).
 pub const PHI: f64 = 0.32;
@@ -164,7 +164,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         t.elapsed().as_secs_f64()
     );
 
-    let mut csv = Csv::create(
+    let mut csv = CsvWriter::create(
         &out.path("inverse_fit.csv"),
         &[
             "seed",
@@ -174,9 +174,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         ],
     )?;
     for (k, s) in seeds.iter().enumerate() {
-        csv.row(&[*s as f64, d.chi_at_true[k], d.fit.per_seed[k], ceiling[k]])?;
+        csv.write_row(&[*s as f64, d.chi_at_true[k], d.fit.per_seed[k], ceiling[k]])?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     // chi_eff(chi_mat) of the first fit sample, the targets and the fitted value.
     let grid = log_space(1.0, BRACKET.1, cfg.pick(7, 11, 16));

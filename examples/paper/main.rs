@@ -32,8 +32,6 @@ use std::time::Instant;
 
 use mrfluid::MagneticBoundary;
 
-#[path = "../support/csv.rs"]
-pub mod csv;
 #[path = "../support/plot.rs"]
 pub mod plot;
 

@@ -15,11 +15,11 @@
 
 use std::error::Error;
 
-use super::csv::Csv;
 use super::disc::{disc, DiscRun, PAPER_M_FIT, PAPER_M_SUM};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::suspension::iron;
 use super::{Config, Output};
+use mrfluid::io::CsvWriter;
 
 /// One column of Table 1.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,7 +60,7 @@ pub fn rows(run: &DiscRun) -> Vec<Table1Row> {
 pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let run = disc(cfg)?;
     let rows = rows(&run);
-    let mut csv = Csv::create(
+    let mut csv = CsvWriter::create(
         &out.path("table1_moments.csv"),
         &[
             "mu0*H_applied [T]",
@@ -74,7 +74,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         ],
     )?;
     for (k, r) in rows.iter().enumerate() {
-        csv.row(&[
+        csv.write_row(&[
             r.b,
             r.m_fit,
             r.m_sum,
@@ -85,7 +85,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             PAPER_M_SUM[k],
         ])?;
     }
-    csv.finish()?;
+    csv.flush()?;
 
     let iron = iron()?;
     let sphere: Vec<(f64, f64)> = (0..=150)

@@ -198,7 +198,7 @@ impl FieldMethod {
 }
 
 /// Overlap below this fraction of the smaller radius is rounding, not overlap.
-const TOUCH_TOLERANCE: f64 = 1e-9;
+pub(super) const TOUCH_TOLERANCE: f64 = 1e-9;
 
 impl SystemBuilder {
     /// An empty scene: no particles, zero applied field, no forces, the default solver
@@ -493,8 +493,8 @@ impl SystemBuilder {
             }
         }
         let allowed = self.allow_overlap.max(TOUCH_TOLERANCE);
-        // every pair but two wall spheres (whose layer may be denser than touching)
-        if let Some((i, j, distance)) = find_overlap(
+        // magnetic pairs and mobile-wall pairs (a wall layer may be denser than touching)
+        if let Some(found) = find_overlap(
             &positions,
             &radii,
             n_magnetic,
@@ -502,31 +502,15 @@ impl SystemBuilder {
             allowed,
             &self.sim_box,
         ) {
-            let contact = radii[i] + radii[j];
-            if j >= n_mobile {
-                let (plane, wall_z) = if lower_wall.contains(&j) {
-                    ("lower", self.sim_box.z_lo())
-                } else {
-                    ("upper", self.sim_box.z_hi())
-                };
-                return Err(BuildError::WallOverlap {
-                    particle: i,
-                    wall_particle: j,
-                    wall: plane,
-                    distance,
-                    contact,
-                    clearance: (positions[i].z - wall_z).abs(),
-                    needed: radii[i] + radii[j] - allowed * radii[i].min(radii[j]),
-                    allowed: self.allow_overlap,
-                });
-            }
-            return Err(BuildError::Overlap {
-                i,
-                j,
-                distance,
-                contact,
-                allowed: self.allow_overlap,
-            });
+            return Err(BuildError::overlap(
+                &positions,
+                &radii,
+                found,
+                n_mobile,
+                &lower_wall,
+                &self.sim_box,
+                self.allow_overlap,
+            ));
         }
         let fluid_volume = match self.fluid_volume {
             Some(v) => {
@@ -545,20 +529,7 @@ impl SystemBuilder {
                 &radii[..n_magnetic],
             ),
         };
-        if self.sim_box.has_walls() {
-            let (lo, hi) = (self.sim_box.z_lo(), self.sim_box.z_hi());
-            if let Some(index) = positions[..n_mobile]
-                .iter()
-                .position(|p| p.z < lo || p.z > hi)
-            {
-                return Err(BuildError::OutsideBox {
-                    index,
-                    z: positions[index].z,
-                    z_min: lo,
-                    z_max: hi,
-                });
-            }
-        }
+        check_in_box(&positions[..n_mobile], &self.sim_box)?;
         let magnetic_boundary = self.magnetic_boundary.unwrap_or(
             if self.sim_box.is_periodic_xy() && self.sim_box.has_walls() {
                 MagneticBoundary::Slab
@@ -697,6 +668,7 @@ impl SystemBuilder {
             lower_wall,
             upper_wall,
             density: self.density,
+            allow_overlap: self.allow_overlap,
         };
         let time_step = if self.run.check_time_step {
             models.time_step()
@@ -762,7 +734,7 @@ fn default_volume(sim_box: &SimBox, positions: &[DVec3], radii: &[f64]) -> f64 {
 /// ratios. Tested: pairs of two magnetic particles (`..n_magnetic`, where the point-dipole
 /// model fails) and pairs of a mobile particle with a wall sphere (`n_mobile..`, a scene
 /// that does not fit its walls); pairs of two non-magnetic or two wall spheres are not.
-fn find_overlap(
+pub(super) fn find_overlap(
     positions: &[DVec3],
     radii: &[f64],
     n_magnetic: usize,
@@ -789,6 +761,63 @@ fn find_overlap(
             (d == 0.0 || d < limit).then_some((i, j, d))
         })
         .min_by_key(|&(i, j, _)| (i, j))
+}
+
+/// [`BuildError::OutsideBox`] for the first mobile particle outside the walls.
+pub(super) fn check_in_box(mobile: &[DVec3], sim_box: &SimBox) -> Result<(), BuildError> {
+    if sim_box.has_walls() {
+        let (lo, hi) = (sim_box.z_lo(), sim_box.z_hi());
+        if let Some(index) = mobile.iter().position(|p| p.z < lo || p.z > hi) {
+            return Err(BuildError::OutsideBox {
+                index,
+                z: mobile[index].z,
+                z_min: lo,
+                z_max: hi,
+            });
+        }
+    }
+    Ok(())
+}
+
+impl BuildError {
+    /// The error for the overlap `(i, j, distance)` found by `find_overlap`: a wall
+    /// overlap when `j` is a wall sphere, a magnetic pair otherwise.
+    pub(super) fn overlap(
+        positions: &[DVec3],
+        radii: &[f64],
+        (i, j, distance): (usize, usize, f64),
+        n_mobile: usize,
+        lower_wall: &std::ops::Range<usize>,
+        sim_box: &SimBox,
+        allow_overlap: f64,
+    ) -> Self {
+        let contact = radii[i] + radii[j];
+        if j < n_mobile {
+            return BuildError::Overlap {
+                i,
+                j,
+                distance,
+                contact,
+                allowed: allow_overlap,
+            };
+        }
+        let (wall, wall_z) = if lower_wall.contains(&j) {
+            ("lower", sim_box.z_lo())
+        } else {
+            ("upper", sim_box.z_hi())
+        };
+        let allowed = allow_overlap.max(TOUCH_TOLERANCE);
+        BuildError::WallOverlap {
+            particle: i,
+            wall_particle: j,
+            wall,
+            distance,
+            contact,
+            clearance: (positions[i].z - wall_z).abs(),
+            needed: contact - allowed * radii[i].min(radii[j]),
+            allowed: allow_overlap,
+        }
+    }
 }
 
 /// The scene handed to `SystemBuilder::build` was rejected.

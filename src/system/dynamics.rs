@@ -222,7 +222,7 @@ impl System {
 
     /// Re-estimates the stability limit for the current applied field (the dipole force
     /// scale depends on it), after [`System::set_applied_field`].
-    fn refresh_time_step(&mut self) {
+    pub(super) fn refresh_time_step(&mut self) {
         self.scratch.time_step = self.models.time_step();
         self.scratch.time_step_field = self.models.b_applied;
     }

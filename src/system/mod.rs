@@ -42,6 +42,7 @@ use crate::solver::{
 };
 
 mod builder;
+mod control;
 mod dynamics;
 mod params;
 mod parts;
@@ -54,8 +55,9 @@ pub use params::{MomentPolicy, RunParameters};
 ///
 /// | concern | methods |
 /// |---|---|
-/// | the scene | [`len`](Self::len), [`n_magnetic`](Self::n_magnetic), [`n_mobile`](Self::n_mobile), [`positions`](Self::positions), [`velocities`](Self::velocities), [`radii`](Self::radii), [`sim_box`](Self::sim_box), [`applied_field`](Self::applied_field) / [`set_applied_field`](Self::set_applied_field), [`fluid_volume`](Self::fluid_volume) |
-/// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver) / [`set_solver`](Self::set_solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
+/// | the scene | [`len`](Self::len), [`n_magnetic`](Self::n_magnetic), [`n_mobile`](Self::n_mobile), [`positions`](Self::positions), [`velocities`](Self::velocities), [`radii`](Self::radii), [`sim_box`](Self::sim_box), [`applied_field`](Self::applied_field), [`fluid_volume`](Self::fluid_volume) |
+/// | changing the scene between steps | [`set_applied_field`](Self::set_applied_field), [`set_wall_velocities`](Self::set_wall_velocities), [`set_drag`](Self::set_drag) (viscosity, fluid flow), [`set_positions`](Self::set_positions), [`set_solver`](Self::set_solver) |
+/// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
 /// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve) |
 /// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy) |

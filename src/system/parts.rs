@@ -76,6 +76,8 @@ pub(crate) struct Models {
     pub upper_wall: Range<usize>,
     /// Particle density [kg/m³], for the time-step estimate.
     pub density: f64,
+    /// The builder's `allow_overlap`, for `System::set_positions`.
+    pub allow_overlap: f64,
 }
 
 impl Models {

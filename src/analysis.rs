@@ -80,7 +80,12 @@ pub enum AnalysisError {
         radii: usize,
     },
     /// A particle position is NaN or infinite.
-    #[error("particle {index} has a non-finite position ({x}, {y}, {z}) [m]")]
+    #[error(
+        "particle {index} has a non-finite position ({}, {}, {}) [m]",
+        crate::error::sci(.x),
+        crate::error::sci(.y),
+        crate::error::sci(.z)
+    )]
     NonFinitePosition {
         /// Particle index.
         index: usize,
@@ -92,7 +97,10 @@ pub enum AnalysisError {
         z: f64,
     },
     /// A particle radius is not positive and finite.
-    #[error("particle {index} has radius {radius} [m]: radii must be positive and finite")]
+    #[error(
+        "particle {index} has radius {} [m]: radii must be positive and finite",
+        crate::error::sci(.radius)
+    )]
     BadRadius {
         /// Particle index.
         index: usize,
@@ -131,8 +139,9 @@ pub enum AnalysisError {
     /// counted at more than one image; beyond the gap of a slab the wall correction of
     /// [`radial_distribution`] does not apply.
     #[error(
-        "cut-off {cutoff} m exceeds {what} ({limit} m): use a cut-off of at most {limit} m or \
-         a larger box"
+        "cut-off {} m exceeds {what} ({} m): use a cut-off of at most that or a larger box",
+        crate::error::sci(.cutoff),
+        crate::error::sci(.limit)
     )]
     CutoffTooLong {
         /// The requested cut-off \[m\].

@@ -742,7 +742,7 @@ pub fn check_time_step(dt: f64) -> Result<(), StepError> {
 #[non_exhaustive]
 pub enum StepError {
     /// The time step is not a positive finite number.
-    #[error("time step dt = {dt} s is invalid: {reason}")]
+    #[error("time step dt = {} s is invalid: {reason}", crate::error::sci(.dt))]
     InvalidTimeStep {
         /// Rejected time step \[s\].
         dt: f64,
@@ -751,7 +751,11 @@ pub enum StepError {
     },
     /// The time step exceeds a stability limit of the scheme (see
     /// [`crate::integrate::TimeStep::check`]).
-    #[error("time step dt = {dt} s is above the limit {limit} s: {reason}")]
+    #[error(
+        "time step dt = {} s is above the limit {} s: {reason}",
+        crate::error::sci(.dt),
+        crate::error::sci(.limit)
+    )]
     TimeStepTooLarge {
         /// Rejected time step \[s\].
         dt: f64,

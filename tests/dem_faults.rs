@@ -125,6 +125,8 @@ fn overlap_beyond_max_overlap_is_unstable_and_rolled_back() {
     match sys.step(big) {
         Err(StepError::Unstable { reason, step, .. }) => {
             assert!(reason.contains("overlap"), "reason: {reason}");
+            // the overlap grew in this step: the diagnosis names the step, not the start
+            assert!(reason.contains("in this step"), "reason: {reason}");
             assert_eq!(step, 4);
         }
         other => panic!("expected Unstable (overlap), got {other:?}"),
@@ -250,4 +252,39 @@ fn time_step_check_follows_a_field_switched_on_after_build() {
         other => panic!("expected TimeStepTooLarge at 3x the 0.42 T limit, got {other:?}"),
     }
     sys.step(0.2 * limit).unwrap();
+}
+
+#[test]
+fn an_overlap_present_from_the_start_is_diagnosed_as_such() {
+    // Built with allow_overlap(0.35) at a 0.32 R overlap, above the default
+    // RunParameters::max_overlap of 0.3 R: the first step must not blame dt (any dt fails),
+    // but name the start state and the two settings.
+    let pos = [
+        DVec3::new(0.0, 0.0, -0.84 * R),
+        DVec3::new(0.0, 0.0, 0.84 * R),
+    ];
+    let mut sys = System::builder()
+        .magnetic_particles(&pos, R, iron())
+        .applied_field(DVec3::new(0.0, 0.0, B))
+        .fluid_volume(1e-15)
+        .allow_overlap(0.35)
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(Y_SOFT, NU).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(Overdamped::new())
+        .build()
+        .unwrap();
+    let before = state(&sys);
+    let dt = 1e-3 * good_dt(); // tiny: the overlap cannot change within it
+    match sys.step(dt) {
+        Err(StepError::Unstable { reason, .. }) => {
+            assert!(reason.contains("already present"), "reason: {reason}");
+            assert!(
+                reason.contains("max_overlap") && reason.contains("allow_overlap"),
+                "{reason}"
+            );
+        }
+        other => panic!("expected Unstable (start overlap), got {other:?}"),
+    }
+    assert_eq!(state(&sys), before);
 }

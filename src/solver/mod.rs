@@ -844,8 +844,12 @@ pub enum SolveError {
     /// cap, or a looser tolerance.
     #[error(
         "self-consistent moments did not converge ({}): {:?} after {} iterations \
-         ({} field evaluations), relative residual {:e}; the moments were left unchanged",
-        report.method, report.stop, report.iterations, report.field_evaluations, report.residual
+         ({} field evaluations), relative residual {}; the moments were left unchanged",
+        report.method,
+        report.stop,
+        report.iterations,
+        report.field_evaluations,
+        crate::error::Sci(report.residual)
     )]
     NotConverged {
         /// The full iteration report.

@@ -6,7 +6,7 @@ use super::params::RunParameters;
 use super::parts::{Models, Scratch, State};
 use super::System;
 use crate::consts::{sphere_volume, IRON_DENSITY};
-use crate::error::ParameterError;
+use crate::error::{sci, ParameterError};
 use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 use crate::field::{DirectSum, FieldOperator};
 use crate::force::{ContactLaw, DipoleForce, Drag, ForceField};
@@ -828,7 +828,12 @@ pub enum BuildError {
     #[error(transparent)]
     Parameter(#[from] ParameterError),
     /// A particle position is NaN or infinite.
-    #[error("particle {index} has a non-finite position ({x}, {y}, {z}) [m]")]
+    #[error(
+        "particle {index} has a non-finite position ({}, {}, {}) [m]",
+        sci(.x),
+        sci(.y),
+        sci(.z)
+    )]
     NonFinitePosition {
         /// Particle index in build order.
         index: usize,
@@ -844,9 +849,11 @@ pub enum BuildError {
     /// model is not valid there; set `SystemBuilder::allow_overlap` to restart from a
     /// relaxed DEM state with small contact overlaps.
     #[error(
-        "magnetic particles {i} and {j} overlap: centre distance {distance:.4e} m < \
-         sum of radii {contact:.4e} m (allowed overlap fraction {allowed}); \
-         the point-dipole model is invalid there: separate them or raise allow_overlap"
+        "magnetic particles {i} and {j} overlap: centre distance {} m < \
+         sum of radii {} m (allowed overlap fraction {allowed}); \
+         the point-dipole model is invalid there: separate them or raise allow_overlap",
+        sci(.distance),
+        sci(.contact)
     )]
     Overlap {
         /// First particle index.
@@ -867,9 +874,13 @@ pub enum BuildError {
     /// `z_hi - R_w` (for example with `scene::random_suspension`).
     #[error(
         "particle {particle} overlaps sphere {wall_particle} of the {wall} wall: centre \
-         distance {distance:.4e} m < sum of radii {contact:.4e} m (allowed overlap fraction \
-         {allowed}); its centre is {clearance:.4e} m from the wall plane, it needs \
-         {needed:.4e} m: keep particle centres at least R + R_wall from the wall planes"
+         distance {} m < sum of radii {} m (allowed overlap fraction \
+         {allowed}); its centre is {} m from the wall plane, it needs \
+         {} m: keep particle centres at least R + R_wall from the wall planes",
+        sci(.distance),
+        sci(.contact),
+        sci(.clearance),
+        sci(.needed)
     )]
     WallOverlap {
         /// The mobile particle's index in build order.
@@ -890,7 +901,12 @@ pub enum BuildError {
         allowed: f64,
     },
     /// A particle lies outside the simulation box (through a wall).
-    #[error("particle {index} at z = {z} m lies outside the walls [{z_min}, {z_max}] m")]
+    #[error(
+        "particle {index} at z = {} m lies outside the walls [{}, {}] m",
+        sci(.z),
+        sci(.z_min),
+        sci(.z_max)
+    )]
     OutsideBox {
         /// Particle index in build order.
         index: usize,

@@ -474,17 +474,19 @@ impl System {
     ) -> impl Iterator<Item = (usize, f64)> + 'a {
         list.pairs().iter().map(move |&(i, j)| {
             let (i, j) = (i as usize, j as usize);
-            let d = self
-                .models
-                .sim_box
-                .minimum_image(self.state.positions[i] - self.state.positions[j])
-                .length();
-            (
-                i,
-                (self.models.radii[i] + self.models.radii[j] - d)
-                    / self.models.radii[i].min(self.models.radii[j]),
-            )
+            (i, self.relative_overlap(&self.state.positions, i, j))
         })
+    }
+
+    /// $\xi_{ij}/\min(R_i, R_j)$ of the pair `(i, j)` at `positions` (minimum image).
+    fn relative_overlap(&self, positions: &[DVec3], i: usize, j: usize) -> f64 {
+        let d = self
+            .models
+            .sim_box
+            .minimum_image(positions[i] - positions[j])
+            .length();
+        (self.models.radii[i] + self.models.radii[j] - d)
+            / self.models.radii[i].min(self.models.radii[j])
     }
 
     fn check_state(&self) -> Result<(), StepError> {
@@ -499,7 +501,9 @@ impl System {
             return Err(StepError::Unstable {
                 step,
                 particle,
-                reason: "non-finite force: lower dt",
+                reason: "non-finite force at finite positions: a user force returned NaN or \
+                         infinity, or a contact law was evaluated far outside its range; \
+                         check the force fields, then lower dt",
             });
         }
         if self.models.sim_box.has_walls() {
@@ -511,19 +515,33 @@ impl System {
                 return Err(StepError::Unstable {
                     step,
                     particle,
-                    reason: "a particle passed through a wall: lower dt or stiffen the contacts",
+                    reason: "a particle left the gap through a wall in this step: lower dt, or \
+                             stiffen the wall contacts (a wall of spheres needs a contact law; \
+                             a flat wall force must be strong enough for the load)",
                 });
             }
         }
         if let Some(list) = &self.scratch.neighbours {
             let limit = self.params.max_overlap;
-            if let Some((particle, _)) = self.relative_overlaps(list).find(|(_, rel)| *rel > limit)
-            {
+            let before = &self.scratch.snapshot.state.positions;
+            if let Some(&(i, j)) = list.pairs().iter().find(|&&(i, j)| {
+                self.relative_overlap(&self.state.positions, i as usize, j as usize) > limit
+            }) {
+                let (i, j) = (i as usize, j as usize);
+                // present before the step: the start state, not the step, is at fault
+                let was = before.len() == self.state.positions.len()
+                    && self.relative_overlap(before, i, j) > limit;
                 return Err(StepError::Unstable {
                     step,
-                    particle,
-                    reason: "an overlap exceeds the allowed fraction of the radius: lower dt \
-                             or stiffen the contacts",
+                    particle: i,
+                    reason: if was {
+                        "an overlap above RunParameters::max_overlap was already present before \
+                         this step (a scene built or moved with allow_overlap above it): \
+                         separate the particles, or raise max_overlap to at least allow_overlap"
+                    } else {
+                        "an overlap grew past RunParameters::max_overlap in this step: lower dt \
+                         or stiffen the contacts"
+                    },
                 });
             }
         }

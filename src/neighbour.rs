@@ -1,6 +1,8 @@
-//! Neighbour search for short-range forces (contacts): a cell list with a Verlet skin.
+//! Neighbour search: the crate's one cell grid geometry, used by [`NeighbourList`] (all
+//! candidate pairs for short-range forces, with a Verlet skin) and [`CellGrid`] (particles
+//! near a point, with insertion and removal: random sequential addition, Monte Carlo).
 //!
-//! A pair $(i, j)$ is a *candidate* when its minimum-image centre distance is below the
+//! For [`NeighbourList`], a pair $(i, j)$ is a *candidate* when its minimum-image centre distance is below the
 //! contact distance plus the skin,
 //!
 //! $$ r_{ij} < R_i + R_j + s, $$
@@ -29,6 +31,7 @@ use glam::DVec3;
 
 use crate::error::ParameterError;
 use crate::geometry::SimBox;
+use crate::validate::{finite_vec, non_negative, positive};
 
 /// Candidate pairs `(i, j)`, `i < j`, of particles that may be in contact, built by a cell
 /// list and reused while no particle moved more than half the skin.
@@ -437,5 +440,277 @@ impl NeighbourList {
             // too many cells for the particle count (sparse scene): enlarge them
             width *= (total / max_cells).cbrt().max(1.01);
         }
+    }
+}
+
+/// End of a linked list of [`CellGrid`].
+const NONE: u32 = u32::MAX;
+
+/// Most cells a [`CellGrid`] allocates (4 bytes each): finer grids are coarsened, evenly
+/// along all axes, until they fit.
+pub const MAX_GRID_CELLS: usize = 1 << 24;
+
+/// A cell grid of particle indices for queries of the form "which particles may lie within
+/// `min_width` of this point": random sequential addition, Monte Carlo overlap tests.
+///
+/// The grid covers the box `lo..hi` \[m\] with cells at least `min_width` \[m\] wide along
+/// every axis that has more than one cell; periodic axes wrap (the box length is the
+/// period), the others clamp points beyond `lo` or `hi` into their edge cells.
+/// [`CellGrid::near`] lists the particles in the cell of a point and its neighbour cells
+/// (27 in all, fewer along axes with fewer than three cells or at the edge of a
+/// non-periodic axis; each cell once): a superset of the particles within `min_width` of
+/// the point in the minimum-image distance of the periodic axes. The caller tests the
+/// distance.
+///
+/// Insertion and removal are $O(1)$ (intrusive doubly linked lists: 4 bytes per cell and
+/// 12 per index, with indices up to the largest inserted one). [`NeighbourList`] uses
+/// the same cell geometry, but sorts all particles into cells at once for its pair
+/// sweep, which is faster when every pair is wanted.
+///
+/// ```
+/// use mrfluid::{glam::DVec3, neighbour::CellGrid, SimBox};
+/// let sim_box = SimBox::slab(10e-6, 10e-6, 0.0, 5e-6)?;
+/// let mut grid = CellGrid::for_box(&sim_box, 1e-6)?;
+/// assert_eq!(grid.cells(), [10, 10, 5]);
+/// grid.insert(0, DVec3::new(0.2e-6, 5e-6, 2e-6));
+/// grid.insert(1, DVec3::new(9.7e-6, 5e-6, 2e-6)); // next to 0 through the periodic x face
+/// grid.insert(2, DVec3::new(5e-6, 5e-6, 2e-6));
+/// let mut near: Vec<usize> = grid.near(DVec3::new(0.0, 5e-6, 2e-6)).collect();
+/// near.sort();
+/// assert_eq!(near, [0, 1]);
+/// assert!(grid.remove(1));
+/// assert_eq!(grid.near(DVec3::new(0.0, 5e-6, 2e-6)).collect::<Vec<_>>(), [0]);
+/// # Ok::<(), mrfluid::ParameterError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct CellGrid {
+    axes: [Axis; 3],
+    min_width: f64,
+    /// First index in each cell, or [`NONE`].
+    head: Vec<u32>,
+    next: Vec<u32>,
+    prev: Vec<u32>,
+    /// The cell of each index, or [`NONE`] when it is not in the grid.
+    cell: Vec<u32>,
+    len: usize,
+}
+
+impl CellGrid {
+    /// An empty grid over `lo..hi` \[m\] with cells at least `min_width` \[m\] wide,
+    /// periodic along the axes where `periodic` is true (period `hi - lo`). An axis whose
+    /// length is below `min_width` (or zero, for a non-periodic axis) has one cell.
+    ///
+    /// # Errors
+    /// [`ParameterError::NotPositive`] for a non-positive or non-finite `min_width`, or
+    /// `hi <= lo` along a periodic axis (no period); [`ParameterError::NotFinite`] for
+    /// non-finite corners; [`ParameterError::Negative`] for `hi < lo` along a non-periodic
+    /// axis.
+    pub fn new(
+        lo: DVec3,
+        hi: DVec3,
+        periodic: [bool; 3],
+        min_width: f64,
+    ) -> Result<Self, ParameterError> {
+        let min_width = positive("cell grid minimum width [m]", min_width)?;
+        finite_vec("cell grid lower corner [m]", lo)?;
+        finite_vec("cell grid upper corner [m]", hi)?;
+        let length = hi - lo;
+        for k in 0..3 {
+            if periodic[k] {
+                positive("cell grid period hi - lo [m]", length[k])?;
+            } else {
+                non_negative("cell grid length hi - lo [m]", length[k])?;
+            }
+        }
+        let mut width = min_width;
+        let axes = loop {
+            let axes = [0, 1, 2].map(|k| Axis::new(lo[k], length[k], width, periodic[k]));
+            let total = axes.iter().map(|a| a.cells as f64).product::<f64>();
+            if total <= MAX_GRID_CELLS as f64 {
+                break axes;
+            }
+            width *= (total / MAX_GRID_CELLS as f64).cbrt().max(1.01);
+        };
+        let n_cells = axes.iter().map(|a| a.cells).product::<usize>();
+        Ok(Self {
+            axes,
+            min_width,
+            head: vec![NONE; n_cells],
+            next: Vec::new(),
+            prev: Vec::new(),
+            cell: Vec::new(),
+            len: 0,
+        })
+    }
+
+    /// An empty grid over the slab `sim_box` (x and y periodic, z between the walls) with
+    /// cells at least `min_width` \[m\] wide.
+    ///
+    /// # Errors
+    /// [`ParameterError::Malformed`] for an open box (it has no extent: use
+    /// [`CellGrid::new`] with the particles' bounds); those of [`CellGrid::new`].
+    pub fn for_box(sim_box: &SimBox, min_width: f64) -> Result<Self, ParameterError> {
+        if !sim_box.is_periodic_xy() || !sim_box.lengths().is_finite() {
+            return Err(ParameterError::Malformed {
+                name: "cell grid box",
+                reason: "an open box has no extent; use CellGrid::new with the particles' bounds",
+            });
+        }
+        Self::new(sim_box.lo(), sim_box.hi(), [true, true, false], min_width)
+    }
+
+    /// Cells along x, y and z.
+    pub fn cells(&self) -> [usize; 3] {
+        self.axes.map(|a| a.cells)
+    }
+
+    /// The guaranteed smallest cell width \[m\] (the `min_width` of the constructor): every
+    /// particle within this distance of a point is listed by [`CellGrid::near`].
+    pub fn min_width(&self) -> f64 {
+        self.min_width
+    }
+
+    /// The cell of point `p` \[m\] (`[ix, iy, iz]`): wrapped along periodic axes, clamped to
+    /// the edge cells along the others; a non-finite coordinate gives cell 0 on its axis.
+    pub fn cell_of(&self, p: DVec3) -> [usize; 3] {
+        [
+            self.axes[0].index(p.x),
+            self.axes[1].index(p.y),
+            self.axes[2].index(p.z),
+        ]
+    }
+
+    #[inline]
+    fn flat(&self, [ix, iy, iz]: [usize; 3]) -> usize {
+        ix + self.axes[0].cells * (iy + self.axes[1].cells * iz)
+    }
+
+    /// Number of indices in the grid.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether the grid holds no index.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Whether index `i` is in the grid.
+    pub fn contains(&self, i: usize) -> bool {
+        self.cell.get(i).is_some_and(|&c| c != NONE)
+    }
+
+    /// Puts index `i` into the cell of `p` \[m\]; an `i` already in the grid is moved
+    /// there.
+    ///
+    /// # Panics
+    /// If `i >= u32::MAX` (the lists store `u32` indices, as [`NeighbourList`] does).
+    pub fn insert(&mut self, i: usize, p: DVec3) {
+        assert!(i < NONE as usize, "CellGrid: index too large");
+        if i >= self.cell.len() {
+            self.cell.resize(i + 1, NONE);
+            self.next.resize(i + 1, NONE);
+            self.prev.resize(i + 1, NONE);
+        }
+        if self.cell[i] == NONE {
+            self.len += 1;
+        } else {
+            self.unlink(i);
+        }
+        let c = self.flat(self.cell_of(p));
+        let h = self.head[c];
+        self.next[i] = h;
+        self.prev[i] = NONE;
+        if h != NONE {
+            self.prev[h as usize] = i as u32;
+        }
+        self.head[c] = i as u32;
+        self.cell[i] = c as u32;
+    }
+
+    /// Takes index `i` out of the grid; returns whether it was there.
+    pub fn remove(&mut self, i: usize) -> bool {
+        if !self.contains(i) {
+            return false;
+        }
+        self.unlink(i);
+        self.cell[i] = NONE;
+        self.len -= 1;
+        true
+    }
+
+    /// Removes every index (keeps the allocations).
+    pub fn clear(&mut self) {
+        self.head.fill(NONE);
+        self.cell.fill(NONE);
+        self.len = 0;
+    }
+
+    /// Unlinks `i` (which is in the grid) from its cell's list.
+    fn unlink(&mut self, i: usize) {
+        let (n, p) = (self.next[i], self.prev[i]);
+        if p == NONE {
+            self.head[self.cell[i] as usize] = n;
+        } else {
+            self.next[p as usize] = n;
+        }
+        if n != NONE {
+            self.prev[n as usize] = p;
+        }
+    }
+
+    /// The indices in the cell of `p` \[m\] and in its neighbour cells, each once, in no
+    /// particular order: all particles within [`CellGrid::min_width`] of `p` (minimum image
+    /// along periodic axes) and possibly others.
+    pub fn near(&self, p: DVec3) -> Near<'_> {
+        let [cx, cy, cz] = self.cell_of(p);
+        let (xs, nx) = self.axes[0].neighbours(cx);
+        let (ys, ny) = self.axes[1].neighbours(cy);
+        let (zs, nz) = self.axes[2].neighbours(cz);
+        let mut cells = [0u32; 27];
+        let mut n_cells = 0;
+        for &z in &zs[..nz] {
+            for &y in &ys[..ny] {
+                for &x in &xs[..nx] {
+                    cells[n_cells] = self.flat([x, y, z]) as u32;
+                    n_cells += 1;
+                }
+            }
+        }
+        Near {
+            grid: self,
+            cells,
+            n_cells,
+            next_cell: 0,
+            node: NONE,
+        }
+    }
+}
+
+/// Iterator over the indices near a point, from [`CellGrid::near`].
+#[derive(Debug, Clone)]
+pub struct Near<'a> {
+    grid: &'a CellGrid,
+    cells: [u32; 27],
+    n_cells: usize,
+    next_cell: usize,
+    node: u32,
+}
+
+impl Iterator for Near<'_> {
+    type Item = usize;
+
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        while self.node == NONE {
+            if self.next_cell == self.n_cells {
+                return None;
+            }
+            self.node = self.grid.head[self.cells[self.next_cell] as usize];
+            self.next_cell += 1;
+        }
+        let i = self.node;
+        self.node = self.grid.next[i as usize];
+        Some(i as usize)
     }
 }

@@ -1,10 +1,12 @@
 //! Cell list against brute force (mixed radii, periodic faces, fixed particles, open
-//! boxes, tiny grids), minimum image through the faces, rebuild criterion, buffer reuse.
+//! boxes, tiny grids), minimum image through the faces, rebuild criterion, buffer reuse;
+//! the cell grid's neighbour query against brute force over cells and over minimum images
+//! (periodic and walled axes, one- and two-cell axes), insertion and removal, bad input.
 
 use std::collections::BTreeSet;
 
 use mrfluid::glam::DVec3;
-use mrfluid::neighbour::NeighbourList;
+use mrfluid::neighbour::{CellGrid, NeighbourList, MAX_GRID_CELLS};
 use mrfluid::rng::Rng;
 use mrfluid::{ContactLaw, ForceContext, Hertz, SimBox};
 
@@ -254,4 +256,152 @@ fn degenerate_inputs() {
     assert!(NeighbourList::new(-1e-9).is_err());
     assert!(NeighbourList::new(f64::NAN).is_err());
     assert!(NeighbourList::new(f64::INFINITY).is_err());
+}
+
+/// Minimum-image separation in the box `lo..hi`, periodic along `periodic`.
+fn grid_image(mut d: DVec3, lo: DVec3, hi: DVec3, periodic: [bool; 3]) -> DVec3 {
+    for k in 0..3 {
+        if periodic[k] {
+            let l = hi[k] - lo[k];
+            d[k] -= l * (d[k] / l).round();
+        }
+    }
+    d
+}
+
+#[test]
+fn cell_grid_near_equals_brute_force() {
+    let w = 1.0e-6;
+    let lo = DVec3::new(-1e-6, -2e-6, 0.5e-6);
+    // one cell in x (shorter than w), two in y, five in z
+    let hi = lo + DVec3::new(0.7e-6, 2.4e-6, 5.3e-6);
+    let mut rng = Rng::new(5);
+    for periodic in [
+        [true, true, true],
+        [true, true, false],
+        [false, true, true],
+        [false, false, false],
+    ] {
+        let mut grid = CellGrid::new(lo, hi, periodic, w).unwrap();
+        assert_eq!(grid.cells(), [1, 2, 5]);
+        // some points beyond the box: wrapped along periodic axes, clamped along the others
+        let span = hi - lo;
+        let pos: Vec<DVec3> = (0..300)
+            .map(|_| {
+                DVec3::new(
+                    rng.range(lo.x - 0.3 * span.x, hi.x + 0.3 * span.x),
+                    rng.range(lo.y - 0.3 * span.y, hi.y + 0.3 * span.y),
+                    rng.range(lo.z - 0.3 * span.z, hi.z + 0.3 * span.z),
+                )
+            })
+            .collect();
+        for (i, p) in pos.iter().enumerate() {
+            grid.insert(i, *p);
+        }
+        assert_eq!(grid.len(), pos.len());
+        let mut excluded = 0;
+        for _ in 0..200 {
+            let q = DVec3::new(
+                rng.range(lo.x - span.x, hi.x + span.x),
+                rng.range(lo.y - span.y, hi.y + span.y),
+                rng.range(lo.z - span.z, hi.z + span.z),
+            );
+            let near: Vec<usize> = grid.near(q).collect();
+            let set: BTreeSet<usize> = near.iter().copied().collect();
+            assert_eq!(set.len(), near.len(), "an index listed twice");
+            // brute force over cells: the same or an adjacent cell (cyclically where
+            // periodic) along every axis
+            let (cq, n) = (grid.cell_of(q), grid.cells());
+            let adjacent = |a: usize, b: usize, k: usize| {
+                let d = a.abs_diff(b);
+                d <= 1 || (periodic[k] && n[k] - d <= 1)
+            };
+            let by_cells: BTreeSet<usize> = (0..pos.len())
+                .filter(|&j| {
+                    let cj = grid.cell_of(pos[j]);
+                    (0..3).all(|k| adjacent(cq[k], cj[k], k))
+                })
+                .collect();
+            assert_eq!(set, by_cells, "periodic {periodic:?}, q {q}");
+            excluded += pos.len() - set.len();
+            // brute force over minimum images: every particle closer than the cell width
+            // is listed (1e-9 below w, clear of the rounding of cell edges)
+            for (j, p) in pos.iter().enumerate() {
+                let d = grid_image(*p - q, lo, hi, periodic).length();
+                if d < w * (1.0 - 1e-9) {
+                    assert!(set.contains(&j), "periodic {periodic:?}: {j} at {d} missed");
+                }
+            }
+        }
+        assert!(excluded > 0, "the query must not list everything");
+    }
+}
+
+#[test]
+fn cell_grid_insert_move_remove() {
+    let b = SimBox::slab(6e-6, 6e-6, 0.0, 3e-6).unwrap();
+    let mut grid = CellGrid::for_box(&b, 1e-6).unwrap();
+    assert_eq!(grid.cells(), [6, 6, 3]);
+    assert_eq!(grid.min_width(), 1e-6);
+    assert!(grid.is_empty());
+    let a = DVec3::new(0.5e-6, 0.5e-6, 0.5e-6);
+    let far = DVec3::new(3.5e-6, 3.5e-6, 2.5e-6);
+    // indices need not be dense
+    grid.insert(10, a);
+    grid.insert(3, a);
+    grid.insert(7, far);
+    assert_eq!(grid.len(), 3);
+    assert!(grid.contains(3) && grid.contains(7) && grid.contains(10));
+    assert!(!grid.contains(4) && !grid.contains(1000));
+    let near = |g: &CellGrid, p| g.near(p).collect::<BTreeSet<_>>();
+    assert_eq!(near(&grid, a), BTreeSet::from([3, 10]));
+    // moving: inserting again relocates, the count stays
+    grid.insert(10, far);
+    assert_eq!(grid.len(), 3);
+    assert_eq!(near(&grid, a), BTreeSet::from([3]));
+    assert_eq!(near(&grid, far), BTreeSet::from([7, 10]));
+    // removal from the middle, the head and the tail of a cell's list
+    grid.insert(8, far);
+    assert!(grid.remove(10));
+    assert!(!grid.remove(10), "removed twice");
+    assert!(!grid.remove(99), "never inserted");
+    assert_eq!(near(&grid, far), BTreeSet::from([7, 8]));
+    assert!(grid.remove(8) && grid.remove(7));
+    assert!(near(&grid, far).is_empty());
+    assert_eq!(grid.len(), 1);
+    grid.clear();
+    assert!(grid.is_empty() && near(&grid, a).is_empty() && !grid.contains(3));
+    grid.insert(3, a);
+    assert_eq!(near(&grid, a), BTreeSet::from([3]));
+    // a non-finite position is binned (into cell 0 of its axis) without a panic
+    grid.insert(4, DVec3::new(f64::NAN, 0.5e-6, 0.5e-6));
+    assert_eq!(grid.cell_of(DVec3::new(f64::NAN, 0.5e-6, 0.5e-6))[0], 0);
+    assert!(grid.remove(4));
+}
+
+#[test]
+fn cell_grid_bad_input_and_huge_grids() {
+    let (lo, hi) = (DVec3::ZERO, DVec3::splat(1e-6));
+    for w in [0.0, -1e-6, f64::NAN, f64::INFINITY] {
+        assert!(CellGrid::new(lo, hi, [true; 3], w).is_err(), "width {w}");
+    }
+    assert!(CellGrid::new(DVec3::splat(f64::NAN), hi, [false; 3], 1e-7).is_err());
+    assert!(CellGrid::new(lo, DVec3::new(1e-6, f64::INFINITY, 1e-6), [false; 3], 1e-7).is_err());
+    // hi < lo, and a periodic axis without period
+    assert!(CellGrid::new(hi, lo, [false; 3], 1e-7).is_err());
+    let flat = DVec3::new(1e-6, 1e-6, 0.0);
+    assert!(CellGrid::new(lo, flat, [true; 3], 1e-7).is_err());
+    assert_eq!(
+        CellGrid::new(lo, flat, [true, true, false], 1e-7)
+            .unwrap()
+            .cells(),
+        [10, 10, 1]
+    );
+    assert!(CellGrid::for_box(&SimBox::OPEN, 1e-6).is_err());
+    // a very fine grid is coarsened to at most MAX_GRID_CELLS cells, never below the
+    // asked width (cells along an axis at most length / width)
+    let grid = CellGrid::new(lo, hi, [true; 3], 1e-10).unwrap();
+    let n = grid.cells();
+    assert!(n.iter().product::<usize>() <= MAX_GRID_CELLS, "{n:?}");
+    assert!(n.iter().all(|&c| c > 1 && c <= 10_000), "{n:?}");
 }

@@ -12,7 +12,7 @@ use glam::DVec3;
 use crate::consts::sphere_volume;
 use crate::error::{ParameterError, SceneError};
 use crate::geometry::SimBox;
-use crate::neighbour::NeighbourList;
+use crate::neighbour::{CellGrid, NeighbourList};
 use crate::rng::Rng;
 use crate::validate::{finite, finite_vec, positive};
 
@@ -57,11 +57,12 @@ fn wrap01(x: f64, l: f64) -> f64 {
 /// centre closer than $R$ to a wall plane, x and y wrapped into $[0, l_x)$, $[0, l_y)$.
 /// Reproducible: the same arguments and `seed` give bit-identical positions.
 ///
-/// Method: random sequential addition with a few attempts per sphere, which packs densely
-/// up to $\phi\approx 0.3$ without overlaps; the spheres that find no free spot are placed
-/// at random anyway, and the overlaps are then removed by a relaxation of a soft harmonic
-/// repulsion (each overlapping pair is pushed apart by its overlap, walls are hard
-/// constraints) on the [`NeighbourList`] cell list, until no overlap remains. Random
+/// Method: random sequential addition with a few attempts per sphere (overlap tests on a
+/// [`CellGrid`]), which packs densely up to $\phi\approx 0.3$ without overlaps; the
+/// spheres that find no free spot are placed at random anyway, and the overlaps are then
+/// removed by a relaxation of a soft harmonic repulsion (each overlapping pair is pushed
+/// apart by its overlap, walls are hard constraints) on the [`NeighbourList`] cell list,
+/// until no overlap remains. Random
 /// packings of this kind jam near $\phi \approx 0.64$; up to [`MAX_RANDOM_PHI`] = 0.45 the
 /// relaxation takes a few hundred sweeps. For $N = 10^4$ at $\phi = 0.45$ the build takes
 /// a fraction of a second in release mode.
@@ -133,13 +134,13 @@ pub fn random_suspension(
     let mut rng = Rng::new(seed);
     let contact = 2.0 * radius * (1.0 + MARGIN);
     let sim_box = SimBox::slab(lx, ly, z_lo, z_hi)?;
-    let mut positions = insert(n, &sim_box, zmin, zmax, contact, &mut rng);
+    let mut positions = insert(n, &sim_box, zmin, zmax, contact, &mut rng)?;
     relax(&mut positions, radius, contact, &sim_box, zmin, zmax)?;
     Ok(positions)
 }
 
-/// Random sequential addition on a grid of cells at least `contact` wide; spheres with no
-/// free spot after a few attempts are placed at random.
+/// Random sequential addition on a [`CellGrid`] of cells at least `contact` wide; spheres
+/// with no free spot after a few attempts are placed at random.
 fn insert(
     n: usize,
     sim_box: &SimBox,
@@ -147,37 +148,16 @@ fn insert(
     zmax: f64,
     contact: f64,
     rng: &mut Rng,
-) -> Vec<DVec3> {
+) -> Result<Vec<DVec3>, SceneError> {
     const ATTEMPTS: usize = 24;
-    const EMPTY: u32 = u32::MAX;
     let (lx, ly) = sim_box.periodic_lengths().unwrap_or((1.0, 1.0));
-    let cells = |l: f64| ((l / contact).floor() as usize).max(1);
-    let (nx, ny, nz) = (cells(lx), cells(ly), cells(zmax - zmin));
-    let (wx, wy, wz) = (lx / nx as f64, ly / ny as f64, (zmax - zmin) / nz as f64);
-    let cell_of = |p: DVec3| {
-        let ix = ((p.x / wx) as usize).min(nx - 1);
-        let iy = ((p.y / wy) as usize).min(ny - 1);
-        let iz = (((p.z - zmin) / wz) as usize).min(nz - 1);
-        (ix, iy, iz)
-    };
-    let around = |c: usize, n: usize, periodic: bool| {
-        let mut out = [c; 3];
-        let mut len = 1;
-        let cand = if periodic {
-            [Some((c + n - 1) % n), Some((c + 1) % n)]
-        } else {
-            [c.checked_sub(1), (c + 1 < n).then_some(c + 1)]
-        };
-        for v in cand.into_iter().flatten() {
-            if !out[..len].contains(&v) {
-                out[len] = v;
-                len += 1;
-            }
-        }
-        (out, len)
-    };
-    let mut head = vec![EMPTY; nx * ny * nz];
-    let mut next = Vec::with_capacity(n);
+    let mut grid = CellGrid::new(
+        DVec3::new(0.0, 0.0, zmin),
+        // zmax < zmin only by rounding, in a gap of exactly two clearances
+        DVec3::new(lx, ly, zmax.max(zmin)),
+        [true, true, false],
+        contact,
+    )?;
     let mut positions: Vec<DVec3> = Vec::with_capacity(n);
     let contact2 = contact * contact;
     for _ in 0..n {
@@ -188,37 +168,20 @@ fn insert(
                 wrap01(rng.range(0.0, ly), ly),
                 rng.range(zmin, zmax),
             );
-            let (ix, iy, iz) = cell_of(candidate);
-            let (xs, lxn) = around(ix, nx, true);
-            let (ys, lyn) = around(iy, ny, true);
-            let (zs, lzn) = around(iz, nz, false);
-            let mut free = true;
-            'cells: for &z in &zs[..lzn] {
-                for &y in &ys[..lyn] {
-                    for &x in &xs[..lxn] {
-                        let mut k = head[x + nx * (y + ny * z)];
-                        while k != EMPTY {
-                            let d = sim_box.minimum_image(candidate - positions[k as usize]);
-                            if d.length_squared() < contact2 {
-                                free = false;
-                                break 'cells;
-                            }
-                            k = next[k as usize];
-                        }
-                    }
-                }
-            }
-            if free {
+            let taken = grid.near(candidate).any(|k| {
+                sim_box
+                    .minimum_image(candidate - positions[k])
+                    .length_squared()
+                    < contact2
+            });
+            if !taken {
                 break;
             }
         }
-        let (ix, iy, iz) = cell_of(candidate);
-        let c = ix + nx * (iy + ny * iz);
-        next.push(head[c]);
-        head[c] = positions.len() as u32;
+        grid.insert(positions.len(), candidate);
         positions.push(candidate);
     }
-    positions
+    Ok(positions)
 }
 
 /// Removes overlaps by Jacobi sweeps of pairwise pushes (each pair closer than `contact`

@@ -77,6 +77,91 @@ fn seeds_reproduce_and_differ() {
     assert!(differ > a.len() * 9 / 10, "another seed, another packing");
 }
 
+/// FNV-1a hash of the bits of every coordinate.
+fn fingerprint(p: &[DVec3]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in p
+        .iter()
+        .flat_map(|q| q.to_array())
+        .flat_map(|v| v.to_bits().to_le_bytes())
+    {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+#[test]
+fn random_suspensions_are_bitwise_stable() {
+    // Exact: the builder promises the same bits on every platform (integer RNG, correctly
+    // rounded arithmetic), so any change of a position is a change of the scene. The
+    // hashes were recorded before the builder moved to neighbour::CellGrid (commit
+    // 31d39bf) and still hold: sparse, dense, a narrow gap, a box of two cells in x and
+    // y, and one of a single cell per axis.
+    let cases = [
+        (
+            0.01,
+            12e-6,
+            10e-6,
+            -4e-6,
+            6e-6,
+            0,
+            23,
+            0x4a26_4e5e_4ab5_58be_u64,
+        ),
+        (
+            0.3,
+            12e-6,
+            10e-6,
+            -4e-6,
+            6e-6,
+            7,
+            688,
+            0x1177_9e34_564c_3150,
+        ),
+        (
+            0.45,
+            12e-6,
+            10e-6,
+            -4e-6,
+            6e-6,
+            1,
+            1031,
+            0x2f37_32f9_442a_46f0,
+        ),
+        (
+            0.3,
+            10e-6,
+            10e-6,
+            0.0,
+            2.5 * R,
+            12345,
+            72,
+            0x2029_1a04_b553_ec81,
+        ),
+        (
+            0.2,
+            4.0 * R,
+            5.0 * R,
+            0.0,
+            6e-6,
+            0,
+            11,
+            0x58bc_43d9_852e_2cf2,
+        ),
+        (0.2, 2.5e-6, 3e-6, 0.0, 2.1 * R, 7, 3, 0xa253_2eff_6786_c6c5),
+    ];
+    for (phi, lx, ly, z_lo, z_hi, seed, n, hash) in cases {
+        let p = random_suspension(phi, R, lx, ly, z_lo, z_hi, seed).unwrap();
+        assert_eq!(p.len(), n, "phi {phi}, seed {seed}");
+        assert_eq!(
+            fingerprint(&p),
+            hash,
+            "phi {phi}, seed {seed}: positions changed"
+        );
+    }
+}
+
 #[test]
 fn impossible_requests_are_typed_errors() {
     let ok = |r: Result<Vec<DVec3>, SceneError>| r.map(|_| ());

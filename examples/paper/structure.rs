@@ -9,8 +9,9 @@
 //!    empty), so the start has no overlaps;
 //! 2. sweeps of $N$ trial moves each displace a random sphere by a uniform step in
 //!    $[-\delta, \delta]^3$ and accept the move unless it creates an overlap (minimum-image
-//!    distances, a cell grid of cells at least one diameter wide, so a trial costs
-//!    $O(1)$); $\delta$ is tuned during the first sweeps towards 40 % acceptance;
+//!    distances, a `mrfluid::neighbour::CellGrid` of cells at least one diameter wide, so
+//!    a trial costs $O(1)$); $\delta$ is tuned during the first sweeps towards 40 %
+//!    acceptance;
 //! 3. it stops when the root-mean-square displacement from the starting sites exceeds
 //!    [`MELT_SPACINGS`] lattice spacings (the lattice is forgotten) and at least
 //!    [`MIN_SWEEPS`] sweeps were made.
@@ -40,6 +41,7 @@ use mrfluid::analysis::{contacts, AlignedContacts, ContactRule, Snapshot};
 use mrfluid::consts::sphere_volume;
 use mrfluid::force::{hertz_energy, hertz_force, ForceContext, ForceField};
 use mrfluid::glam::DVec3;
+use mrfluid::neighbour::CellGrid;
 use mrfluid::rng::Rng;
 use mrfluid::{MagneticBoundary, SimBox};
 
@@ -602,86 +604,6 @@ impl ForceField for FlatWalls {
     }
 }
 
-/// Cell grid over a periodic box: cells at least `min_cell` wide, lists of particle indices.
-struct Grid {
-    size: DVec3,
-    dims: [usize; 3],
-    cells: Vec<Vec<usize>>,
-    /// Neighbour offsets per axis, without repeats for axes with fewer than three cells.
-    offsets: [Vec<i64>; 3],
-}
-
-impl Grid {
-    fn new(size: DVec3, min_cell: f64) -> Self {
-        let dims = [size.x, size.y, size.z].map(|l| ((l / min_cell).floor() as usize).max(1));
-        let offsets = dims.map(|d| match d {
-            1 => vec![0],
-            2 => vec![0, 1],
-            _ => vec![-1, 0, 1],
-        });
-        Self {
-            size,
-            dims,
-            cells: vec![Vec::new(); dims[0] * dims[1] * dims[2]],
-            offsets,
-        }
-    }
-
-    fn coords(&self, p: DVec3) -> [usize; 3] {
-        // p in [-L/2, L/2)
-        let f = (p / self.size) + DVec3::splat(0.5);
-        let c = |t: f64, d: usize| ((t * d as f64).floor() as i64).clamp(0, d as i64 - 1) as usize;
-        [
-            c(f.x, self.dims[0]),
-            c(f.y, self.dims[1]),
-            c(f.z, self.dims[2]),
-        ]
-    }
-
-    fn index(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
-    }
-
-    fn insert(&mut self, i: usize, p: DVec3) {
-        let k = self.index(self.coords(p));
-        self.cells[k].push(i);
-    }
-
-    fn remove(&mut self, i: usize, p: DVec3) {
-        let k = self.index(self.coords(p));
-        if let Some(at) = self.cells[k].iter().position(|&j| j == i) {
-            self.cells[k].swap_remove(at);
-        }
-    }
-
-    /// Whether a sphere at `p` would overlap any particle other than `skip`.
-    fn overlaps(&self, p: DVec3, skip: usize, positions: &[DVec3], contact2: f64) -> bool {
-        let c = self.coords(p);
-        for &dz in &self.offsets[2] {
-            for &dy in &self.offsets[1] {
-                for &dx in &self.offsets[0] {
-                    let w =
-                        |c: usize, d: i64, n: usize| (c as i64 + d).rem_euclid(n as i64) as usize;
-                    let k = self.index([
-                        w(c[0], dx, self.dims[0]),
-                        w(c[1], dy, self.dims[1]),
-                        w(c[2], dz, self.dims[2]),
-                    ]);
-                    for &j in &self.cells[k] {
-                        if j != skip
-                            && minimum_image(p - positions[j], self.size).length_squared()
-                                < contact2
-                        {
-                            return true;
-                        }
-                    }
-                }
-            }
-        }
-        false
-    }
-}
-
 fn minimum_image(mut d: DVec3, size: DVec3) -> DVec3 {
     d -= size * (d / size).round();
     d
@@ -755,11 +677,13 @@ fn hard_sphere_fluid(
         })
         .collect();
     let mut displacement = vec![DVec3::ZERO; n];
-    let mut grid = Grid::new(size, diameter);
+    let contact2 = diameter * diameter * (1.0 + 1e-9);
+    // periodic along z too, also with walls: the overlap test uses minimum images in z
+    let mut grid = CellGrid::new(-0.5 * size, 0.5 * size, [true; 3], contact2.sqrt())
+        .map_err(|_| StructureError::BadParameter("box size [m]", size.min_element(), "> 0"))?;
     for (i, p) in positions.iter().enumerate() {
         grid.insert(i, *p);
     }
-    let contact2 = diameter * diameter * (1.0 + 1e-9);
     let melt2 = (MELT_SPACINGS * spacing.min_element()).powi(2);
     let z_max = 0.5 * size.z - radius;
     let mut delta = 0.2 * radius;
@@ -782,10 +706,12 @@ fn hard_sphere_fluid(
                 continue;
             }
             let trial = wrap(trial, size);
-            if !grid.overlaps(trial, i, &positions, contact2) {
-                grid.remove(i, positions[i]);
+            let overlaps = grid.near(trial).any(|j| {
+                j != i && minimum_image(trial - positions[j], size).length_squared() < contact2
+            });
+            if !overlaps {
                 positions[i] = trial;
-                grid.insert(i, trial);
+                grid.insert(i, trial); // moves i to its new cell
                 displacement[i] += step;
                 a += 1;
             }

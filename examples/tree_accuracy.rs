@@ -25,6 +25,7 @@
 use std::time::Instant;
 
 use mrfluid::dipole::{dipole_field, dipole_force};
+use mrfluid::neighbour::CellGrid;
 use mrfluid::rng::Rng;
 use mrfluid::{glam::DVec3, DirectSum, FastMultipole, FieldOperator};
 
@@ -41,45 +42,15 @@ impl InBox for Rng {
 
 const DIAMETER: f64 = 1e-6;
 
-/// Random sequential addition of `n` non-overlapping spheres of diameter `d` in a box of
-/// `size`, with a cell grid for the overlap test.
+/// Random sequential addition of `n` non-overlapping spheres of diameter `d` in the box
+/// `[0, size)`, with a [`CellGrid`] (walled, cells at least `d` wide) for the overlap test.
 fn rsa(n: usize, size: DVec3, d: f64, rng: &mut Rng) -> Vec<DVec3> {
-    let dims = (size / d).floor().max(DVec3::ONE);
-    let (nx, ny, nz) = (dims.x as usize, dims.y as usize, dims.z as usize);
-    let cell = size / dims;
-    let mut head = vec![u32::MAX; nx * ny * nz];
-    let mut next: Vec<u32> = Vec::with_capacity(n);
+    let mut grid = CellGrid::new(DVec3::ZERO, size, [false; 3], d).expect("a positive box");
     let mut pts: Vec<DVec3> = Vec::with_capacity(n);
-    let index = |p: DVec3| {
-        let c = (p / cell).floor();
-        (
-            (c.x as usize).min(nx - 1),
-            (c.y as usize).min(ny - 1),
-            (c.z as usize).min(nz - 1),
-        )
-    };
     while pts.len() < n {
         let p = rng.in_box(size);
-        let (i, j, k) = index(p);
-        let mut free = true;
-        'search: for a in i.saturating_sub(1)..(i + 2).min(nx) {
-            for b in j.saturating_sub(1)..(j + 2).min(ny) {
-                for c in k.saturating_sub(1)..(k + 2).min(nz) {
-                    let mut q = head[(a * ny + b) * nz + c];
-                    while q != u32::MAX {
-                        if (pts[q as usize] - p).length_squared() < d * d {
-                            free = false;
-                            break 'search;
-                        }
-                        q = next[q as usize];
-                    }
-                }
-            }
-        }
-        if free {
-            let slot = (i * ny + j) * nz + k;
-            next.push(head[slot]);
-            head[slot] = pts.len() as u32;
+        if !grid.near(p).any(|j| (pts[j] - p).length_squared() < d * d) {
+            grid.insert(pts.len(), p);
             pts.push(p);
         }
     }

@@ -43,6 +43,7 @@ use glam::DVec3;
 use crate::error::ParameterError;
 use crate::force::ContactLaw;
 use crate::solver::SolveError;
+use crate::validate::positive;
 
 /// The mobile particles as an integrator sees them (indices `0..n_mobile` of the system),
 /// all slices of one length. Built by the system for each half step.
@@ -420,14 +421,6 @@ pub struct TimeStepScales {
     impact_speed: Option<f64>,
     force: Option<f64>,
     displacement: Option<(f64, f64)>,
-}
-
-fn positive(name: &'static str, value: f64) -> Result<f64, ParameterError> {
-    if value > 0.0 && value.is_finite() {
-        Ok(value)
-    } else {
-        Err(ParameterError::NotPositive { name, value })
-    }
 }
 
 impl TimeStepScales {

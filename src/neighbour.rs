@@ -172,12 +172,7 @@ impl NeighbourList {
     /// # Errors
     /// [`ParameterError::Negative`] for a negative or non-finite skin.
     pub fn new(skin: f64) -> Result<Self, ParameterError> {
-        if !(skin >= 0.0 && skin.is_finite()) {
-            return Err(ParameterError::Negative {
-                name: "neighbour skin [m]",
-                value: skin,
-            });
-        }
+        let skin = non_negative("neighbour skin [m]", skin)?;
         Ok(Self {
             skin,
             ..Self::default()

@@ -67,7 +67,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         boundary()
     );
     let mut csv = CsvWriter::create(
-        &out.path("carlson_comparison.csv"),
+        out.path("carlson_comparison.csv"),
         &[
             "phi",
             "mu0*H_applied [T]",
@@ -184,7 +184,7 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
         })
         .collect();
     let mut csv = CsvWriter::create(
-        &out.path("carlson_bh_poles.csv"),
+        out.path("carlson_bh_poles.csv"),
         &[
             "phi",
             "mu0*H_gap [T]",

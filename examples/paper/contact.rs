@@ -117,7 +117,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("m/m0 point dipole chi_mat = {c}"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("contact_pair_enhancement.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("contact_pair_enhancement.csv"), &header)?;
     let mut exact = vec![Vec::new(); CHI_MATS.len()];
     for &g in &gaps {
         let mut row = vec![g];

@@ -107,7 +107,7 @@ pub fn run(_cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu0*M {key} sphere vs H_ext [T]"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig1_magnetization_laws.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig1_magnetization_laws.csv"), &header)?;
     for (i, &h) in c.mu0_h.iter().enumerate() {
         let mut row = vec![h];
         row.extend(c.law.iter().map(|v| v[i]));

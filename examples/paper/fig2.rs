@@ -125,7 +125,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("<B_z - B_applied> at {} T [mT]", p.b));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig2_local_field.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig2_local_field.csv"), &header)?;
     for (i, z) in z0.iter().enumerate() {
         let mut row = vec![z * 1e6];
         row.extend(prof.iter().map(|p| p.delta_bz[i] * 1e3));
@@ -140,7 +140,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         ));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig2_local_field_plane.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig2_local_field_plane.csv"), &header)?;
     for (i, z) in z_plane.iter().enumerate() {
         let mut row = vec![z * 1e6];
         row.extend(plane.iter().map(|p| p.delta_bz[i] * 1e3));

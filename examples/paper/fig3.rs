@@ -53,7 +53,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("fit c/z^3 at {} T [T]", f.b));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig3_far_field.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig3_far_field.csv"), &header)?;
     for (i, zz) in z.iter().enumerate() {
         let mut row = vec![zz * 1e6];
         for (k, f) in run.fields.iter().enumerate() {

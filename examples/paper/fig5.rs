@@ -25,7 +25,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu0*M_MRF phi = {:.2} [T]", s.phi));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig5_magnetization_curves.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig5_magnetization_curves.csv"), &header)?;
     for i in 0..all[0].rows.len() {
         let mut row = vec![all[0].rows[i].b_applied];
         row.extend(all.iter().map(|s| MU0 * s.rows[i].magnetization));

@@ -23,7 +23,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("mu_r,dif phi = {:.2}", s.phi));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig6_differential_permeability.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig6_differential_permeability.csv"), &header)?;
     for i in 0..all[0].rows.len() {
         let mut row = vec![all[0].rows[i].b_applied];
         row.extend(all.iter().map(|s| s.rows[i].mu_r_dif));

@@ -111,7 +111,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let b = beta(CHI_MAT);
 
     let mut csv = CsvWriter::create(
-        &out.path("fig7_chi_vs_phi.csv"),
+        out.path("fig7_chi_vs_phi.csv"),
         &[
             "phi",
             "chi_MRF mean (Eq. 29)",

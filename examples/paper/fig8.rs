@@ -62,7 +62,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         header.push(format!("3 phi beta phi = {phi:.2}"));
     }
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
-    let mut csv = CsvWriter::create(&out.path("fig8_chi_vs_chi_mat.csv"), &header)?;
+    let mut csv = CsvWriter::create(out.path("fig8_chi_vs_chi_mat.csv"), &header)?;
     for (i, &c) in chi_mats.iter().enumerate() {
         let mut row = vec![c];
         for (k, phi) in PHIS.iter().enumerate() {

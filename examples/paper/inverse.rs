@@ -165,7 +165,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     );
 
     let mut csv = CsvWriter::create(
-        &out.path("inverse_fit.csv"),
+        out.path("inverse_fit.csv"),
         &[
             "seed",
             "chi_MRF at chi_mat = 5.7",

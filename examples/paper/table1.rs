@@ -61,7 +61,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let run = disc(cfg)?;
     let rows = rows(&run);
     let mut csv = CsvWriter::create(
-        &out.path("table1_moments.csv"),
+        out.path("table1_moments.csv"),
         &[
             "mu0*H_applied [T]",
             "m Eq.21 far-field fit [A m^2]",

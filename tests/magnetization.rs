@@ -147,15 +147,9 @@ fn frohlich_kennelly_closed_form() {
         };
         2.0 * p / (b + d.sqrt())
     };
-    // A fixed pseudo-random sequence (SplitMix64) of (chi, alpha, h).
-    let mut state = 0x9E37_79B9_7F4A_7C15_u64;
-    let mut uniform = move || {
-        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
+    // A fixed pseudo-random sequence of (chi, alpha, h), from the crate's generator.
+    let mut rng = mrfluid::rng::Rng::new(0x9E37_79B9_7F4A_7C15);
+    let mut uniform = move || rng.uniform();
     let mut cases = vec![(CHI, SPHERE)];
     for _ in 0..40 {
         let chi = 10f64.powf(-3.0 + 6.0 * uniform());

@@ -249,7 +249,7 @@ pub fn jittered_lattice(n: usize, a: f64, phi: f64, rng: &mut Rng) -> Vec<DVec3>
     }
     // Partial Fisher-Yates to choose n sites.
     for i in 0..n {
-        let j = i + (rng.next_u64() % (sites.len() - i) as u64) as usize;
+        let j = i + rng.below((sites.len() - i) as u64) as usize;
         sites.swap(i, j);
     }
     sites.truncate(n);

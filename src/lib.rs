@@ -96,8 +96,8 @@ pub use magnetization::{
 pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{
-    BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MomentPolicy, RunParameters,
-    StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
+    BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MagnetizationRow, MomentPolicy,
+    RunParameters, StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
 };
 
 /// The README's code examples, compiled and run as doctests.

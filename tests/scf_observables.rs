@@ -229,3 +229,39 @@ fn far_field_fit_reproduces_the_total_moment() {
         assert!(rel(side.moment, 0.5 * m.length()) < 0.01, "{side:?}");
     }
 }
+
+#[test]
+fn magnetization_sweep_is_the_curve_without_mu_r_dif_and_signs_agree() {
+    // Symmetric field values: the laws are odd, so M(-B) = -M(B); both M and the scaled
+    // magnetization change sign with the field (CurveRow signs). The M-only sweep repeats
+    // the curve's moment solves exactly: the same values bit for bit, fewer evaluations.
+    let mags = [0.3, 0.1, -0.1, -0.3];
+    let mut a = suspension(40, 0.25, iron(), DVec3::ZERO, 9);
+    let mut b = suspension(40, 0.25, iron(), DVec3::ZERO, 9);
+    let curve = a.magnetization_curve(DVec3::Z, &mags).unwrap();
+    let sweep = b.magnetization_sweep(DVec3::Z, &mags).unwrap();
+    for (c, s) in curve.iter().zip(&sweep) {
+        assert_eq!(c.b_applied, s.b_applied);
+        assert_eq!(c.magnetization, s.magnetization);
+        assert_eq!(c.scaled_magnetization, s.scaled_magnetization);
+        assert_eq!(c.residual, s.residual);
+        assert!(s.field_evaluations < c.field_evaluations, "{s:?} vs {c:?}");
+        assert_eq!(
+            c.magnetization.signum(),
+            c.scaled_magnetization.signum(),
+            "{c:?}"
+        );
+        assert_eq!(c.magnetization.signum(), c.b_applied.signum());
+    }
+    // odd symmetry to the solver tolerance (1e-8 relative residual; 1e-7 with margin)
+    for k in 0..2 {
+        let (p, n) = (&curve[k], &curve[3 - k]);
+        assert!(rel(-n.magnetization, p.magnetization) < 1e-7, "{p:?} {n:?}");
+        assert!(rel(-n.scaled_magnetization, p.scaled_magnetization) < 1e-7);
+        assert!(rel(n.mu_r_dif, p.mu_r_dif) < 1e-6, "{p:?} {n:?}");
+    }
+    // bad input: a non-finite magnitude anywhere is rejected before any solve
+    let before = b.moments().to_vec();
+    assert!(b.magnetization_sweep(DVec3::Z, &[0.2, f64::NAN]).is_err());
+    assert_eq!(b.moments(), &before[..]);
+}

@@ -59,7 +59,7 @@ pub use params::{MomentPolicy, RunParameters};
 /// | changing the scene between steps | [`set_applied_field`](Self::set_applied_field), [`set_wall_velocities`](Self::set_wall_velocities), [`set_drag`](Self::set_drag) (viscosity, fluid flow), [`set_positions`](Self::set_positions), [`set_solver`](Self::set_solver) |
 /// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
-/// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve) |
+/// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep) |
 /// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy) |
 /// | dynamics (Eq. 1) | [`step`](Self::step), [`run`](Self::run), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
 ///
@@ -80,6 +80,23 @@ pub struct System {
 /// Tolerance of the tangent (linear) solve behind $\mu_{r,\mathrm{dif}}$: relative residual.
 const TANGENT_TOLERANCE: f64 = 1e-11;
 
+/// One row of [`System::magnetization_sweep`]: a magnetization curve without
+/// $\mu_{r,\mathrm{dif}}$. Signs as in [`CurveRow`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MagnetizationRow {
+    /// Applied field magnitude $\mu_0 H_\mathrm{applied}$ \[T\] (signed).
+    pub b_applied: f64,
+    /// $M_\mathrm{MRF}$ along the sweep direction [A/m] (Eq. 25).
+    pub magnetization: f64,
+    /// $\lvert\mathbf m_\mathrm{MRF}\rvert/\sum_i V_i M_{S,i}$ (Eq. 27) with the sign of
+    /// $\mathbf m_\mathrm{MRF}\cdot\hat{\mathbf e}$.
+    pub scaled_magnetization: f64,
+    /// Field evaluations of the moment solve.
+    pub field_evaluations: usize,
+    /// Final relative residual of the moment solve.
+    pub residual: f64,
+}
+
 /// A least-squares fit of the far field $\lvert\mathbf B(z)-\mathbf B_\mathrm{applied}\rvert =
 /// c/z^3$ along a line (Eq. 19) and the moment $m = 2\pi c/\mu_0$ it implies (Eq. 21).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,14 +109,17 @@ pub struct FarFieldFit {
     pub rms_relative_deviation: f64,
 }
 
-/// One row of a magnetization-curve sweep.
+/// One row of a magnetization-curve sweep ([`System::magnetization_curve`]). Signs: the
+/// magnetization and the scaled magnetization are the components along the sweep's
+/// direction, so both change sign with the field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CurveRow {
     /// Applied field magnitude $\mu_0 H_\mathrm{applied}$ \[T\].
     pub b_applied: f64,
     /// $M_\mathrm{MRF}$ along the applied field [A/m] (Eq. 25).
     pub magnetization: f64,
-    /// $M_\mathrm{MRF}/M_{S,\mathrm{MRF}}$ (Eq. 27).
+    /// $\lvert\mathbf m_\mathrm{MRF}\rvert/\sum_i V_i M_{S,i}$ (Eq. 27) with the sign of
+    /// $\mathbf m_\mathrm{MRF}\cdot\hat{\mathbf e}$ ($\hat{\mathbf e}$ the sweep direction).
     pub scaled_magnetization: f64,
     /// $\mu_{r,\mathrm{dif}}$ (Eq. 28).
     pub mu_r_dif: f64,
@@ -647,6 +667,50 @@ impl System {
         direction: DVec3,
         magnitudes: &[f64],
     ) -> Result<Vec<CurveRow>, SweepError> {
+        let mut rows = Vec::with_capacity(magnitudes.len());
+        self.sweep(direction, magnitudes, |sys, e, b, row| {
+            let dir = if b == 0.0 { e } else { sys.applied_direction() };
+            let (d, evals) = sys.tangent_response(dir, false)?;
+            rows.push(CurveRow {
+                b_applied: row.b_applied,
+                magnetization: row.magnetization,
+                scaled_magnetization: row.scaled_magnetization,
+                mu_r_dif: 1.0 + d,
+                field_evaluations: row.field_evaluations + evals,
+                residual: row.residual,
+            });
+            Ok(())
+        })?;
+        Ok(rows)
+    }
+
+    /// As [`magnetization_curve`](Self::magnetization_curve) without the differential
+    /// permeability: only the moment solves, which is what a sweep of $M(H)$ costs (the
+    /// tangent solve behind $\mu_{r,\mathrm{dif}}$ is most of a curve's cost). The rows'
+    /// values equal the curve's bit for bit (the same solves, warm-started the same way).
+    ///
+    /// # Errors
+    /// As [`magnetization_curve`](Self::magnetization_curve).
+    pub fn magnetization_sweep(
+        &mut self,
+        direction: DVec3,
+        magnitudes: &[f64],
+    ) -> Result<Vec<MagnetizationRow>, SweepError> {
+        let mut rows = Vec::with_capacity(magnitudes.len());
+        self.sweep(direction, magnitudes, |_, _, _, row| {
+            rows.push(row);
+            Ok(())
+        })?;
+        Ok(rows)
+    }
+
+    /// The loop of the sweeps: set the field, solve warm, hand the row to `each`.
+    fn sweep(
+        &mut self,
+        direction: DVec3,
+        magnitudes: &[f64],
+        mut each: impl FnMut(&mut Self, DVec3, f64, MagnetizationRow) -> Result<(), SolveError>,
+    ) -> Result<(), SweepError> {
         let e =
             direction
                 .try_normalize()
@@ -654,33 +718,33 @@ impl System {
                     name: "magnetization_curve direction",
                     reason: "the direction must be a non-zero finite vector",
                 }))?;
-        let mut rows = Vec::with_capacity(magnitudes.len());
+        if let Some(&b) = magnitudes.iter().find(|b| !b.is_finite()) {
+            return Err(SweepError::Parameter(ParameterError::NotFinite {
+                name: "applied field magnitude [T]",
+                value: b,
+            }));
+        }
         for &b in magnitudes {
-            if !b.is_finite() {
-                return Err(SweepError::Parameter(ParameterError::NotFinite {
-                    name: "applied field magnitude [T]",
-                    value: b,
-                }));
-            }
             self.set_applied_field(e * b)
                 .map_err(SweepError::Parameter)?;
             let report = self.solve_magnetic(&mut |_| {})?;
-            let dir = if b == 0.0 {
-                e
-            } else {
-                self.applied_direction()
-            };
-            let (d, evals) = self.tangent_response(dir, false)?;
-            rows.push(CurveRow {
+            let saturation = self.saturation_moment();
+            let row = MagnetizationRow {
                 b_applied: b,
                 magnetization: self.magnetization().dot(e),
-                scaled_magnetization: self.scaled_magnetization(),
-                mu_r_dif: 1.0 + d,
-                field_evaluations: report.field_evaluations + evals,
+                // |m| / m_S (Eq. 27) with the sign of m . e
+                scaled_magnetization: if saturation > 0.0 {
+                    let m = self.total_moment();
+                    (m.length() / saturation).copysign(m.dot(e))
+                } else {
+                    0.0
+                },
+                field_evaluations: report.field_evaluations,
                 residual: report.residual,
-            });
+            };
+            each(self, e, b, row)?;
         }
-        Ok(rows)
+        Ok(())
     }
 }
 

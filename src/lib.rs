@@ -88,8 +88,10 @@ pub use force::{
     Stokes,
 };
 pub use geometry::SimBox;
+pub use io::{write_vtk, write_xyz, CsvWriter, Frame};
+pub use scene::random_suspension;
 pub use integrate::StepError;
-pub use integrate::{Integrator, Overdamped, VelocityVerlet};
+pub use integrate::{Integrator, Overdamped, TimeStep, VelocityVerlet};
 pub use magnetization::{
     Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
 };
@@ -99,6 +101,29 @@ pub use system::{
     BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MagnetizationRow, MomentPolicy,
     RunParameters, StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
 };
+
+/// What nearly every program uses, in one import: `use mrfluid::prelude::*;`.
+///
+/// ```
+/// use mrfluid::prelude::*;
+/// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+/// let mut sys = System::builder()
+///     .magnetic_particles(&[DVec3::ZERO], 0.5e-6, iron)
+///     .applied_field(DVec3::new(0.0, 0.0, 0.1))
+///     .build()?;
+/// sys.solve_moments()?;
+/// assert!(sys.moments()[0].z > 0.0);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub mod prelude {
+    pub use crate::glam::DVec3;
+    pub use crate::{
+        random_suspension, write_xyz, BuildError, DipoleForce, FieldMethod, FluidVelocity,
+        FrohlichKennelly, Hertz, Langevin, MagneticBoundary, MagnetizationModel, Material,
+        Overdamped, RunParameters, SimBox, SolveError, StepError, Stokes, System, Tanh, TimeStep,
+        VelocityVerlet, MU0,
+    };
+}
 
 /// The README's code examples, compiled and run as doctests.
 #[cfg(doctest)]

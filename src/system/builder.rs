@@ -85,7 +85,7 @@ impl Default for SystemBuilder {
             solver: SelfConsistentSolver::default(),
             field: None,
             field_method: FieldMethod::default(),
-            threads: 1,
+            threads: if cfg!(feature = "rayon") { 0 } else { 1 },
             magnetic_boundary: None,
             allow_overlap: 0.0,
             sim_box: SimBox::open(),
@@ -153,6 +153,13 @@ impl FieldMethod {
         threads: usize,
         periodicity: Option<Periodicity>,
     ) -> Result<Box<dyn FieldOperator>, ParameterError> {
+        // 0: every thread of the current rayon pool, fixed at build time
+        #[cfg(feature = "rayon")]
+        let threads = if threads == 0 {
+            rayon::current_num_threads()
+        } else {
+            threads
+        };
         if let Some(geometry) = periodicity {
             // Periodic boundaries: the exact Ewald reference for `Direct`, the particle-mesh
             // Ewald sum at the requested accuracy otherwise.
@@ -326,7 +333,8 @@ impl SystemBuilder {
     }
 
     /// Threads for the built-in dipole sums chosen by [`field_method`](Self::field_method)
-    /// (feature `rayon`; default 1, serial; 0 = the current rayon pool's threads): the direct
+    /// (feature `rayon`; default 0 = every thread of the current rayon pool at build time,
+    /// which is the machine's cores unless you installed another pool; 1 = serial): the direct
     /// sum splits its targets ([`DirectSum::with_threads`]), the fast multipole method runs
     /// its far and near fields side by side ([`crate::FastMultipole::with_threads`]). Results
     /// are bitwise identical to serial ones either way. Not applied to an operator given by

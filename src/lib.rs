@@ -88,13 +88,13 @@ pub use force::{
     Stokes,
 };
 pub use geometry::SimBox;
-pub use io::{write_vtk, write_xyz, CsvWriter, Frame};
-pub use scene::random_suspension;
 pub use integrate::StepError;
 pub use integrate::{Integrator, Overdamped, TimeStep, VelocityVerlet};
+pub use io::{write_vtk, write_xyz, CsvWriter, Frame};
 pub use magnetization::{
     Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
 };
+pub use scene::random_suspension;
 pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{

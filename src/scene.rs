@@ -467,3 +467,111 @@ pub fn hexagonal_monolayer(
     }
     Ok(out)
 }
+
+/// A random suspension to fill a gap between walls, described by name instead of by
+/// position ([`random_suspension`] takes seven numbers): volume fraction, sphere radius and
+/// seed, with the box and the walls' spheres taken from the scene itself.
+///
+/// ```
+/// use mrfluid::{scene::Suspension, Material, SimBox, System, Tanh, MU0};
+/// let sim_box = SimBox::slab(8e-6, 8e-6, 0.0, 6e-6)?;
+/// let (r, r_wall) = (0.5e-6, 0.5e-6);
+/// let pos = Suspension::new(0.2, r).with_seed(3).in_gap(&sim_box, r_wall)?;
+/// // phi is counted in the whole box between the wall planes, as System's fluid volume is
+/// let phi = pos.len() as f64 * mrfluid::consts::sphere_volume(r) / (8e-6 * 8e-6 * 6e-6);
+/// assert!((phi - 0.2).abs() < 0.5 * mrfluid::consts::sphere_volume(r) / 3.84e-16);
+/// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+/// let sys = System::builder()
+///     .magnetic_particles(&pos, r, iron)
+///     .sim_box(sim_box)
+///     .walls(2.0 * r_wall, r_wall) // fits: no sphere overlaps the wall layers
+///     .build()?;
+/// assert_eq!(sys.n_magnetic(), pos.len());
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Suspension {
+    /// Volume fraction $\phi$ of the spheres in the box between the wall planes.
+    pub volume_fraction: f64,
+    /// Sphere radius $R$ \[m\].
+    pub radius: f64,
+    /// Seed of the generator; the same seed gives bit-identical positions.
+    pub seed: u64,
+}
+
+impl Suspension {
+    /// A suspension at `volume_fraction` of spheres of `radius` \[m\], seed 0.
+    pub fn new(volume_fraction: f64, radius: f64) -> Self {
+        Self {
+            volume_fraction,
+            radius,
+            seed: 0,
+        }
+    }
+
+    /// The same with another seed.
+    #[must_use]
+    pub fn with_seed(mut self, seed: u64) -> Self {
+        self.seed = seed;
+        self
+    }
+
+    /// Positions \[m\] filling the laterally periodic gap of `sim_box` between walls of
+    /// spheres of radius `wall_radius` \[m\] centred on the wall planes (as
+    /// `SystemBuilder::walls` makes them; 0 for flat walls): every centre at least
+    /// $R + R_w$ from a plane, so that nothing overlaps the walls. $\phi$ is counted in the
+    /// whole box $l_x l_y (z_\mathrm{hi} - z_\mathrm{lo})$, the fluid volume the system
+    /// uses for such a box, so the spheres fill the narrower region between the walls'
+    /// spheres at $\phi (z_\mathrm{hi} - z_\mathrm{lo})/(z_\mathrm{hi} - z_\mathrm{lo} -
+    /// 2R_w)$.
+    ///
+    /// # Errors
+    /// [`SceneError::Parameter`] if the box is not a periodic slab, the wall radius is
+    /// negative or not finite, or the volume fraction in the region between the walls'
+    /// spheres exceeds [`MAX_RANDOM_PHI`]; otherwise as [`random_suspension`].
+    pub fn in_gap(&self, sim_box: &SimBox, wall_radius: f64) -> Result<Vec<DVec3>, SceneError> {
+        let Some((lx, ly)) = sim_box.periodic_lengths().filter(|_| sim_box.has_walls()) else {
+            return Err(ParameterError::Malformed {
+                name: "Suspension::in_gap box",
+                reason:
+                    "needs a laterally periodic box with walls: SimBox::slab(lx, ly, z_lo, z_hi)",
+            }
+            .into());
+        };
+        if !(wall_radius >= 0.0 && wall_radius.is_finite()) {
+            return Err(ParameterError::Negative {
+                name: "wall sphere radius [m]",
+                value: wall_radius,
+            }
+            .into());
+        }
+        let (z_lo, z_hi) = (sim_box.z_lo(), sim_box.z_hi());
+        let gap = z_hi - z_lo;
+        let inner = gap - 2.0 * wall_radius;
+        if !(inner > 0.0) {
+            return Err(SceneError::BoxTooSmall {
+                name: "gap z_hi - z_lo",
+                value: gap,
+                minimum: 2.0 * wall_radius,
+            });
+        }
+        let phi = self.volume_fraction * gap / inner;
+        if phi > MAX_RANDOM_PHI && self.volume_fraction <= MAX_RANDOM_PHI {
+            return Err(ParameterError::OutOfRange {
+                name: "volume fraction between the walls' spheres",
+                value: phi,
+                range: "at most MAX_RANDOM_PHI = 0.45: lower phi or widen the gap",
+            }
+            .into());
+        }
+        random_suspension(
+            phi,
+            self.radius,
+            lx,
+            ly,
+            z_lo + wall_radius,
+            z_hi - wall_radius,
+            self.seed,
+        )
+    }
+}

@@ -337,3 +337,49 @@ fn hexagonal_monolayer_geometry() {
     }
     assert!(min_distance(&p, &SimBox::open()) > 2.0 * R * (1.0 - 1e-12));
 }
+
+#[test]
+fn a_suspension_in_the_gap_fits_the_wall_spheres_and_counts_phi_in_the_box() {
+    use mrfluid::scene::Suspension;
+    use mrfluid::{BuildError, Material, SimBox, System, Tanh, MU0};
+    let iron = Material::new(Tanh::new(1.709 / MU0, 5.7).unwrap(), -1.0 / 3.0).unwrap();
+    let r = 0.5e-6;
+    for (phi, gap, r_wall, seed) in [
+        (0.05, 6e-6, 0.5e-6, 1),
+        (0.3, 6e-6, 0.5e-6, 2),
+        (0.35, 10e-6, 0.25e-6, 3),
+        (0.2, 4e-6, 0.0, 4),
+    ] {
+        let sim_box = SimBox::slab(9e-6, 7e-6, -1e-6, gap - 1e-6).unwrap();
+        let pos = Suspension::new(phi, r)
+            .with_seed(seed)
+            .in_gap(&sim_box, r_wall)
+            .unwrap();
+        // phi in the whole box, to half a particle (the count is rounded)
+        let v = mrfluid::consts::sphere_volume(r);
+        let box_volume = 9e-6 * 7e-6 * gap;
+        assert!((pos.len() as f64 * v / box_volume - phi).abs() <= 0.5 * v / box_volume);
+        // every centre at least R + R_w from each plane
+        for p in &pos {
+            assert!(p.z - sim_box.z_lo() >= r + r_wall && sim_box.z_hi() - p.z >= r + r_wall);
+        }
+        if r_wall > 0.0 {
+            let built = System::builder()
+                .magnetic_particles(&pos, r, iron.clone())
+                .sim_box(sim_box)
+                .walls(2.0 * r_wall, r_wall)
+                .build();
+            assert!(
+                !matches!(built, Err(BuildError::WallOverlap { .. })),
+                "{built:?}"
+            );
+            built.unwrap();
+        }
+    }
+    // not a periodic slab; a negative wall radius; too dense between the walls' spheres
+    let open = SimBox::open();
+    assert!(Suspension::new(0.2, r).in_gap(&open, 0.5e-6).is_err());
+    let slab = SimBox::slab(9e-6, 7e-6, 0.0, 3e-6).unwrap();
+    assert!(Suspension::new(0.2, r).in_gap(&slab, -1e-7).is_err());
+    assert!(Suspension::new(0.44, r).in_gap(&slab, 0.5e-6).is_err());
+}

@@ -4,6 +4,8 @@
 
 mod common;
 
+use std::ops::ControlFlow;
+
 use common::*;
 use mrfluid::glam::DVec3;
 use mrfluid::{BuildError, DipoleForce, FluidVelocity, Hertz, Overdamped, SimBox, Stokes, System};
@@ -234,4 +236,34 @@ fn moved_positions_give_the_moments_of_a_fresh_build_there() {
         .fold(0.0, f64::max);
     assert!(worst <= 1e-5 * scale, "worst {worst:e} of {scale:e}");
     assert!(report.field_evaluations < fresh.last_report().unwrap().field_evaluations);
+}
+
+#[test]
+fn an_observer_can_stop_a_run_and_pass_its_error_through() {
+    // run_until stops right after the step the observer broke on: the state equals that
+    // of a plain run of exactly that many steps, bit for bit, and the Break value (here an
+    // I/O error of a failing writer) comes back to the caller.
+    let mut a = gap_system();
+    let mut b = gap_system();
+    let dt = 0.5 * a.time_step().unwrap().recommended();
+    let stopped = a
+        .run_until(50, dt, |s| {
+            if s.step_count() == 7 {
+                ControlFlow::Break(std::io::Error::other("disk full"))
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
+        .unwrap();
+    assert_eq!(
+        stopped.map(|e| e.to_string()),
+        Some("disk full".to_string())
+    );
+    b.run(7, dt, |_| {}).unwrap();
+    assert_eq!(a.step_count(), 7);
+    assert_eq!(a.positions(), b.positions());
+    assert_eq!(a.moments(), b.moments());
+    // never breaking: all steps, None
+    let none: Option<()> = b.run_until(3, dt, |_| ControlFlow::Continue(())).unwrap();
+    assert!(none.is_none() && b.step_count() == 10);
 }

@@ -2,7 +2,7 @@
 //! update policy with a predictor, contact neighbour lists, moving walls, and rollback on
 //! instability.
 
-use std::ops::Range;
+use std::ops::{ControlFlow, Range};
 
 use glam::DVec3;
 
@@ -118,6 +118,51 @@ impl System {
             }
         }
         Ok(())
+    }
+
+    /// As [`run`](Self::run), with an observer that can stop the run: it returns
+    /// [`ControlFlow::Continue`] to go on or [`ControlFlow::Break`] with a value of its
+    /// own (a reason, an I/O error of a writer, a measured result) to stop cleanly after
+    /// the step it has just seen. Returns `Ok(Some(value))` if the observer stopped the
+    /// run, `Ok(None)` after all `steps`.
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// use mrfluid::prelude::*;
+    /// let mut sys = System::builder()
+    ///     .non_magnetic_particles(&[DVec3::ZERO], 0.5e-6)
+    ///     .drag(Stokes::new(0.1)?.with_flow(FluidVelocity::Uniform(DVec3::X * 1e-3))?)
+    ///     .build()?;
+    /// // stop once the particle has drifted 1 nm (less a rounding margin), and say when
+    /// let stopped = sys.run_until(1000, 1e-7, |s| {
+    ///     if s.positions()[0].x >= 0.999e-9 {
+    ///         ControlFlow::Break(s.step_count())
+    ///     } else {
+    ///         ControlFlow::Continue(())
+    ///     }
+    /// })?;
+    /// assert_eq!(stopped, Some(10)); // 1e-3 m/s for 10 steps of 1e-7 s
+    /// assert_eq!(sys.step_count(), 10);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`step`](Self::step); the steps before the failing one are kept.
+    pub fn run_until<B>(
+        &mut self,
+        steps: u64,
+        dt: f64,
+        mut observer: impl FnMut(&System) -> ControlFlow<B>,
+    ) -> Result<Option<B>, StepError> {
+        for _ in 0..steps {
+            self.step(dt)?;
+            if self.state.step.is_multiple_of(self.params.observe_every) {
+                if let ControlFlow::Break(b) = observer(self) {
+                    return Ok(Some(b));
+                }
+            }
+        }
+        Ok(None)
     }
 
     /// Simulation time \[s\].

@@ -61,7 +61,7 @@ pub use params::{MomentPolicy, RunParameters};
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
 /// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep) |
 /// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy) |
-/// | dynamics (Eq. 1) | [`step`](Self::step), [`run`](Self::run), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
+/// | dynamics (Eq. 1) | [`step`](Self::step), [`run`](Self::run), [`run_until`](Self::run_until), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
 ///
 /// Inside, one struct per concern: the dynamic state (positions, velocities, moments,
 /// forces, time), the models (the scene's fixed properties, materials, applied field, box

@@ -110,13 +110,15 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let lf = fit(&points);
     let b = beta(CHI_MAT);
 
+    // the conversion uses the boundary's demagnetizing factor (1/3 open cube, 1 slab, 0 poles)
+    let eff_label = format!("chi_eff = chi_MRF/(1 - N chi_MRF), N = {}", demag());
     let mut csv = CsvWriter::create(
         out.path("fig7_chi_vs_phi.csv"),
         &[
             "phi",
             "chi_MRF mean (Eq. 29)",
             "chi_MRF std over seeds",
-            "chi_eff = chi_MRF/(1 - chi_MRF/3)",
+            eff_label.as_str(),
             "Maxwell-Garnett chi_eff",
             "Bruggeman chi_eff",
             "3 phi beta",

@@ -303,3 +303,74 @@ fn fast_method_meets_the_requested_accuracy() {
         }
     }
 }
+
+/// Serial and parallel evaluations agree bit for bit (slab and poles, fields and forces,
+/// before and after a move), with enough particles that every parallel split is used
+/// (pair cache parts, several blocks of the layer sums, mesh planes and particles).
+#[cfg(feature = "rayon")]
+#[test]
+fn serial_and_parallel_results_are_bitwise_identical() {
+    let a = 0.5e-6;
+    let (l, h) = (40e-6, 8e-6);
+    let pos = mrfluid::scene::random_suspension(0.3, a, l, l, 0.0, h, 3).unwrap();
+    assert!(pos.len() > 5000, "{} particles", pos.len());
+    let mom: Vec<DVec3> = pos
+        .iter()
+        .enumerate()
+        .map(|(k, _)| {
+            DVec3::new(
+                0.3 * ((k % 7) as f64 - 3.0),
+                0.2 * ((k % 5) as f64 - 2.0),
+                3.0,
+            ) * 1e-13
+        })
+        .collect();
+    let moved: Vec<DVec3> = pos
+        .iter()
+        .enumerate()
+        .map(|(k, p)| *p + DVec3::new(1e-9 * ((k % 3) as f64 - 1.0), 0.0, 0.0))
+        .collect();
+    let bits = |v: &[DVec3]| -> Vec<[u64; 3]> {
+        v.iter().map(|b| b.to_array().map(f64::to_bits)).collect()
+    };
+    for geometry in [
+        Periodicity::Slab {
+            lx: l,
+            ly: l,
+            z_lo: 0.0,
+            z_hi: h,
+        },
+        Periodicity::Poles {
+            lx: l,
+            ly: l,
+            z_lo: 0.0,
+            z_hi: h,
+        },
+    ] {
+        let mut results = Vec::new();
+        for threads in [1, 2, 3] {
+            let mut op = PeriodicSum::new(geometry, 1e-5)
+                .unwrap()
+                .with_threads(threads);
+            let n = pos.len();
+            let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+            let mut out = Vec::new();
+            op.fields(&pos, &mom, &mut b);
+            out.push(bits(&b));
+            op.fields_and_forces(&pos, &mom, &mut b, &mut f);
+            out.push(bits(&b));
+            out.push(bits(&f));
+            op.fields(&moved, &mom, &mut b);
+            out.push(bits(&b));
+            results.push(out);
+        }
+        assert!(
+            results[1] == results[0],
+            "{geometry:?}: 2 threads differ from serial"
+        );
+        assert!(
+            results[2] == results[0],
+            "{geometry:?}: 3 threads differ from serial"
+        );
+    }
+}

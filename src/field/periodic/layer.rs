@@ -19,6 +19,9 @@ use glam::DVec3;
 
 use std::f64::consts::PI;
 
+/// Sources per block of the partial sums of [`LayerCorrection::load`].
+const LOAD_BLOCK: usize = 4096;
+
 /// Per-thread scratch of [`LayerCorrection::at`]: the phase tables and the exponentials.
 type Scratch = (Vec<C>, Vec<C>, Vec<f64>);
 
@@ -208,12 +211,44 @@ impl LayerCorrection {
     }
 
     /// The source sums $S_\pm(\mathbf G) = \sum_j(\mathbf q_\pm\cdot\mathbf m_j)
-    /// e^{-i\mathbf G\cdot\boldsymbol\rho_j\pm Gz_j}$.
-    pub(crate) fn load(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+    /// e^{-i\mathbf G\cdot\boldsymbol\rho_j\pm Gz_j}$: partial sums over fixed blocks of
+    /// [`LOAD_BLOCK`] sources (on `threads` parts of the current rayon pool when more than
+    /// one), added in block order, so the result is the same for every thread count.
+    pub(crate) fn load(&mut self, positions: &[DVec3], moments: &[DVec3], threads: usize) {
+        let nk = self.gs.len();
         self.s_plus.clear();
         self.s_minus.clear();
-        self.s_plus.resize(self.gs.len(), C::default());
-        self.s_minus.resize(self.gs.len(), C::default());
+        self.s_plus.resize(nk, C::default());
+        self.s_minus.resize(nk, C::default());
+        let blocks = positions.len().div_ceil(LOAD_BLOCK);
+        let this = &*self;
+        let block = |b: usize| -> Vec<(C, C)> {
+            let r = b * LOAD_BLOCK..((b + 1) * LOAD_BLOCK).min(positions.len());
+            this.block_sums(&positions[r.clone()], &moments[r])
+        };
+        #[cfg(feature = "rayon")]
+        let partial: Vec<Vec<(C, C)>> = if threads > 1 && blocks > 1 {
+            use rayon::prelude::*;
+            (0..blocks).into_par_iter().map(block).collect()
+        } else {
+            (0..blocks).map(block).collect()
+        };
+        #[cfg(not(feature = "rayon"))]
+        let partial: Vec<Vec<(C, C)>> = {
+            let _ = threads;
+            (0..blocks).map(block).collect()
+        };
+        for part in &partial {
+            for (k, &(sp, sm)) in part.iter().enumerate() {
+                self.s_plus[k] = self.s_plus[k].add(sp);
+                self.s_minus[k] = self.s_minus[k].add(sm);
+            }
+        }
+    }
+
+    /// $(S_+, S_-)$ per wave vector of the sources `positions`, `moments`.
+    fn block_sums(&self, positions: &[DVec3], moments: &[DVec3]) -> Vec<(C, C)> {
+        let mut acc = vec![(C::default(), C::default()); self.gs.len()];
         let (mut ex, mut ey, mut ez_of) = (Vec::new(), Vec::new(), Vec::new());
         let off = self.n2max.max(0);
         for (&r, &m) in positions.iter().zip(moments) {
@@ -223,10 +258,12 @@ impl LayerCorrection {
                 let e = ex[n1].mul(ey[(n2 + off) as usize]);
                 let phase = C(e.0, -e.1);
                 let ez = ez_of[self.modulus_of[k] as usize];
-                self.s_plus[k] = self.s_plus[k].add(q_dot(g, -1.0, m).mul(phase).scale(ez));
-                self.s_minus[k] = self.s_minus[k].add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
+                let (sp, sm) = &mut acc[k];
+                *sp = sp.add(q_dot(g, -1.0, m).mul(phase).scale(ez));
+                *sm = sm.add(q_dot(g, 1.0, m).mul(phase).scale(1.0 / ez));
             }
         }
+        acc
     }
 
     /// Field $\mathbf H$ [A/m] of the image layers at `p` and, with `grad`,

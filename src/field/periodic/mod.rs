@@ -768,7 +768,7 @@ impl PeriodicSum {
                 );
                 self.layer_for_points = points.is_some();
             }
-            l.load(&self.src_pos, &self.src_mom);
+            l.load(&self.src_pos, &self.src_mom, self.threads);
         }
         // The real-space pair cache serves every call at the particles while they stay put
         // (the iterations of a solve, its tangent problem and the forces after it); probe

@@ -53,7 +53,12 @@
 //!
 //! The source density is spread onto one real mesh, transformed with a real-to-complex FFT
 //! along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence function,
-//! transformed back and interpolated.
+//! transformed back and interpolated. Only the planes $z$ that the support of some particle
+//! covers are spread, transformed along $x$ and $y$, and transformed back (the others have a
+//! zero source density and are never interpolated): in a slab the vacuum padding costs only
+//! its share of the transforms along $z$. The particles are sorted by their first row, then
+//! their first plane; the interpolation visits them in that order, so that the rows of a few
+//! $y$ values over all planes stay in cache.
 //!
 //! # Determinism
 //!
@@ -138,7 +143,7 @@ pub(crate) struct Pme {
     cached_positions: Vec<DVec3>,
     /// Whether the cache matches `cached_positions`.
     cache_valid: bool,
-    /// Sort key (first $(z, y)$ cell) per particle.
+    /// Sort key (first $(y, z)$ cell) per particle.
     keys: Vec<u32>,
     /// First mesh index of the support per axis, per sorted slot.
     base: Vec<[u32; 3]>,
@@ -148,10 +153,14 @@ pub(crate) struct Pme {
     dweights: Vec<f64>,
     /// Second derivatives of the weights, same layout.
     ddweights: Vec<f64>,
-    /// Particle indices sorted (stably) by their first $z$ plane, then first $y$ row.
+    /// Particle indices sorted (stably) by their first $y$ row, then first $z$ plane.
     z_order: Vec<u32>,
-    /// Bucket starts into `z_order` per cell `z * K_y + y`, length $K_z K_y + 1$.
+    /// Bucket starts into `z_order` per cell `y * K_z + z`, length $K_y K_z + 1$.
     z_start: Vec<u32>,
+    /// The planes `z0..z1` (no wrap) that hold the support of every cached particle: the
+    /// source density vanishes outside, and the interpolation reads nothing else (a slab's
+    /// vacuum padding is skipped by the plane transforms).
+    planes: (usize, usize),
     /// Moments in `z_order` (spread and gathered in sorted order for locality).
     sorted_m: Vec<DVec3>,
     /// Interpolated fields in `z_order`.
@@ -421,6 +430,7 @@ impl Pme {
             ddweights: Vec::new(),
             z_order: Vec::new(),
             z_start: vec![0; k3 * k2 + 1],
+            planes: (0, k3),
             keys: Vec::new(),
             sorted_m: Vec::new(),
             sorted_h: Vec::new(),
@@ -570,7 +580,7 @@ impl Pme {
         if let Some(g) = g.as_deref() {
             assert_eq!(g.len(), n, "Pme::apply: g length");
         }
-        self.solve_mesh(positions, moments);
+        self.solve_mesh(positions, moments, false);
         self.gather_particles(h, g);
     }
 
@@ -593,7 +603,7 @@ impl Pme {
             "Pme::field_at_points: moments length"
         );
         assert_eq!(out.len(), points.len(), "Pme::field_at_points: out length");
-        self.solve_mesh(positions, moments);
+        self.solve_mesh(positions, moments, true);
         let parts = self.parts().min(points.len().max(1));
         let chunk = points.len().div_ceil(parts).max(1);
         let ctx = self.gather_context();
@@ -611,8 +621,9 @@ impl Pme {
     }
 
     /// Spreads the moments, transforms, applies the influence function and transforms back:
-    /// afterwards `real` holds the mesh field $\Phi$.
-    fn solve_mesh(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+    /// afterwards `real` holds the mesh field $\Phi$ on the planes of the particles' support
+    /// (`planes`), or on every plane with `all_planes` (for arbitrary points).
+    fn solve_mesh(&mut self, positions: &[DVec3], moments: &[DVec3], all_planes: bool) {
         let parts = self.parts();
         self.ensure_scratch(parts);
         self.update_cache(positions);
@@ -626,8 +637,11 @@ impl Pme {
         let real_plane = k1 * k2;
         let half_plane = kh * k2;
 
-        // Pass 1: spread per z plane, real-to-complex along x, FFT along y.
-        let zchunk = k3.div_ceil(parts.min(k3));
+        // Pass 1: spread per z plane, real-to-complex along x, FFT along y, on the planes
+        // that hold sources (the others have a zero spectrum).
+        let (z0, z1) = self.planes;
+        let nz = (z1 - z0).max(1);
+        let zchunk = nz.div_ceil(parts.min(nz));
         let forward = Forward {
             pme_mesh: self.mesh,
             kh,
@@ -641,19 +655,20 @@ impl Pme {
             fft_y: &*self.fft_y[0],
         };
         run_chunks(
-            &mut self.real,
+            &mut self.real[z0 * real_plane..z1 * real_plane],
             zchunk * real_plane,
-            &mut self.half_a,
+            &mut self.half_a[z0 * half_plane..z1 * half_plane],
             zchunk * half_plane,
             &mut self.scratch,
             parts,
-            |ci, r, a, s| forward.run(ci * zchunk, r, a, s),
+            |ci, r, a, s| forward.run(z0 + ci * zchunk, r, a, s),
         );
 
         // Pass 2: per kx, transpose to [kx][c][y][z], FFT along z, multiply, inverse FFT.
         let xchunk = kh.div_ceil(parts.min(kh));
         let middle = Middle {
             mesh: self.mesh,
+            planes: (z0, z1),
             kh,
             half_a: &self.half_a,
             influence: &self.influence,
@@ -675,14 +690,18 @@ impl Pme {
             c2r: &*self.c2r,
             ifft_y: &*self.fft_y[1],
         };
+        // Pass 3 on the planes that are read afterwards.
+        let (b0, b1) = if all_planes { (0, k3) } else { (z0, z1) };
+        let nb = (b1 - b0).max(1);
+        let bchunk = nb.div_ceil(parts.min(nb));
         run_chunks(
-            &mut self.real,
-            zchunk * real_plane,
-            &mut self.half_a,
-            zchunk * half_plane,
+            &mut self.real[b0 * real_plane..b1 * real_plane],
+            bchunk * real_plane,
+            &mut self.half_a[b0 * half_plane..b1 * half_plane],
+            bchunk * half_plane,
             &mut self.scratch,
             parts,
-            |ci, r, a, s| backward.run(ci * zchunk, r, a, s),
+            |ci, r, a, s| backward.run(b0 + ci * bchunk, r, a, s),
         );
     }
 
@@ -708,13 +727,15 @@ impl Pme {
             mesh: self.mesh,
             order: p,
         };
-        // Stable counting sort by first (z, y) cell.
-        let k2 = self.mesh[1];
-        let cells = self.mesh[2] * k2;
+        // Stable counting sort by first (y, z) cell: y outermost, so that the interpolation,
+        // which visits the particles in this order, keeps the rows of a few y values over
+        // all planes in cache (z outermost reloaded every row once per plane).
+        let (k2, k3) = (self.mesh[1], self.mesh[2]);
+        let cells = k3 * k2;
         self.keys.clear();
         self.keys.extend(positions.iter().map(|&r| {
             let b = geometry.base_of(r);
-            (b[2] as usize * k2 + b[1] as usize) as u32
+            (b[1] as usize * k3 + b[2] as usize) as u32
         }));
         self.z_start.clear();
         self.z_start.resize(cells + 1, 0);
@@ -735,6 +756,7 @@ impl Pme {
             self.z_start[c] = self.z_start[c - 1];
         }
         self.z_start[0] = 0;
+        self.planes = self.support_planes();
         // Spline data per sorted slot.
         self.base.resize(n, [0; 3]);
         self.weights.resize(n * 3 * p, 0.0);
@@ -776,6 +798,28 @@ impl Pme {
             );
         }
         self.cache_valid = true;
+    }
+
+    /// The planes `z0..z1` from the first to the last one that the support of a bucketed
+    /// particle covers (every plane for a support that wraps around the mesh, or no
+    /// particles).
+    fn support_planes(&self) -> (usize, usize) {
+        let [_, k2, k3] = self.mesh;
+        let p = self.order;
+        // Planes that start a support (first plane of some particle).
+        let first: Vec<bool> = (0..k3)
+            .map(|z| (0..k2).any(|y| self.z_start[y * k3 + z] != self.z_start[y * k3 + z + 1]))
+            .collect();
+        let covered: Vec<bool> = (0..k3)
+            .map(|z| (0..p.min(k3)).any(|t| first[(z + k3 - t) % k3]))
+            .collect();
+        match (
+            covered.iter().position(|&c| c),
+            covered.iter().rposition(|&c| c),
+        ) {
+            (Some(a), Some(b)) => (a, b + 1),
+            _ => (0, k3),
+        }
     }
 
     /// Read-only view for the interpolation.
@@ -1070,74 +1114,97 @@ impl Forward<'_> {
         let p = self.order;
         let comp = k1 * k2;
         let hcomp = kh * k2;
-        for (dz, (rp, hp)) in real
-            .chunks_mut(comp)
-            .zip(half.chunks_mut(hcomp))
-            .enumerate()
-        {
-            let z = z0 + dz;
-            rp.fill(0.0);
-            // Spread rho = sum_j m_j . grad W_j: every particle whose support covers plane
-            // z, in a fixed order: by first row, then by first plane, then by index, so that
-            // the rows being written stay in cache however large the plane.
-            for (c, t) in (0..k2).flat_map(|c| (0..p).map(move |t| (c, t))) {
-                let bucket = (z + k3 * p - t) % k3;
-                let range = self.z_start[bucket * k2 + c] as usize
-                    ..self.z_start[bucket * k2 + c + 1] as usize;
-                for j in range {
-                    let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
-                    let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];
-                    let b = self.base[j];
-                    let m = self.moments[j];
-                    let (wz, dzt) = (w[2 * p + t], d[2 * p + t]);
-                    let (bx, by) = (b[0] as usize, b[1] as usize);
-                    let (wx, dx) = (&w[..p], &d[..p]);
-                    for ty in 0..p {
-                        let mut y = by + ty;
-                        if y >= k2 {
-                            y -= k2;
-                        }
-                        let (wy, dy) = (w[p + ty], d[p + ty]);
-                        // rho(x) = a dW_x(x) + c W_x(x) on this row.
-                        let a = m.x * wy * wz;
-                        let c = m.y * dy * wz + m.z * wy * dzt;
-                        let row = &mut rp[y * k1..(y + 1) * k1];
-                        if bx + p <= k1 {
-                            for ((r, &wxt), &dxt) in row[bx..bx + p].iter_mut().zip(wx).zip(dx) {
-                                *r += a * dxt + c * wxt;
-                            }
-                        } else {
-                            for tx in 0..p {
-                                let mut x = bx + tx;
-                                if x >= k1 {
-                                    x -= k1;
-                                }
-                                row[x] += a * dx[tx] + c * wx[tx];
-                            }
+        let nz = real.len() / comp;
+        for b0 in (0..nz).step_by(SPREAD_BLOCK) {
+            let b1 = (b0 + SPREAD_BLOCK).min(nz);
+            real[b0 * comp..b1 * comp].fill(0.0);
+            // Spread rho = sum_j m_j . grad W_j: on every plane z the particles whose support
+            // covers it, in a fixed order: by first row, then by first plane, then by index,
+            // so that the rows being written stay in cache however large the plane. A block
+            // of planes is spread row by row, so that a row's particles (contiguous in the
+            // sorted order) are read once for all planes of the block while in cache.
+            for c in 0..k2 {
+                for dz in b0..b1 {
+                    let z = z0 + dz;
+                    let rp = &mut real[dz * comp..(dz + 1) * comp];
+                    for t in 0..p {
+                        let bucket = (z + k3 * p - t) % k3;
+                        let range = self.z_start[c * k3 + bucket] as usize
+                            ..self.z_start[c * k3 + bucket + 1] as usize;
+                        for j in range {
+                            self.spread_one(j, t, rp);
                         }
                     }
                 }
             }
-            for (rrow, hrow) in rp.chunks_mut(k1).zip(hp.chunks_mut(kh)) {
-                let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
-                assert!(res.is_ok(), "Pme: r2c lengths");
+            for dz in b0..b1 {
+                let rp = &mut real[dz * comp..(dz + 1) * comp];
+                let hp = &mut half[dz * hcomp..(dz + 1) * hcomp];
+                for (rrow, hrow) in rp.chunks_mut(k1).zip(hp.chunks_mut(kh)) {
+                    let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
+                    assert!(res.is_ok(), "Pme: r2c lengths");
+                }
+                // (y, kx) -> (kx, y), FFT along y.
+                for y in 0..k2 {
+                    for x in 0..kh {
+                        s.plane[x * k2 + y] = hp[y * kh + x];
+                    }
+                }
+                self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
+                hp.copy_from_slice(&s.plane);
             }
-            // (y, kx) -> (kx, y), FFT along y.
-            for y in 0..k2 {
-                for x in 0..kh {
-                    s.plane[x * k2 + y] = hp[y * kh + x];
+        }
+    }
+
+    /// Adds the source density of sorted slot `j` on the plane `t` of its support to the
+    /// plane `rp`.
+    #[inline]
+    fn spread_one(&self, j: usize, t: usize, rp: &mut [f64]) {
+        let [k1, k2, _] = self.pme_mesh;
+        let p = self.order;
+        let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
+        let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];
+        let b = self.base[j];
+        let m = self.moments[j];
+        let (wz, dzt) = (w[2 * p + t], d[2 * p + t]);
+        let (bx, by) = (b[0] as usize, b[1] as usize);
+        let (wx, dx) = (&w[..p], &d[..p]);
+        for ty in 0..p {
+            let mut y = by + ty;
+            if y >= k2 {
+                y -= k2;
+            }
+            let (wy, dy) = (w[p + ty], d[p + ty]);
+            // rho(x) = a dW_x(x) + c W_x(x) on this row.
+            let a = m.x * wy * wz;
+            let c = m.y * dy * wz + m.z * wy * dzt;
+            let row = &mut rp[y * k1..(y + 1) * k1];
+            if bx + p <= k1 {
+                for ((r, &wxt), &dxt) in row[bx..bx + p].iter_mut().zip(wx).zip(dx) {
+                    *r += a * dxt + c * wxt;
+                }
+            } else {
+                for tx in 0..p {
+                    let mut x = bx + tx;
+                    if x >= k1 {
+                        x -= k1;
+                    }
+                    row[x] += a * dx[tx] + c * wx[tx];
                 }
             }
-            self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
-            hp.copy_from_slice(&s.plane);
         }
     }
 }
+
+/// Planes spread together in the forward pass (see `Forward::run`).
+const SPREAD_BLOCK: usize = 8;
 
 /// Middle pass: per $k_x$, transpose, FFT along $z$, influence function, inverse FFT.
 struct Middle<'a> {
     /// Mesh size.
     mesh: [usize; 3],
+    /// The planes `z0..z1` that hold sources (zero spectrum elsewhere).
+    planes: (usize, usize),
     /// Half length along $x$.
     kh: usize,
     /// Spectrum after pass 1, layout `[z][kx][y]`.
@@ -1156,7 +1223,13 @@ impl Middle<'_> {
         let comp = k2 * k3;
         for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
             let ix = x0 + dx;
-            for z in 0..k3 {
+            let (z0, z1) = self.planes;
+            for z in (0..z0).chain(z1..k3) {
+                for y in 0..k2 {
+                    bc[y * k3 + z] = Complex64::default();
+                }
+            }
+            for z in z0..z1 {
                 let src = &self.half_a[(z * kh + ix) * k2..][..k2];
                 for (y, &v) in src.iter().enumerate() {
                     bc[y * k3 + z] = v;
@@ -1254,7 +1327,7 @@ impl Gather<'_> {
     /// Field $\sum_g \nabla W(g) P(g)$ and, with the moment `m` (in mesh units), the
     /// moment-contracted Hessian $\sum_g (\nabla\nabla W(g)\cdot\mathbf m) P(g)$ at one point from
     /// its spline data, both in mesh units (derivatives with respect to $u$).
-    #[inline]
+    #[inline(always)]
     fn interpolate(
         &self,
         b: [u32; 3],
@@ -1263,72 +1336,149 @@ impl Gather<'_> {
         ddw: &[f64],
         m: Option<DVec3>,
     ) -> (DVec3, DVec3) {
+        macro_rules! by_order {
+            ($($p:literal)*) => {
+                match self.geometry.order {
+                    $($p => self.interpolate_fixed::<$p>(b, w, dw, ddw, m),)*
+                    p => unreachable!("order {p}"),
+                }
+            };
+        }
+        by_order!(2 3 4 5 6 7 8 9 10 11 12)
+    }
+
+    /// [`interpolate`](Self::interpolate) for order `P`. The sums over the support run as
+    /// vector operations along the contiguous $x$ axis: per plane the rows are combined with
+    /// the $y$ weights, per point the planes with the $z$ weights, and only the last step
+    /// contracts along $x$ (no long dependency chains, fixed trip counts).
+    #[inline(always)]
+    fn interpolate_fixed<const P: usize>(
+        &self,
+        b: [u32; 3],
+        w: &[f64],
+        dw: &[f64],
+        ddw: &[f64],
+        m: Option<DVec3>,
+    ) -> (DVec3, DVec3) {
         let [k1, k2, k3] = self.geometry.mesh;
-        let p = self.geometry.order;
         let comp = k1 * k2;
-        let mut xs = [0usize; MAX_ORDER];
-        let mut ys = [0usize; MAX_ORDER];
-        for t in 0..p {
-            xs[t] = (b[0] as usize + t) % k1;
+        let arr = |s: &[f64]| -> [f64; P] { s[..P].try_into().expect("order P") };
+        let (wx, wy, wz) = (arr(&w[..P]), arr(&w[P..]), arr(&w[2 * P..]));
+        let (dx, dy, dz) = (arr(&dw[..P]), arr(&dw[P..]), arr(&dw[2 * P..]));
+        let bx = b[0] as usize;
+        let wrap = bx + P > k1;
+        let mut ys = [0usize; P];
+        for t in 0..P {
             ys[t] = (b[1] as usize + t) % k2;
         }
-        let (wx, wy, wz) = (&w[..p], &w[p..2 * p], &w[2 * p..3 * p]);
-        let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
-        let (ddx, ddy, ddz) = (&ddw[..p], &ddw[p..2 * p], &ddw[2 * p..3 * p]);
-        let bx = b[0] as usize;
-        let wrap = bx + p > k1;
-        let mut buf = [0.0f64; MAX_ORDER];
-        let mut h = DVec3::ZERO;
-        let mut g = DVec3::ZERO;
-        for tz in 0..p {
+        let grad = m.is_some();
+        // Plane sums combined over z: W* with wz, Z* with dz, ZZ* with ddz; *A rows
+        // weighted by wy, *D by dy, *DD by ddy.
+        let [mut wa, mut za, mut wd] = [[0.0f64; P]; 3];
+        let [mut zza, mut zd, mut wdd] = [[0.0f64; P]; 3];
+        let (ddx, ddy, ddz) = if grad {
+            (arr(&ddw[..P]), arr(&ddw[P..]), arr(&ddw[2 * P..]))
+        } else {
+            ([0.0; P], [0.0; P], [0.0; P])
+        };
+        let mut line = [0.0f64; P];
+        for tz in 0..P {
             let z = (b[2] as usize + tz) % k3;
             let plane = &self.real[z * comp..(z + 1) * comp];
-            // Sums over y of the x-line sums (s0 = sum P wx, sx = sum P dx, sxx = sum P ddx)
-            // weighted by wy, dy or ddy.
-            let (mut y_x, mut y_d, mut y_0) = (0.0, 0.0, 0.0);
-            let (mut y_xx, mut y_xd, mut y_dd) = (0.0, 0.0, 0.0);
-            for ty in 0..p {
-                let row = ys[ty] * k1;
-                let line: &[f64] = if wrap {
-                    for tx in 0..p {
-                        buf[tx] = plane[row + xs[tx]];
+            let [mut a, mut d, mut dd] = [[0.0f64; P]; 3];
+            for ty in 0..P {
+                let row = &plane[ys[ty] * k1..(ys[ty] + 1) * k1];
+                if wrap {
+                    for tx in 0..P {
+                        line[tx] = row[(bx + tx) % k1];
                     }
-                    &buf[..p]
                 } else {
-                    &plane[row + bx..row + bx + p]
-                };
-                let (mut s0, mut sx) = (0.0, 0.0);
-                for ((&v, &a), &d) in line.iter().zip(wx).zip(dx) {
-                    s0 += v * a;
-                    sx += v * d;
+                    line.copy_from_slice(&row[bx..bx + P]);
                 }
-                y_x += sx * wy[ty];
-                y_d += s0 * dy[ty];
-                y_0 += s0 * wy[ty];
-                if m.is_some() {
-                    let mut sxx = 0.0;
-                    for (&v, &dd) in line.iter().zip(ddx) {
-                        sxx += v * dd;
+                let (cy, cd) = (wy[ty], dy[ty]);
+                for tx in 0..P {
+                    a[tx] += cy * line[tx];
+                    d[tx] += cd * line[tx];
+                }
+                if grad {
+                    let cdd = ddy[ty];
+                    for tx in 0..P {
+                        dd[tx] += cdd * line[tx];
                     }
-                    y_xx += sxx * wy[ty];
-                    y_xd += sx * dy[ty];
-                    y_dd += s0 * ddy[ty];
                 }
             }
-            h += DVec3::new(y_x * wz[tz], y_d * wz[tz], y_0 * dz[tz]);
-            if let Some(m) = m {
-                g += DVec3::new(
-                    y_xx * wz[tz] * m.x + y_xd * wz[tz] * m.y + y_x * dz[tz] * m.z,
-                    y_xd * wz[tz] * m.x + y_dd * wz[tz] * m.y + y_d * dz[tz] * m.z,
-                    y_x * dz[tz] * m.x + y_d * dz[tz] * m.y + y_0 * ddz[tz] * m.z,
-                );
+            let (cw, cz) = (wz[tz], dz[tz]);
+            for tx in 0..P {
+                wa[tx] += cw * a[tx];
+                za[tx] += cz * a[tx];
+                wd[tx] += cw * d[tx];
+            }
+            if grad {
+                let czz = ddz[tz];
+                for tx in 0..P {
+                    zza[tx] += czz * a[tx];
+                    zd[tx] += cz * d[tx];
+                    wdd[tx] += cw * dd[tx];
+                }
             }
         }
+        let dot = |u: &[f64; P], v: &[f64; P]| -> f64 {
+            let mut s = 0.0;
+            for t in 0..P {
+                s += u[t] * v[t];
+            }
+            s
+        };
+        let h = DVec3::new(dot(&dx, &wa), dot(&wx, &wd), dot(&wx, &za));
+        let g = match m {
+            Some(m) => {
+                // The Hessian of the interpolated potential (symmetric) times m.
+                let (hxx, hxy, hxz) = (dot(&ddx, &wa), dot(&dx, &wd), dot(&dx, &za));
+                let (hyy, hyz, hzz) = (dot(&wx, &wdd), dot(&wx, &zd), dot(&wx, &zza));
+                DVec3::new(
+                    hxx * m.x + hxy * m.y + hxz * m.z,
+                    hxy * m.x + hyy * m.y + hyz * m.z,
+                    hxz * m.x + hyz * m.y + hzz * m.z,
+                )
+            }
+            None => DVec3::ZERO,
+        };
         (h, g)
     }
 
     /// Field at the cached particles of sorted slots `start..start + h.len()` (mesh units).
     fn gather_cached(
+        &self,
+        cache: &Cached<'_>,
+        start: usize,
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (detected right above).
+            unsafe { self.gather_cached_avx512(cache, start, h, g) };
+            return;
+        }
+        self.gather_cached_impl(cache, start, h, g);
+    }
+
+    /// [`gather_cached`](Self::gather_cached) compiled with AVX-512F (the same operations,
+    /// no fused multiply-adds: bitwise the same results as the portable build).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn gather_cached_avx512(
+        &self,
+        cache: &Cached<'_>,
+        start: usize,
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
+        self.gather_cached_impl(cache, start, h, g);
+    }
+
+    #[inline(always)]
+    fn gather_cached_impl(
         &self,
         cache: &Cached<'_>,
         start: usize,

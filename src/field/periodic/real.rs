@@ -136,9 +136,14 @@ pub(crate) struct RealSpace {
     cell_of: Vec<usize>,
     /// Positions the grid was built for (bitwise), to skip rebuilding.
     built_for: Vec<DVec3>,
-    /// Pair terms per target while the geometry is unchanged (CSR by target).
-    cache: Vec<CachedPair>,
-    cache_start: Vec<usize>,
+    /// Pair terms per target while the geometry is unchanged, in one vector per part of
+    /// the targets (`cache_chunk` targets each), kept from call to call so that a rebuild
+    /// after a move writes into memory already mapped.
+    cache: Vec<Vec<CachedPair>>,
+    /// Targets per part of `cache`.
+    cache_chunk: usize,
+    /// Per target slot: start and end of its pairs in its part's vector.
+    cache_span: Vec<[usize; 2]>,
     cache_valid: bool,
     /// Tabulated radial functions (the fast method); `None`: `erfc` and `exp` per pair
     /// (the exact reference).
@@ -225,13 +230,17 @@ impl RealSpace {
             for k in 0..ncell {
                 self.start[k + 1] += self.start[k];
             }
-            let mut fill = self.start.clone();
             self.order.clear();
             self.order.resize(n, 0);
+            // The cell starts as running cursors, shifted back afterwards.
             for (i, &k) in self.cell_of.iter().enumerate() {
-                self.order[fill[k]] = i;
-                fill[k] += 1;
+                self.order[self.start[k]] = i;
+                self.start[k] += 1;
             }
+            for k in (1..=ncell).rev() {
+                self.start[k] = self.start[k - 1];
+            }
+            self.start[0] = 0;
             let mut sorted = std::mem::take(&mut self.sorted_pos);
             sorted.clear();
             sorted.extend(self.order.iter().map(|&i| self.wrap(positions[i])));
@@ -385,76 +394,75 @@ impl RealSpace {
     /// if it fits in `budget` bytes. Parallel over `threads`
     /// contiguous parts; the cache is the same for every thread count.
     pub(crate) fn build_cache(&mut self, n_targets: usize, budget: usize, threads: usize) {
-        if self.cache_valid && self.cache_start.len() == n_targets + 1 {
+        if self.cache_valid && self.cache_span.len() == n_targets {
             return;
         }
         self.target_order(n_targets);
         self.cache_valid = false;
-        self.cache.clear();
-        self.cache_start.clear();
         // Expected pairs: density times the cut-off sphere.
         let n_src = self.sorted_pos.len();
         let volume = self.lengths.x * self.lengths.y * self.lengths.z;
         let expected =
             n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI * self.cutoff.powi(3);
         if expected * std::mem::size_of::<CachedPair>() as f64 > budget as f64 {
+            self.cache.clear();
+            self.cache_span.clear();
             return;
         }
-        // Targets in contiguous parts, each part's pairs in one pre-sized vector.
+        // Targets in contiguous parts, each part's pairs in its own (reused) vector.
         let per_target = expected / n_targets.max(1) as f64;
-        let mut reuse = std::mem::take(&mut self.cache);
-        let build = |range: std::ops::Range<usize>, mut pairs: Vec<CachedPair>| {
-            pairs.clear();
-            pairs.reserve((1.1 * per_target * range.len() as f64) as usize + 16);
-            let mut counts = Vec::with_capacity(range.len());
-            for k in range {
-                let i = self.targets[k];
-                let before = pairs.len();
-                self.cache_target(self.built_for[i], i, &mut pairs);
-                counts.push(pairs.len() - before);
-            }
-            (pairs, counts)
-        };
-        let mut parts: Vec<(Vec<CachedPair>, Vec<usize>)> = {
-            #[cfg(feature = "rayon")]
-            {
-                use rayon::prelude::*;
-                if threads > 1 && n_targets > 64 {
-                    let chunk = n_targets.div_ceil(threads);
-                    (0..n_targets.div_ceil(chunk))
-                        .into_par_iter()
-                        .map(|c| build(c * chunk..((c + 1) * chunk).min(n_targets), Vec::new()))
-                        .collect()
-                } else {
-                    vec![build(0..n_targets, std::mem::take(&mut reuse))]
-                }
-            }
-            #[cfg(not(feature = "rayon"))]
-            {
-                let _ = threads;
-                vec![build(0..n_targets, std::mem::take(&mut reuse))]
-            }
-        };
-        self.cache_start.push(0);
-        for (_, counts) in &parts {
-            for &c in counts {
-                let last = *self.cache_start.last().expect("non-empty");
-                self.cache_start.push(last + c);
-            }
-        }
-        if parts.len() == 1 {
-            // One part: its vector is the cache (no copy).
-            self.cache = std::mem::take(&mut parts[0].0);
+        #[cfg(feature = "rayon")]
+        let parts = if threads > 1 && n_targets > 64 {
+            threads
         } else {
-            self.cache = reuse;
-            self.cache.clear();
-            self.cache
-                .reserve(*self.cache_start.last().expect("non-empty"));
-            for (pairs, _) in &parts {
-                self.cache.extend_from_slice(pairs);
+            1
+        };
+        #[cfg(not(feature = "rayon"))]
+        let parts = {
+            let _ = threads;
+            1
+        };
+        let chunk = n_targets.div_ceil(parts).max(1);
+        let parts = n_targets.div_ceil(chunk).max(1);
+        let mut cache = std::mem::take(&mut self.cache);
+        let mut spans = std::mem::take(&mut self.cache_span);
+        cache.resize_with(parts, Vec::new);
+        cache.truncate(parts);
+        spans.resize(n_targets, [0, 0]);
+        let build = |c: usize, pairs: &mut Vec<CachedPair>, spans: &mut [[usize; 2]]| {
+            pairs.clear();
+            pairs.reserve((1.1 * per_target * spans.len() as f64) as usize + 16);
+            for (d, span) in spans.iter_mut().enumerate() {
+                let i = self.targets[c * chunk + d];
+                let before = pairs.len();
+                self.cache_target(self.built_for[i], i, pairs);
+                *span = [before, pairs.len()];
             }
+        };
+        #[cfg(feature = "rayon")]
+        if parts > 1 {
+            use rayon::prelude::*;
+            cache
+                .par_iter_mut()
+                .zip(spans.par_chunks_mut(chunk))
+                .enumerate()
+                .for_each(|(c, (pairs, sp))| build(c, pairs, sp));
+        } else {
+            build(0, &mut cache[0], &mut spans);
         }
+        #[cfg(not(feature = "rayon"))]
+        build(0, &mut cache[0], &mut spans);
+        self.cache = cache;
+        self.cache_span = spans;
+        self.cache_chunk = chunk;
         self.cache_valid = true;
+    }
+
+    /// The cached pairs of target slot `k`.
+    #[inline]
+    fn cached_pairs(&self, k: usize) -> &[CachedPair] {
+        let [a, b] = self.cache_span[k];
+        &self.cache[k / self.cache_chunk][a..b]
     }
 
     /// The target order of the last [`target_order`](Self::target_order) call.
@@ -476,7 +484,7 @@ impl RealSpace {
         let moments = &self.sorted_mom;
         let mut h = DVec3::ZERO;
         let mut g = DVec3::ZERO;
-        for c in &self.cache[self.cache_start[k]..self.cache_start[k + 1]] {
+        for c in self.cached_pairs(k) {
             let r = DVec3::from_array(c.r);
             let mj = moments[c.source as usize];
             let mj_r = mj.dot(r);
@@ -493,7 +501,7 @@ impl RealSpace {
     pub(crate) fn cached_field(&self, k: usize) -> DVec3 {
         let moments = &self.sorted_mom;
         let mut h = DVec3::ZERO;
-        for c in &self.cache[self.cache_start[k]..self.cache_start[k + 1]] {
+        for c in self.cached_pairs(k) {
             let r = DVec3::from_array(c.r);
             let mj = moments[c.source as usize];
             h += c.b2 * mj.dot(r) * r - c.b1 * mj;
@@ -502,12 +510,13 @@ impl RealSpace {
     }
 
     pub(crate) fn memory_bytes(&self) -> usize {
-        (self.start.capacity()
-            + self.order.capacity()
-            + self.cell_of.capacity()
-            + self.cache_start.capacity())
-            * 8
-            + self.cache.capacity() * std::mem::size_of::<CachedPair>()
+        (self.start.capacity() + self.order.capacity() + self.cell_of.capacity()) * 8
+            + self.cache_span.capacity() * 16
+            + self
+                .cache
+                .iter()
+                .map(|c| c.capacity() * std::mem::size_of::<CachedPair>())
+                .sum::<usize>()
             + (self.sorted_pos.capacity() + self.sorted_mom.capacity() + self.built_for.capacity())
                 * 24
     }

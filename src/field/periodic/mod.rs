@@ -379,7 +379,7 @@ impl Clone for PeriodicSum {
 }
 
 /// Default memory for the real-space pair cache \[bytes\]: 1 GiB (120 neighbours of about
-/// $1.6\cdot10^5$ particles, 56 bytes a pair).
+/// $2.8\cdot10^5$ particles, 32 bytes a pair).
 pub const DEFAULT_PAIR_CACHE: usize = 1 << 30;
 
 /// The mesh sum is asked for this multiple of the requested accuracy, relative to its own RMS
@@ -496,8 +496,8 @@ impl PeriodicSum {
 
     /// Memory the real-space pair cache may use \[bytes\] (default [`DEFAULT_PAIR_CACHE`]; 0
     /// turns it off). While the positions stay fixed, as within a self-consistent solve,
-    /// the cache holds each pair's separation and screened radial functions, so that a
-    /// field evaluation only multiplies and adds; 56 bytes per neighbour. Results
+    /// the cache holds each pair's source, periodic image and screened radial functions, so
+    /// that a field evaluation only multiplies and adds; 32 bytes per neighbour. Results
     /// with and without the cache agree to rounding.
     pub fn with_pair_cache(mut self, bytes: usize) -> Self {
         self.pair_cache_budget = bytes;

@@ -140,6 +140,10 @@ pub(crate) struct RealSpace {
     /// the targets (`cache_chunk` targets each), kept from call to call so that a rebuild
     /// after a move writes into memory already mapped.
     cache: Vec<Vec<CachedPair>>,
+    /// $B_3/(4\pi)$ of every cached pair, same layout as `cache`.
+    cache_b3: Vec<Vec<f64>>,
+    /// Wrapped position of every target slot (the origin of its cached separations).
+    target_pos: Vec<DVec3>,
     /// Targets per part of `cache`.
     cache_chunk: usize,
     /// Per target slot: start and end of its pairs in its part's vector.
@@ -155,16 +159,20 @@ pub(crate) struct RealSpace {
     targets_for: usize,
 }
 
-/// One cached real-space pair term: source index (in cell order), separation \[m\] and the screened
-/// radial functions divided by $4\pi$.
+/// One cached real-space pair term: source index (in cell order), the periodic image (the
+/// separation is recomputed from the positions, 24 bytes a pair instead of 48) and the
+/// screened radial functions $B_1, B_2$ divided by $4\pi$ ($B_3$, used only for forces, in
+/// a separate array).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct CachedPair {
     source: u32,
-    r: [f64; 3],
+    shift: [i8; 3],
     b1: f64,
     b2: f64,
-    b3: f64,
 }
+
+/// Bytes per cached pair: the [`CachedPair`] and its $B_3$.
+pub(crate) const PAIR_BYTES: usize = std::mem::size_of::<CachedPair>() + 8;
 
 impl RealSpace {
     /// The grid for the box with corner `lo` \[m\] and edges `lengths` \[m\]; `tabulated`
@@ -266,15 +274,16 @@ impl RealSpace {
         &self.targets
     }
 
-    /// Calls `visit(s, r)` for every source image within the cut-off of `p` (`s` the
-    /// position in the sorted arrays, `r` the separation from the image to `p`), skipping the
-    /// source `skip` at zero shift and coincident points.
+    /// Calls `visit(s, r, r2, shift)` for every source image within the cut-off of `p` (`s`
+    /// the position in the sorted arrays, `r` the separation from the image to `p`, `r2` its
+    /// square, `shift` the image's period multiples), skipping the source `skip` at zero
+    /// shift and coincident points.
     #[inline]
     fn for_each_neighbour(
         &self,
         p: DVec3,
         skip: Option<usize>,
-        mut visit: impl FnMut(usize, DVec3, f64),
+        mut visit: impl FnMut(usize, DVec3, f64, [i64; 3]),
     ) {
         let pw = self.wrap(p);
         let c = self.cell_coords(pw);
@@ -316,14 +325,9 @@ impl RealSpace {
                         continue;
                     }
                     let (cx, sx) = wrap_index(c[0] as i64 + ox, nx);
-                    let shift = DVec3::new(
-                        sx as f64 * self.lengths.x,
-                        sy as f64 * self.lengths.y,
-                        sz as f64 * self.lengths.z,
-                    );
                     let k = (cz * ny + cy) * nx + cx;
                     let zero_shift = sx == 0 && sy == 0 && sz == 0;
-                    let origin = pw - shift;
+                    let origin = self.image_origin(pw, [sx, sy, sz]);
                     for s in self.start[k]..self.start[k + 1] {
                         if zero_shift && skip == Some(self.order[s]) {
                             continue;
@@ -333,7 +337,7 @@ impl RealSpace {
                         if !(r2 < rc2) || r2 == 0.0 {
                             continue;
                         }
-                        visit(s, r, r2);
+                        visit(s, r, r2, [sx, sy, sz]);
                     }
                 }
             }
@@ -353,7 +357,7 @@ impl RealSpace {
         let alpha = self.alpha;
         let mut h = DVec3::ZERO;
         let mut g = DVec3::ZERO;
-        self.for_each_neighbour(p, skip, |s, r, r2| {
+        self.for_each_neighbour(p, skip, |s, r, r2, _| {
             let mj = self.sorted_mom[s];
             let (b1, b2, b3) = match &self.table {
                 Some(t) => t.at(r2),
@@ -370,23 +374,46 @@ impl RealSpace {
         (h / (4.0 * PI), g / (4.0 * PI))
     }
 
-    /// The pair terms of target `i` (a source, self excluded) for the cache: source index
-    /// and $(\mathbf r, B_1, B_2)$, appended to `out`.
-    fn cache_target(&self, p: DVec3, i: usize, out: &mut Vec<CachedPair>) {
+    /// The point `pw` moved back by the image shift `shift` (period multiples): the origin
+    /// from which the separations to the sources of that image are taken. The cache
+    /// evaluation recomputes the separations with this same arithmetic (bitwise the same).
+    #[inline(always)]
+    fn image_origin(&self, pw: DVec3, shift: [i64; 3]) -> DVec3 {
+        pw - DVec3::new(
+            shift[0] as f64 * self.lengths.x,
+            shift[1] as f64 * self.lengths.y,
+            shift[2] as f64 * self.lengths.z,
+        )
+    }
+
+    /// The pair terms of target `i` (a source, self excluded) for the cache: source index,
+    /// image shift and $B_1, B_2$ appended to `out`, $B_3$ to `out_b3`. `false` if a shift
+    /// does not fit the compact form (a cut-off of more than 127 periods).
+    fn cache_target(
+        &self,
+        p: DVec3,
+        i: usize,
+        out: &mut Vec<CachedPair>,
+        out_b3: &mut Vec<f64>,
+    ) -> bool {
         let alpha = self.alpha;
-        self.for_each_neighbour(p, Some(i), |s, r, r2| {
+        let mut fits = true;
+        self.for_each_neighbour(p, Some(i), |s, _, r2, shift| {
             let (b1, b2, b3) = match &self.table {
                 Some(t) => t.at(r2),
                 None => screened(alpha, r2),
             };
+            let sh = shift.map(|v| v.clamp(-127, 127) as i8);
+            fits &= sh.iter().zip(shift).all(|(&a, b)| a as i64 == b);
             out.push(CachedPair {
                 source: s as u32,
-                r: [r.x, r.y, r.z],
+                shift: sh,
                 b1: b1 / (4.0 * PI),
                 b2: b2 / (4.0 * PI),
-                b3: b3 / (4.0 * PI),
             });
+            out_b3.push(b3 / (4.0 * PI));
         });
+        fits
     }
 
     /// Builds (or keeps, if the sources are unchanged) the pair cache of the first
@@ -404,7 +431,7 @@ impl RealSpace {
         let volume = self.lengths.x * self.lengths.y * self.lengths.z;
         let expected =
             n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI * self.cutoff.powi(3);
-        if expected * std::mem::size_of::<CachedPair>() as f64 > budget as f64 {
+        if expected * PAIR_BYTES as f64 > budget as f64 {
             self.cache.clear();
             self.cache_span.clear();
             return;
@@ -425,44 +452,62 @@ impl RealSpace {
         let chunk = n_targets.div_ceil(parts).max(1);
         let parts = n_targets.div_ceil(chunk).max(1);
         let mut cache = std::mem::take(&mut self.cache);
+        let mut cache_b3 = std::mem::take(&mut self.cache_b3);
         let mut spans = std::mem::take(&mut self.cache_span);
         cache.resize_with(parts, Vec::new);
         cache.truncate(parts);
+        cache_b3.resize_with(parts, Vec::new);
+        cache_b3.truncate(parts);
         spans.resize(n_targets, [0, 0]);
-        let build = |c: usize, pairs: &mut Vec<CachedPair>, spans: &mut [[usize; 2]]| {
+        let mut target_pos = std::mem::take(&mut self.target_pos);
+        target_pos.clear();
+        target_pos.extend(self.targets.iter().map(|&i| self.wrap(self.built_for[i])));
+        let build = |c: usize,
+                     (pairs, b3s): (&mut Vec<CachedPair>, &mut Vec<f64>),
+                     spans: &mut [[usize; 2]]| {
             pairs.clear();
-            pairs.reserve((1.1 * per_target * spans.len() as f64) as usize + 16);
+            b3s.clear();
+            let expect = (1.1 * per_target * spans.len() as f64) as usize + 16;
+            pairs.reserve(expect);
+            b3s.reserve(expect);
+            let mut fits = true;
             for (d, span) in spans.iter_mut().enumerate() {
                 let i = self.targets[c * chunk + d];
                 let before = pairs.len();
-                self.cache_target(self.built_for[i], i, pairs);
+                fits &= self.cache_target(self.built_for[i], i, pairs, b3s);
                 *span = [before, pairs.len()];
             }
+            fits
         };
         #[cfg(feature = "rayon")]
-        if parts > 1 {
+        let fits = if parts > 1 {
             use rayon::prelude::*;
             cache
                 .par_iter_mut()
+                .zip(cache_b3.par_iter_mut())
                 .zip(spans.par_chunks_mut(chunk))
                 .enumerate()
-                .for_each(|(c, (pairs, sp))| build(c, pairs, sp));
+                .map(|(c, ((pairs, b3s), sp))| build(c, (pairs, b3s), sp))
+                .reduce(|| true, |a, b| a && b)
         } else {
-            build(0, &mut cache[0], &mut spans);
-        }
+            build(0, (&mut cache[0], &mut cache_b3[0]), &mut spans)
+        };
         #[cfg(not(feature = "rayon"))]
-        build(0, &mut cache[0], &mut spans);
+        let fits = build(0, (&mut cache[0], &mut cache_b3[0]), &mut spans);
         self.cache = cache;
+        self.cache_b3 = cache_b3;
         self.cache_span = spans;
+        self.target_pos = target_pos;
         self.cache_chunk = chunk;
-        self.cache_valid = true;
+        self.cache_valid = fits;
     }
 
-    /// The cached pairs of target slot `k`.
+    /// The cached pairs of target slot `k`, and their $B_3$.
     #[inline]
-    fn cached_pairs(&self, k: usize) -> &[CachedPair] {
+    fn cached_pairs(&self, k: usize) -> (&[CachedPair], &[f64]) {
         let [a, b] = self.cache_span[k];
-        &self.cache[k / self.cache_chunk][a..b]
+        let part = k / self.cache_chunk;
+        (&self.cache[part][a..b], &self.cache_b3[part][a..b])
     }
 
     /// The target order of the last [`target_order`](Self::target_order) call.
@@ -475,6 +520,18 @@ impl RealSpace {
         self.cache_valid
     }
 
+    /// The separation of a cached pair from the target at `pw`, as the cache build took it.
+    #[inline(always)]
+    fn cached_separation(&self, pw: DVec3, c: &CachedPair) -> DVec3 {
+        let shift = c.shift.map(i64::from);
+        let origin = if shift == [0, 0, 0] {
+            pw
+        } else {
+            self.image_origin(pw, shift)
+        };
+        origin - self.sorted_pos[c.source as usize]
+    }
+
     /// Real-space $\mathbf H$ at the target of slot `k` (of
     /// [`target_order`](Self::target_order)) from the cache and $\nabla(\mathbf m_i\cdot\mathbf H)$
     /// for its moment `mi`, with the moments of the last [`load`](Self::load) (kept in cell
@@ -482,15 +539,17 @@ impl RealSpace {
     #[inline]
     pub(crate) fn cached_field_and_gradient(&self, k: usize, mi: DVec3) -> (DVec3, DVec3) {
         let moments = &self.sorted_mom;
+        let pw = self.target_pos[k];
         let mut h = DVec3::ZERO;
         let mut g = DVec3::ZERO;
-        for c in self.cached_pairs(k) {
-            let r = DVec3::from_array(c.r);
+        let (pairs, b3s) = self.cached_pairs(k);
+        for (c, &b3) in pairs.iter().zip(b3s) {
+            let r = self.cached_separation(pw, c);
             let mj = moments[c.source as usize];
             let mj_r = mj.dot(r);
             let mi_r = mi.dot(r);
             h += c.b2 * mj_r * r - c.b1 * mj;
-            g += c.b2 * (mi.dot(mj) * r + mi_r * mj + mj_r * mi) - c.b3 * mi_r * mj_r * r;
+            g += c.b2 * (mi.dot(mj) * r + mi_r * mj + mj_r * mi) - b3 * mi_r * mj_r * r;
         }
         (h, g)
     }
@@ -500,9 +559,10 @@ impl RealSpace {
     #[inline]
     pub(crate) fn cached_field(&self, k: usize) -> DVec3 {
         let moments = &self.sorted_mom;
+        let pw = self.target_pos[k];
         let mut h = DVec3::ZERO;
-        for c in self.cached_pairs(k) {
-            let r = DVec3::from_array(c.r);
+        for c in self.cached_pairs(k).0 {
+            let r = self.cached_separation(pw, c);
             let mj = moments[c.source as usize];
             h += c.b2 * mj.dot(r) * r - c.b1 * mj;
         }
@@ -517,6 +577,12 @@ impl RealSpace {
                 .iter()
                 .map(|c| c.capacity() * std::mem::size_of::<CachedPair>())
                 .sum::<usize>()
+            + self
+                .cache_b3
+                .iter()
+                .map(|c| c.capacity() * 8)
+                .sum::<usize>()
+            + self.target_pos.capacity() * 24
             + (self.sorted_pos.capacity() + self.sorted_mom.capacity() + self.built_for.capacity())
                 * 24
     }

@@ -55,8 +55,11 @@
 //! along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence function,
 //! transformed back and interpolated. Only the planes $z$ that the support of some particle
 //! covers are spread, transformed along $x$ and $y$, and transformed back (the others have a
-//! zero source density and are never interpolated): in a slab the vacuum padding costs only
-//! its share of the transforms along $z$. The particles are sorted by their first row, then
+//! zero source density and are never interpolated). When that run of planes is much shorter
+//! than the period, the convolution along $z$ is restricted to it as well: between two of
+//! its planes the periodic kernel is needed only at offsets shorter than the run, so FFTs
+//! of about twice the run's length replace those of length $K_z$ (exactly, up to
+//! rounding). In a slab the vacuum padding then costs almost nothing in the transforms. The particles are sorted by their first row, then
 //! their first plane; the interpolation visits them in that order, so that the rows of a few
 //! $y$ values over all planes stay in cache.
 //!
@@ -91,6 +94,23 @@ struct Scratch {
     fft: Vec<Complex64>,
     /// One transposed complex plane, $K_y (K_x/2+1)$ values.
     plane: Vec<Complex64>,
+}
+
+/// The mesh convolution along $z$ for sources and targets on a run of at most `width`
+/// planes. Between two planes of the run the periodic kernel is needed only at offsets
+/// $|d| <$ `width`, so the convolution is an aperiodic one of that reach, computed exactly
+/// with FFTs of length `len` $\ge 2\,$`width`$- 1$ instead of $K_z$ (same values up to
+/// rounding).
+struct ShortZ {
+    /// Largest run of planes served.
+    width: usize,
+    /// Transform length.
+    len: usize,
+    /// Forward and inverse plans of length `len`.
+    fft: [Arc<dyn Fft<f64>>; 2],
+    /// The kernel's transform (real: the kernel is real and even in the offset), divided by
+    /// `len`, layout `[kx][y][m]`.
+    kernel: Vec<f64>,
 }
 
 /// Smooth particle-mesh Ewald solver for the reciprocal part of the dipolar Ewald sum.
@@ -131,6 +151,11 @@ pub(crate) struct Pme {
     kz: Vec<f64>,
     /// Scalar influence function in layout `[kx][y][z]`, zero for excluded modes.
     influence: Vec<f64>,
+    /// The convolution along $z$ restricted to a run of planes, when that is much shorter
+    /// than the mesh (a slab's particles and their padding; see [`ShortZ`]).
+    short_z: Option<ShortZ>,
+    /// Whether [`ShortZ`] may be used (tests compare with it off).
+    allow_short_z: bool,
     /// Real mesh, layout `[z][y][x]`: source density $\rho$, then potential $P$.
     real: Vec<f64>,
     /// Complex half mesh, layout `[z][kx][y]`.
@@ -418,6 +443,8 @@ impl Pme {
             ky: unwrap(fy),
             kz: unwrap(fz),
             influence,
+            short_z: None,
+            allow_short_z: true,
             real: vec![0.0; k1 * k2 * k3],
             half_a: vec![Complex64::default(); kh * k2 * k3],
             half_b: vec![Complex64::default(); kh * k2 * k3],
@@ -545,6 +572,7 @@ impl Pme {
         self.real.capacity() * f
             + (self.half_a.capacity() + self.half_b.capacity()) * c
             + (self.influence.capacity() + self.kx.capacity() + self.ky.capacity()) * f
+            + self.short_z.as_ref().map_or(0, |z| z.kernel.capacity() * f)
             + self.kz.capacity() * f
             + self
                 .scratch
@@ -664,8 +692,14 @@ impl Pme {
             |ci, r, a, s| forward.run(z0 + ci * zchunk, r, a, s),
         );
 
-        // Pass 2: per kx, transpose to [kx][c][y][z], FFT along z, multiply, inverse FFT.
+        // Pass 2: per kx, transpose to [kx][y][z], FFT along z, multiply, inverse FFT: over
+        // the whole period, or over the run of planes when that is much shorter.
+        let short = !all_planes && self.prepare_short_z(z1 - z0);
         let xchunk = kh.div_ceil(parts.min(kh));
+        let (zlen, zbase) = match (&self.short_z, short) {
+            (Some(sz), true) => (sz.len, z0),
+            _ => (k3, 0),
+        };
         let middle = Middle {
             mesh: self.mesh,
             planes: (z0, z1),
@@ -673,10 +707,11 @@ impl Pme {
             half_a: &self.half_a,
             influence: &self.influence,
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
+            short: self.short_z.as_ref().filter(|_| short),
         };
         run_chunks1(
-            &mut self.half_b,
-            xchunk * k2 * k3,
+            &mut self.half_b[..kh * k2 * zlen],
+            xchunk * k2 * zlen,
             &mut self.scratch,
             parts,
             |ci, b, s| middle.run(ci * xchunk, b, s),
@@ -686,6 +721,8 @@ impl Pme {
         let backward = Backward {
             mesh: self.mesh,
             kh,
+            zlen,
+            zbase,
             half_b: &self.half_b,
             c2r: &*self.c2r,
             ifft_y: &*self.fft_y[1],
@@ -798,6 +835,76 @@ impl Pme {
             );
         }
         self.cache_valid = true;
+    }
+
+    /// Makes [`ShortZ`] ready for a run of `width` planes if that pays (transforms of at
+    /// most 3/4 of $K_z$); `false` if the full period is to be used. The kernel is built
+    /// with some room (one spline order more) and kept while the runs fit.
+    fn prepare_short_z(&mut self, width: usize) -> bool {
+        let k3 = self.mesh[2];
+        if !self.allow_short_z {
+            return false;
+        }
+        if self.short_z.as_ref().is_some_and(|s| s.width >= width) {
+            return true;
+        }
+        let pays = |w: usize| 4 * smooth_size(2 * w - 1) <= 3 * k3;
+        if width == 0 || !pays(width) {
+            return false;
+        }
+        let mut w = width + self.order;
+        while !pays(w) {
+            w -= 1;
+        }
+        let len = smooth_size(2 * w - 1);
+        let mut planner = FftPlanner::<f64>::new();
+        let fft = [planner.plan_fft_forward(len), planner.plan_fft_inverse(len)];
+        let [_, k2, _] = self.mesh;
+        let kh = self.kh;
+        let need = fft
+            .iter()
+            .map(|f| f.get_inplace_scratch_len())
+            .max()
+            .unwrap_or(0);
+        if need > self.fft_scratch_len {
+            self.fft_scratch_len = need;
+            for sc in &mut self.scratch {
+                sc.fft.resize(need, Complex64::default());
+            }
+        }
+        // Kernel per (kx, y): the influence function transformed back along z (the
+        // periodic kernel at every plane offset), kept at offsets |d| < w, transformed
+        // with the short length.
+        let mut kernel = vec![0.0; kh * k2 * len];
+        let mut line = vec![Complex64::default(); k3];
+        let mut short = vec![Complex64::default(); len];
+        let mut scratch = vec![Complex64::default(); self.fft_scratch_len.max(need)];
+        let inv_len = 1.0 / len as f64;
+        for (l, kl) in kernel.chunks_mut(len).enumerate() {
+            let g = &self.influence[l * k3..(l + 1) * k3];
+            for (c, &v) in line.iter_mut().zip(g) {
+                *c = Complex64::new(v, 0.0);
+            }
+            self.fft_z[1].process_with_scratch(&mut line, &mut scratch);
+            short.fill(Complex64::default());
+            for d in 0..w {
+                short[d] = Complex64::new(line[d].re, 0.0);
+                if d > 0 {
+                    short[len - d] = Complex64::new(line[k3 - d].re, 0.0);
+                }
+            }
+            fft[0].process_with_scratch(&mut short, &mut scratch);
+            for (k, c) in kl.iter_mut().zip(&short) {
+                *k = c.re * inv_len;
+            }
+        }
+        self.short_z = Some(ShortZ {
+            width: w,
+            len,
+            fft,
+            kernel,
+        });
+        true
     }
 
     /// The planes `z0..z1` from the first to the last one that the support of a bucketed
@@ -1213,11 +1320,17 @@ struct Middle<'a> {
     influence: &'a [f64],
     /// Forward and inverse plans along $z$.
     fft_z: [&'a dyn Fft<f64>; 2],
+    /// The convolution over the run of planes only.
+    short: Option<&'a ShortZ>,
 }
 
 impl Middle<'_> {
     /// Processes the $k_x$ indices from `x0` held in `half_b`.
     fn run(&self, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
+        if let Some(sz) = self.short {
+            self.run_short(sz, x0, half_b, s);
+            return;
+        }
         let [_, k2, k3] = self.mesh;
         let kh = self.kh;
         let comp = k2 * k3;
@@ -1245,6 +1358,35 @@ impl Middle<'_> {
             self.fft_z[1].process_with_scratch(bc, &mut s.fft);
         }
     }
+
+    /// [`run`](Self::run) by the convolution over the run of planes `z0..z1` only: line
+    /// index `j` is plane `z0 + j`, zero-padded to the length of `sz`.
+    fn run_short(&self, sz: &ShortZ, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
+        let [_, k2, _] = self.mesh;
+        let kh = self.kh;
+        let (z0, z1) = self.planes;
+        let zl = sz.len;
+        let comp = k2 * zl;
+        for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
+            let ix = x0 + dx;
+            for j in z1 - z0..zl {
+                for y in 0..k2 {
+                    bc[y * zl + j] = Complex64::default();
+                }
+            }
+            for z in z0..z1 {
+                let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                for (y, &v) in src.iter().enumerate() {
+                    bc[y * zl + z - z0] = v;
+                }
+            }
+            sz.fft[0].process_with_scratch(bc, &mut s.fft);
+            for (b, &g) in bc.iter_mut().zip(&sz.kernel[ix * comp..(ix + 1) * comp]) {
+                *b *= g;
+            }
+            sz.fft[1].process_with_scratch(bc, &mut s.fft);
+        }
+    }
 }
 
 /// Backward pass: transpose back, inverse FFT along $y$, complex-to-real along $x$.
@@ -1253,6 +1395,10 @@ struct Backward<'a> {
     mesh: [usize; 3],
     /// Half length along $x$.
     kh: usize,
+    /// Length of the $z$ lines of `half_b` ($K_z$, or that of [`ShortZ`]).
+    zlen: usize,
+    /// The plane of index 0 of those lines.
+    zbase: usize,
     /// Spectrum after pass 2, layout `[kx][y][z]`.
     half_b: &'a [Complex64],
     /// Plan along $x$.
@@ -1268,14 +1414,17 @@ impl Backward<'_> {
         let kh = self.kh;
         let comp = k1 * k2;
         let hcomp = kh * k2;
-        let bcomp = k2 * k3;
+        let zl = self.zlen;
+        let bcomp = k2 * zl;
         // Transpose back for all planes of the chunk at once: contiguous runs in z.
         let nz = real.len() / comp;
         debug_assert!(z0 + nz <= k3);
+        let zs = z0 - self.zbase;
+        debug_assert!(zs + nz <= zl);
         for ix in 0..kh {
             let src = &self.half_b[ix * bcomp..][..bcomp];
             for y in 0..k2 {
-                let run = &src[y * k3 + z0..y * k3 + z0 + nz];
+                let run = &src[y * zl + zs..y * zl + zs + nz];
                 for (dz, &v) in run.iter().enumerate() {
                     half[dz * hcomp + ix * k2 + y] = v;
                 }
@@ -1946,6 +2095,52 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Particles in a thin layer of a tall box: the transforms skip the empty planes and the
+    /// convolution along z runs over the layer's planes only (`ShortZ`). The field at the
+    /// particles must equal the field at the same points by the full-period path
+    /// (`field_at_points` transforms every plane), up to rounding, and the force quantity
+    /// must equal the one with the short path switched off.
+    #[test]
+    fn thin_layer_matches_the_full_period() {
+        let lo = DVec3::new(0.0, 0.0, -20.0) * UM;
+        let lengths = DVec3::new(10.0, 9.0, 40.0) * UM;
+        let alpha = 3.5 / (3.0 * UM);
+        let mut rng = Rng::new(11);
+        let pos: Vec<DVec3> = (0..300)
+            .map(|_| {
+                DVec3::new(
+                    rng.uniform() * lengths.x,
+                    rng.uniform() * lengths.y,
+                    (rng.uniform() * 4.0 - 2.0) * UM,
+                )
+            })
+            .collect();
+        let mom: Vec<DVec3> = (0..300)
+            .map(|_| DVec3::new(rng.normal(), rng.normal(), rng.normal() + 2.0) * 1e-13)
+            .collect();
+        let (mesh, order) = Pme::parameters_for(lengths, alpha, 1e-7);
+        let mut pme = Pme::new(lo, lengths, alpha, mesh, order);
+        let n = pos.len();
+        let (mut h, mut g, mut at) = (
+            vec![DVec3::ZERO; n],
+            vec![DVec3::ZERO; n],
+            vec![DVec3::ZERO; n],
+        );
+        pme.apply(&pos, &mom, &mut h, Some(&mut g));
+        let (z0, z1) = pme.planes;
+        assert!(z1 - z0 < mesh[2] / 2, "planes {z0}..{z1} of {}", mesh[2]);
+        assert!(pme.short_z.is_some(), "short convolution along z not used");
+        pme.field_at_points(&pos, &mom, &pos, &mut at);
+        assert!(rel(&h, &at) < 1e-13, "field {:e}", rel(&h, &at));
+        // Field and force quantity with the short path switched off.
+        let mut full = Pme::new(lo, lengths, alpha, mesh, order);
+        let (mut h2, mut g2) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        full.allow_short_z = false;
+        full.apply(&pos, &mom, &mut h2, Some(&mut g2));
+        assert!(rel(&h, &h2) < 1e-13, "field {:e}", rel(&h, &h2));
+        assert!(rel(&g, &g2) < 1e-13, "force {:e}", rel(&g, &g2));
     }
 
     /// Timing at 1e5 particles in 100 x 100 x 40 um: run with

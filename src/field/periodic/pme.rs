@@ -59,9 +59,10 @@
 //! than the period, the convolution along $z$ is restricted to it as well: between two of
 //! its planes the periodic kernel is needed only at offsets shorter than the run, so FFTs
 //! of about twice the run's length replace those of length $K_z$ (exactly, up to
-//! rounding). In a slab the vacuum padding then costs almost nothing in the transforms. The particles are sorted by their first row, then
-//! their first plane; the interpolation visits them in that order, so that the rows of a few
-//! $y$ values over all planes stay in cache.
+//! rounding). In a slab the vacuum padding then costs almost nothing in the transforms.
+//! The particles are sorted by blocks of rows of their first $y$ index, then by first plane,
+//! then by first row; the interpolation visits them in that order, so that it sweeps the
+//! planes once per block of rows with that block's rows in cache.
 //!
 //! # Determinism
 //!
@@ -168,7 +169,7 @@ pub(crate) struct Pme {
     cached_positions: Vec<DVec3>,
     /// Whether the cache matches `cached_positions`.
     cache_valid: bool,
-    /// Sort key (first $(y, z)$ cell) per particle.
+    /// Sort key (of the first $(y, z)$ cell, [`cell_key`]) per particle.
     keys: Vec<u32>,
     /// First mesh index of the support per axis, per sorted slot.
     base: Vec<[u32; 3]>,
@@ -178,9 +179,9 @@ pub(crate) struct Pme {
     dweights: Vec<f64>,
     /// Second derivatives of the weights, same layout.
     ddweights: Vec<f64>,
-    /// Particle indices sorted (stably) by their first $y$ row, then first $z$ plane.
+    /// Particle indices sorted (stably) by the key of their first $(y, z)$ cell.
     z_order: Vec<u32>,
-    /// Bucket starts into `z_order` per cell `y * K_z + z`, length $K_y K_z + 1$.
+    /// Bucket starts into `z_order` per cell key ([`cell_key`]), one more than the keys.
     z_start: Vec<u32>,
     /// The planes `z0..z1` (no wrap) that hold the support of every cached particle: the
     /// source density vanishes outside, and the interpolation reads nothing else (a slab's
@@ -456,7 +457,7 @@ impl Pme {
             dweights: Vec::new(),
             ddweights: Vec::new(),
             z_order: Vec::new(),
-            z_start: vec![0; k3 * k2 + 1],
+            z_start: vec![0; k2.div_ceil(ROW_BLOCK) * ROW_BLOCK * k3 + 1],
             planes: (0, k3),
             keys: Vec::new(),
             sorted_m: Vec::new(),
@@ -764,15 +765,13 @@ impl Pme {
             mesh: self.mesh,
             order: p,
         };
-        // Stable counting sort by first (y, z) cell: y outermost, so that the interpolation,
-        // which visits the particles in this order, keeps the rows of a few y values over
-        // all planes in cache (z outermost reloaded every row once per plane).
+        // Stable counting sort by first (y, z) cell in the order of `cell_key`.
         let (k2, k3) = (self.mesh[1], self.mesh[2]);
-        let cells = k3 * k2;
+        let cells = k2.div_ceil(ROW_BLOCK) * ROW_BLOCK * k3;
         self.keys.clear();
         self.keys.extend(positions.iter().map(|&r| {
             let b = geometry.base_of(r);
-            (b[1] as usize * k3 + b[2] as usize) as u32
+            cell_key(b[1] as usize, b[2] as usize, k3) as u32
         }));
         self.z_start.clear();
         self.z_start.resize(cells + 1, 0);
@@ -915,7 +914,12 @@ impl Pme {
         let p = self.order;
         // Planes that start a support (first plane of some particle).
         let first: Vec<bool> = (0..k3)
-            .map(|z| (0..k2).any(|y| self.z_start[y * k3 + z] != self.z_start[y * k3 + z + 1]))
+            .map(|z| {
+                (0..k2).any(|y| {
+                    let c = cell_key(y, z, k3);
+                    self.z_start[c] != self.z_start[c + 1]
+                })
+            })
             .collect();
         let covered: Vec<bool> = (0..k3)
             .map(|z| (0..p.min(k3)).any(|t| first[(z + k3 - t) % k3]))
@@ -1236,11 +1240,9 @@ impl Forward<'_> {
                     let rp = &mut real[dz * comp..(dz + 1) * comp];
                     for t in 0..p {
                         let bucket = (z + k3 * p - t) % k3;
-                        let range = self.z_start[c * k3 + bucket] as usize
-                            ..self.z_start[c * k3 + bucket + 1] as usize;
-                        for j in range {
-                            self.spread_one(j, t, rp);
-                        }
+                        let key = cell_key(c, bucket, k3);
+                        let range = self.z_start[key] as usize..self.z_start[key + 1] as usize;
+                        self.spread_bucket(range, t, rp);
                     }
                 }
             }
@@ -1263,35 +1265,55 @@ impl Forward<'_> {
         }
     }
 
-    /// Adds the source density of sorted slot `j` on the plane `t` of its support to the
-    /// plane `rp`.
+    /// Adds the source density of the sorted slots `range` on the plane `t` of their support
+    /// to the plane `rp`.
     #[inline]
-    fn spread_one(&self, j: usize, t: usize, rp: &mut [f64]) {
+    fn spread_bucket(&self, range: std::ops::Range<usize>, t: usize, rp: &mut [f64]) {
+        macro_rules! by_order {
+            ($($p:literal)*) => {
+                match self.order {
+                    $($p => {
+                        for j in range {
+                            self.spread_one::<$p>(j, t, rp);
+                        }
+                    })*
+                    p => unreachable!("order {p}"),
+                }
+            };
+        }
+        by_order!(2 3 4 5 6 7 8 9 10 11 12)
+    }
+
+    /// Adds the source density of sorted slot `j` on the plane `t` of its support to the
+    /// plane `rp` (order `P`: fixed trip counts along the contiguous $x$ axis).
+    #[inline(always)]
+    fn spread_one<const P: usize>(&self, j: usize, t: usize, rp: &mut [f64]) {
         let [k1, k2, _] = self.pme_mesh;
-        let p = self.order;
-        let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
-        let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];
+        let w = &self.weights[j * 3 * P..(j + 1) * 3 * P];
+        let d = &self.dweights[j * 3 * P..(j + 1) * 3 * P];
         let b = self.base[j];
         let m = self.moments[j];
-        let (wz, dzt) = (w[2 * p + t], d[2 * p + t]);
+        let (wz, dzt) = (w[2 * P + t], d[2 * P + t]);
         let (bx, by) = (b[0] as usize, b[1] as usize);
-        let (wx, dx) = (&w[..p], &d[..p]);
-        for ty in 0..p {
+        let wx: &[f64; P] = w[..P].try_into().expect("order P");
+        let dx: &[f64; P] = d[..P].try_into().expect("order P");
+        for ty in 0..P {
             let mut y = by + ty;
             if y >= k2 {
                 y -= k2;
             }
-            let (wy, dy) = (w[p + ty], d[p + ty]);
+            let (wy, dy) = (w[P + ty], d[P + ty]);
             // rho(x) = a dW_x(x) + c W_x(x) on this row.
             let a = m.x * wy * wz;
             let c = m.y * dy * wz + m.z * wy * dzt;
             let row = &mut rp[y * k1..(y + 1) * k1];
-            if bx + p <= k1 {
-                for ((r, &wxt), &dxt) in row[bx..bx + p].iter_mut().zip(wx).zip(dx) {
-                    *r += a * dxt + c * wxt;
+            if bx + P <= k1 {
+                let seg: &mut [f64; P] = (&mut row[bx..bx + P]).try_into().expect("order P");
+                for tx in 0..P {
+                    seg[tx] += a * dx[tx] + c * wx[tx];
                 }
             } else {
-                for tx in 0..p {
+                for tx in 0..P {
                     let mut x = bx + tx;
                     if x >= k1 {
                         x -= k1;
@@ -1301,6 +1323,19 @@ impl Forward<'_> {
             }
         }
     }
+}
+
+/// Rows per block of the particle order (see [`cell_key`]).
+const ROW_BLOCK: usize = 8;
+
+/// Sort key of the cell of first row `y` and first plane `z` ($K_z$ = `k3` planes): blocks
+/// of [`ROW_BLOCK`] rows, in a block by plane, then by row. The interpolation visits the
+/// particles in this order, so that it sweeps the planes once per block of rows with the
+/// rows of the block's supports (a few hundred kB) in cache; each row is loaded about
+/// (`ROW_BLOCK` + order - 1) / `ROW_BLOCK` times per evaluation.
+#[inline]
+fn cell_key(y: usize, z: usize, k3: usize) -> usize {
+    (y / ROW_BLOCK * k3 + z) * ROW_BLOCK + y % ROW_BLOCK
 }
 
 /// Planes spread together in the forward pass (see `Forward::run`).

@@ -722,7 +722,6 @@ impl PeriodicSum {
         let p = self.prepared.as_mut().expect("prepared above");
         let t0 = std::time::Instant::now();
         p.real.load(&self.src_pos, &self.src_mom);
-        let n_src = self.src_pos.len();
         match &mut p.recip {
             Recip::Exact(k) => k.load(&self.src_pos, &self.src_mom),
             Recip::Mesh(m) => {
@@ -730,9 +729,10 @@ impl PeriodicSum {
                     self.rec_h.resize(pts.len(), DVec3::ZERO);
                     m.field_at_points(&self.src_pos, &self.src_mom, pts, &mut self.rec_h);
                 } else {
-                    self.rec_h.resize(n_src, DVec3::ZERO);
+                    // Fields at the particles only (not at the mirror images of poles).
+                    self.rec_h.resize(n, DVec3::ZERO);
                     if grad {
-                        self.rec_g.resize(n_src, DVec3::ZERO);
+                        self.rec_g.resize(n, DVec3::ZERO);
                         m.apply(
                             &self.src_pos,
                             &self.src_mom,

@@ -590,8 +590,9 @@ impl Pme {
             + self.keys.capacity() * size_of::<u32>()
     }
 
-    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at every particle into `h` (overwritten), including the
-    /// self term; if `g` is given, $\mathbf G_i$ \[N/μ0\] into it.
+    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at the first `h.len()` particles into `h`
+    /// (overwritten), including the self term; if `g` is given, $\mathbf G_i$ \[N/μ0\] into it.
+    /// All particles are sources.
     ///
     /// # Panics
     ///
@@ -605,9 +606,9 @@ impl Pme {
     ) {
         let n = positions.len();
         assert_eq!(moments.len(), n, "Pme::apply: moments length");
-        assert_eq!(h.len(), n, "Pme::apply: h length");
+        assert!(h.len() <= n, "Pme::apply: h length");
         if let Some(g) = g.as_deref() {
-            assert_eq!(g.len(), n, "Pme::apply: g length");
+            assert_eq!(g.len(), h.len(), "Pme::apply: g length");
         }
         self.solve_mesh(positions, moments, false);
         self.gather_particles(h, g);
@@ -949,7 +950,8 @@ impl Pme {
     /// Interpolates $\Phi$ (and its gradient contracted with the moments) at the cached
     /// particles, in the sorted order (for locality in the mesh), then scatters.
     fn gather_particles(&mut self, h: &mut [DVec3], g: Option<&mut [DVec3]>) {
-        let n = h.len();
+        let n = self.z_order.len();
+        let targets = h.len();
         let want_g = g.is_some();
         self.sorted_h.resize(n, DVec3::ZERO);
         self.sorted_g
@@ -971,6 +973,8 @@ impl Pme {
             dweights: &self.dweights,
             ddweights: &self.ddweights,
             moments: &self.sorted_m,
+            index: &self.z_order,
+            targets,
         };
         let (sh, sg) = (&mut self.sorted_h, &mut self.sorted_g);
         #[cfg(feature = "rayon")]
@@ -998,11 +1002,15 @@ impl Pme {
         // Back from mesh units: one derivative with respect to u per factor K/L.
         let scale = ctx.geometry.scale();
         for (k, &j) in self.z_order.iter().enumerate() {
-            h[j as usize] = sh[k] * scale;
+            if (j as usize) < targets {
+                h[j as usize] = sh[k] * scale;
+            }
         }
         if let Some(g) = g {
             for (k, &j) in self.z_order.iter().enumerate() {
-                g[j as usize] = sg[k] * scale;
+                if (j as usize) < targets {
+                    g[j as usize] = sg[k] * scale;
+                }
             }
         }
     }
@@ -1497,6 +1505,11 @@ struct Cached<'a> {
     ddweights: &'a [f64],
     /// Moments per sorted slot, in mesh units.
     moments: &'a [DVec3],
+    /// Particle index per sorted slot.
+    index: &'a [u32],
+    /// Particles below this index are interpolated (the others, e.g. the mirror images of
+    /// ideal poles, only spread).
+    targets: usize,
 }
 
 /// Interpolation of the mesh potential.
@@ -1679,16 +1692,21 @@ impl Gather<'_> {
                 m,
             )
         };
+        let skip = |j: usize| cache.index[j] as usize >= cache.targets;
         match g {
             Some(g) => {
                 for (k, (hi, gi)) in h.iter_mut().zip(g.iter_mut()).enumerate() {
                     let j = start + k;
-                    (*hi, *gi) = at(j, Some(cache.moments[j]));
+                    if !skip(j) {
+                        (*hi, *gi) = at(j, Some(cache.moments[j]));
+                    }
                 }
             }
             None => {
                 for (k, hi) in h.iter_mut().enumerate() {
-                    *hi = at(start + k, None).0;
+                    if !skip(start + k) {
+                        *hi = at(start + k, None).0;
+                    }
                 }
             }
         }

@@ -393,7 +393,14 @@ const NEIGHBOURS: f64 = 120.0;
 
 /// Vacuum padding of the slab's 3D-periodic cell in units of the larger lateral period (at
 /// least the gap itself).
-const SLAB_PADDING: f64 = 0.3;
+const SLAB_PADDING: f64 = 0.6;
+
+/// Padding (in units of the lateral period) where [`SLAB_PADDING`] would make the mesh
+/// larger than [`SLAB_MESH_BYTES`].
+const SLAB_PADDING_LARGE: f64 = 0.3;
+
+/// Largest mesh memory \[bytes\] that the slab padding [`SLAB_PADDING`] may cost: 2 GiB.
+const SLAB_MESH_BYTES: usize = 2 << 30;
 
 /// Smallest accuracy accepted by [`PeriodicSum::new`].
 pub const MIN_ACCURACY: f64 = 1e-12;
@@ -543,6 +550,22 @@ impl PeriodicSum {
     /// Chooses the parameters for `n` particles (skipped if already prepared for `n`).
     /// The Ewald box, padding and real-space parameters for `n` particles.
     fn layout(&self, n: usize) -> Layout {
+        // Real space: alpha r_c from the accuracy, r_c from the density.
+        let x = if self.reciprocal == Reciprocal::Exact {
+            6.2
+        } else {
+            ((1.0 / self.accuracy).ln()).sqrt() + 0.2
+        };
+        let density = n.max(1) as f64 / self.geometry.cell_volume();
+        let cutoff = self
+            .cutoff_override
+            .unwrap_or_else(|| (3.0 * NEIGHBOURS / (4.0 * PI * density)).cbrt());
+        let alpha = x / cutoff;
+        let n_src = if matches!(self.geometry, Periodicity::Poles { .. }) {
+            2 * n
+        } else {
+            n
+        };
         let (lo, lengths, gap, extent, z_centre) = match self.geometry {
             Periodicity::Full { lo, lengths } => (lo, lengths, 0.0, 0.0, 0.0),
             Periodicity::Poles { lx, ly, z_lo, z_hi } => {
@@ -556,38 +579,44 @@ impl PeriodicSum {
                 )
             }
             Periodicity::Slab { lx, ly, z_lo, z_hi } => {
-                // Vacuum padding of at least the gap and 0.3 of the lateral period: the image
-                // layers are then far enough that the layer correction needs about 120 wave
+                // Vacuum padding of at least the gap and 0.6 of the lateral period: the image
+                // layers are then far enough that the layer correction needs about 30 wave
                 // vectors or fewer however wide the cell (their number grows as
-                // (L / padding)^2, the mesh only linearly with the padding). Measured at
-                // N = 1e5, eps = 1e-5 in a 93 um x 93 um x 20 um cell (docs/performance.md):
-                // 0.2 L gives 252 wave vectors and a 15 % slower evaluation, 0.45 L a larger
-                // mesh and 8 % slower.
+                // (L / padding)^2). The mesh transforms skip the padding (only the particles'
+                // planes are transformed in x and y, and the convolution along z runs over
+                // them alone), so it costs memory, not time: measured at N = 1e5,
+                // eps = 1e-5, 0.6 L instead of 0.3 L took the warm evaluation from 0.73 s
+                // to 0.55 s CPU in a 93 um x 93 um x 20 um cell and from 1.24 s to 0.58 s
+                // in the 139 um x 139 um x 9 um DEM cell (docs/performance.md). Where the
+                // taller mesh would exceed `SLAB_MESH_BYTES` the padding falls back to
+                // 0.3 L.
                 let h = z_hi - z_lo;
-                let gap = h.max(SLAB_PADDING * lx.max(ly));
+                let l = lx.max(ly);
+                let box_for = |pad: f64| {
+                    let gap = h.max(pad * l);
+                    (gap, DVec3::new(lx, ly, h + gap))
+                };
+                let (mut gap, mut lengths) = box_for(SLAB_PADDING);
+                if self.reciprocal == Reciprocal::Mesh {
+                    let (mesh, _) = pme::Pme::parameters_for_particles(
+                        lengths,
+                        alpha,
+                        PME_TARGET_FACTOR * self.accuracy,
+                        n_src.max(1),
+                    );
+                    let points = mesh.iter().map(|&k| k as f64).product::<f64>();
+                    if points * 24.0 > SLAB_MESH_BYTES as f64 {
+                        (gap, lengths) = box_for(SLAB_PADDING_LARGE);
+                    }
+                }
                 (
                     DVec3::new(0.0, 0.0, z_lo - 0.5 * gap),
-                    DVec3::new(lx, ly, h + gap),
+                    lengths,
                     gap,
                     h,
                     0.5 * (z_lo + z_hi),
                 )
             }
-        };
-        // Real space: alpha r_c from the accuracy, r_c from the density.
-        let x = if self.reciprocal == Reciprocal::Exact {
-            6.2
-        } else {
-            ((1.0 / self.accuracy).ln()).sqrt() + 0.2
-        };
-        let density = n.max(1) as f64 / self.geometry.cell_volume();
-        let cutoff = self
-            .cutoff_override
-            .unwrap_or_else(|| (3.0 * NEIGHBOURS / (4.0 * PI * density)).cbrt());
-        let n_src = if matches!(self.geometry, Periodicity::Poles { .. }) {
-            2 * n
-        } else {
-            n
         };
         Layout {
             lo,
@@ -595,7 +624,7 @@ impl PeriodicSum {
             gap,
             extent,
             z_centre,
-            alpha: x / cutoff,
+            alpha,
             cutoff,
             n_src: n_src.max(1),
         }

@@ -161,7 +161,8 @@ pub(crate) struct Pme {
     real: Vec<f64>,
     /// Complex half mesh, layout `[z][kx][y]`.
     half_a: Vec<Complex64>,
-    /// Complex half mesh, layout `[kx][y][z]`.
+    /// Complex half mesh, layout `[kx][y][z]` ($z$ over the period, or over the lines of
+    /// [`ShortZ`]); allocated on first use.
     half_b: Vec<Complex64>,
     /// Per-part scratch.
     scratch: Vec<Scratch>,
@@ -448,7 +449,7 @@ impl Pme {
             allow_short_z: true,
             real: vec![0.0; k1 * k2 * k3],
             half_a: vec![Complex64::default(); kh * k2 * k3],
-            half_b: vec![Complex64::default(); kh * k2 * k3],
+            half_b: Vec::new(),
             scratch: Vec::new(),
             cached_positions: Vec::new(),
             cache_valid: false,
@@ -711,6 +712,10 @@ impl Pme {
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
             short: self.short_z.as_ref().filter(|_| short),
         };
+        // Sized on first use: the short convolution needs only its own length.
+        if self.half_b.len() < kh * k2 * zlen {
+            self.half_b.resize(kh * k2 * zlen, Complex64::default());
+        }
         run_chunks1(
             &mut self.half_b[..kh * k2 * zlen],
             xchunk * k2 * zlen,

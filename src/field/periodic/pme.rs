@@ -99,9 +99,9 @@ struct Scratch {
 
 /// The mesh convolution along $z$ for sources and targets on a run of at most `width`
 /// planes. Between two planes of the run the periodic kernel is needed only at offsets
-/// $|d| <$ `width`, so the convolution is an aperiodic one of that reach, computed exactly
-/// with FFTs of length `len` $\ge 2\,$`width`$- 1$ instead of $K_z$ (same values up to
-/// rounding).
+/// below `width`, so the convolution is an aperiodic one of that reach, computed exactly
+/// with FFTs of length `len` (at least twice `width` less one) instead of $K_z$ (same
+/// values up to rounding).
 struct ShortZ {
     /// Largest run of planes served.
     width: usize,

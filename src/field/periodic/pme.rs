@@ -1656,37 +1656,6 @@ impl Gather<'_> {
         h: &mut [DVec3],
         g: Option<&mut [DVec3]>,
     ) {
-        #[cfg(target_arch = "x86_64")]
-        if std::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F (detected right above).
-            unsafe { self.gather_cached_avx512(cache, start, h, g) };
-            return;
-        }
-        self.gather_cached_impl(cache, start, h, g);
-    }
-
-    /// [`gather_cached`](Self::gather_cached) compiled with AVX-512F (the same operations,
-    /// no fused multiply-adds: bitwise the same results as the portable build).
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    fn gather_cached_avx512(
-        &self,
-        cache: &Cached<'_>,
-        start: usize,
-        h: &mut [DVec3],
-        g: Option<&mut [DVec3]>,
-    ) {
-        self.gather_cached_impl(cache, start, h, g);
-    }
-
-    #[inline(always)]
-    fn gather_cached_impl(
-        &self,
-        cache: &Cached<'_>,
-        start: usize,
-        h: &mut [DVec3],
-        g: Option<&mut [DVec3]>,
-    ) {
         let q = 3 * self.geometry.order;
         let at = |j: usize, m: Option<DVec3>| {
             self.interpolate(

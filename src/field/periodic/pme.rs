@@ -53,7 +53,16 @@
 //!
 //! The source density is spread onto one real mesh, transformed with a real-to-complex FFT
 //! along $x$ and complex FFTs along $y$ and $z$, multiplied by the influence function,
-//! transformed back and interpolated.
+//! transformed back and interpolated. Only the planes $z$ that the support of some particle
+//! covers are spread, transformed along $x$ and $y$, and transformed back (the others have a
+//! zero source density and are never interpolated). When that run of planes is much shorter
+//! than the period, the convolution along $z$ is restricted to it as well: between two of
+//! its planes the periodic kernel is needed only at offsets shorter than the run, so FFTs
+//! of about twice the run's length replace those of length $K_z$ (exactly, up to
+//! rounding). In a slab the vacuum padding then costs almost nothing in the transforms.
+//! The particles are sorted by blocks of rows of their first $y$ index, then by first plane,
+//! then by first row; the interpolation visits them in that order, so that it sweeps the
+//! planes once per block of rows with that block's rows in cache.
 //!
 //! # Determinism
 //!
@@ -86,6 +95,23 @@ struct Scratch {
     fft: Vec<Complex64>,
     /// One transposed complex plane, $K_y (K_x/2+1)$ values.
     plane: Vec<Complex64>,
+}
+
+/// The mesh convolution along $z$ for sources and targets on a run of at most `width`
+/// planes. Between two planes of the run the periodic kernel is needed only at offsets
+/// below `width`, so the convolution is an aperiodic one of that reach, computed exactly
+/// with FFTs of length `len` (at least twice `width` less one) instead of $K_z$ (same
+/// values up to rounding).
+struct ShortZ {
+    /// Largest run of planes served.
+    width: usize,
+    /// Transform length.
+    len: usize,
+    /// Forward and inverse plans of length `len`.
+    fft: [Arc<dyn Fft<f64>>; 2],
+    /// The kernel's transform (real: the kernel is real and even in the offset), divided by
+    /// `len`, layout `[kx][y][m]`.
+    kernel: Vec<f64>,
 }
 
 /// Smooth particle-mesh Ewald solver for the reciprocal part of the dipolar Ewald sum.
@@ -126,11 +152,17 @@ pub(crate) struct Pme {
     kz: Vec<f64>,
     /// Scalar influence function in layout `[kx][y][z]`, zero for excluded modes.
     influence: Vec<f64>,
+    /// The convolution along $z$ restricted to a run of planes, when that is much shorter
+    /// than the mesh (a slab's particles and their padding; see [`ShortZ`]).
+    short_z: Option<ShortZ>,
+    /// Whether [`ShortZ`] may be used (tests compare with it off).
+    allow_short_z: bool,
     /// Real mesh, layout `[z][y][x]`: source density $\rho$, then potential $P$.
     real: Vec<f64>,
     /// Complex half mesh, layout `[z][kx][y]`.
     half_a: Vec<Complex64>,
-    /// Complex half mesh, layout `[kx][y][z]`.
+    /// Complex half mesh, layout `[kx][y][z]` ($z$ over the period, or over the lines of
+    /// [`ShortZ`]); allocated on first use.
     half_b: Vec<Complex64>,
     /// Per-part scratch.
     scratch: Vec<Scratch>,
@@ -138,7 +170,7 @@ pub(crate) struct Pme {
     cached_positions: Vec<DVec3>,
     /// Whether the cache matches `cached_positions`.
     cache_valid: bool,
-    /// Sort key (first $(z, y)$ cell) per particle.
+    /// Sort key (of the first $(y, z)$ cell, [`cell_key`]) per particle.
     keys: Vec<u32>,
     /// First mesh index of the support per axis, per sorted slot.
     base: Vec<[u32; 3]>,
@@ -148,10 +180,14 @@ pub(crate) struct Pme {
     dweights: Vec<f64>,
     /// Second derivatives of the weights, same layout.
     ddweights: Vec<f64>,
-    /// Particle indices sorted (stably) by their first $z$ plane, then first $y$ row.
+    /// Particle indices sorted (stably) by the key of their first $(y, z)$ cell.
     z_order: Vec<u32>,
-    /// Bucket starts into `z_order` per cell `z * K_y + y`, length $K_z K_y + 1$.
+    /// Bucket starts into `z_order` per cell key ([`cell_key`]), one more than the keys.
     z_start: Vec<u32>,
+    /// The planes `z0..z1` (no wrap) that hold the support of every cached particle: the
+    /// source density vanishes outside, and the interpolation reads nothing else (a slab's
+    /// vacuum padding is skipped by the plane transforms).
+    planes: (usize, usize),
     /// Moments in `z_order` (spread and gathered in sorted order for locality).
     sorted_m: Vec<DVec3>,
     /// Interpolated fields in `z_order`.
@@ -409,9 +445,11 @@ impl Pme {
             ky: unwrap(fy),
             kz: unwrap(fz),
             influence,
+            short_z: None,
+            allow_short_z: true,
             real: vec![0.0; k1 * k2 * k3],
             half_a: vec![Complex64::default(); kh * k2 * k3],
-            half_b: vec![Complex64::default(); kh * k2 * k3],
+            half_b: Vec::new(),
             scratch: Vec::new(),
             cached_positions: Vec::new(),
             cache_valid: false,
@@ -420,7 +458,8 @@ impl Pme {
             dweights: Vec::new(),
             ddweights: Vec::new(),
             z_order: Vec::new(),
-            z_start: vec![0; k3 * k2 + 1],
+            z_start: vec![0; k2.div_ceil(ROW_BLOCK) * ROW_BLOCK * k3 + 1],
+            planes: (0, k3),
             keys: Vec::new(),
             sorted_m: Vec::new(),
             sorted_h: Vec::new(),
@@ -535,6 +574,7 @@ impl Pme {
         self.real.capacity() * f
             + (self.half_a.capacity() + self.half_b.capacity()) * c
             + (self.influence.capacity() + self.kx.capacity() + self.ky.capacity()) * f
+            + self.short_z.as_ref().map_or(0, |z| z.kernel.capacity() * f)
             + self.kz.capacity() * f
             + self
                 .scratch
@@ -551,8 +591,9 @@ impl Pme {
             + self.keys.capacity() * size_of::<u32>()
     }
 
-    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at every particle into `h` (overwritten), including the
-    /// self term; if `g` is given, $\mathbf G_i$ \[N/μ0\] into it.
+    /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] at the first `h.len()` particles into `h`
+    /// (overwritten), including the self term; if `g` is given, $\mathbf G_i$ \[N/μ0\] into it.
+    /// All particles are sources.
     ///
     /// # Panics
     ///
@@ -566,11 +607,11 @@ impl Pme {
     ) {
         let n = positions.len();
         assert_eq!(moments.len(), n, "Pme::apply: moments length");
-        assert_eq!(h.len(), n, "Pme::apply: h length");
+        assert!(h.len() <= n, "Pme::apply: h length");
         if let Some(g) = g.as_deref() {
-            assert_eq!(g.len(), n, "Pme::apply: g length");
+            assert_eq!(g.len(), h.len(), "Pme::apply: g length");
         }
-        self.solve_mesh(positions, moments);
+        self.solve_mesh(positions, moments, false);
         self.gather_particles(h, g);
     }
 
@@ -593,7 +634,7 @@ impl Pme {
             "Pme::field_at_points: moments length"
         );
         assert_eq!(out.len(), points.len(), "Pme::field_at_points: out length");
-        self.solve_mesh(positions, moments);
+        self.solve_mesh(positions, moments, true);
         let parts = self.parts().min(points.len().max(1));
         let chunk = points.len().div_ceil(parts).max(1);
         let ctx = self.gather_context();
@@ -611,8 +652,9 @@ impl Pme {
     }
 
     /// Spreads the moments, transforms, applies the influence function and transforms back:
-    /// afterwards `real` holds the mesh field $\Phi$.
-    fn solve_mesh(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+    /// afterwards `real` holds the mesh field $\Phi$ on the planes of the particles' support
+    /// (`planes`), or on every plane with `all_planes` (for arbitrary points).
+    fn solve_mesh(&mut self, positions: &[DVec3], moments: &[DVec3], all_planes: bool) {
         let parts = self.parts();
         self.ensure_scratch(parts);
         self.update_cache(positions);
@@ -626,8 +668,11 @@ impl Pme {
         let real_plane = k1 * k2;
         let half_plane = kh * k2;
 
-        // Pass 1: spread per z plane, real-to-complex along x, FFT along y.
-        let zchunk = k3.div_ceil(parts.min(k3));
+        // Pass 1: spread per z plane, real-to-complex along x, FFT along y, on the planes
+        // that hold sources (the others have a zero spectrum).
+        let (z0, z1) = self.planes;
+        let nz = (z1 - z0).max(1);
+        let zchunk = nz.div_ceil(parts.min(nz));
         let forward = Forward {
             pme_mesh: self.mesh,
             kh,
@@ -641,27 +686,39 @@ impl Pme {
             fft_y: &*self.fft_y[0],
         };
         run_chunks(
-            &mut self.real,
+            &mut self.real[z0 * real_plane..z1 * real_plane],
             zchunk * real_plane,
-            &mut self.half_a,
+            &mut self.half_a[z0 * half_plane..z1 * half_plane],
             zchunk * half_plane,
             &mut self.scratch,
             parts,
-            |ci, r, a, s| forward.run(ci * zchunk, r, a, s),
+            |ci, r, a, s| forward.run(z0 + ci * zchunk, r, a, s),
         );
 
-        // Pass 2: per kx, transpose to [kx][c][y][z], FFT along z, multiply, inverse FFT.
+        // Pass 2: per kx, transpose to [kx][y][z], FFT along z, multiply, inverse FFT: over
+        // the whole period, or over the run of planes when that is much shorter.
+        let short = !all_planes && self.prepare_short_z(z1 - z0);
         let xchunk = kh.div_ceil(parts.min(kh));
+        let (zlen, zbase) = match (&self.short_z, short) {
+            (Some(sz), true) => (sz.len, z0),
+            _ => (k3, 0),
+        };
         let middle = Middle {
             mesh: self.mesh,
+            planes: (z0, z1),
             kh,
             half_a: &self.half_a,
             influence: &self.influence,
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
+            short: self.short_z.as_ref().filter(|_| short),
         };
+        // Sized on first use: the short convolution needs only its own length.
+        if self.half_b.len() < kh * k2 * zlen {
+            self.half_b.resize(kh * k2 * zlen, Complex64::default());
+        }
         run_chunks1(
-            &mut self.half_b,
-            xchunk * k2 * k3,
+            &mut self.half_b[..kh * k2 * zlen],
+            xchunk * k2 * zlen,
             &mut self.scratch,
             parts,
             |ci, b, s| middle.run(ci * xchunk, b, s),
@@ -671,18 +728,24 @@ impl Pme {
         let backward = Backward {
             mesh: self.mesh,
             kh,
+            zlen,
+            zbase,
             half_b: &self.half_b,
             c2r: &*self.c2r,
             ifft_y: &*self.fft_y[1],
         };
+        // Pass 3 on the planes that are read afterwards.
+        let (b0, b1) = if all_planes { (0, k3) } else { (z0, z1) };
+        let nb = (b1 - b0).max(1);
+        let bchunk = nb.div_ceil(parts.min(nb));
         run_chunks(
-            &mut self.real,
-            zchunk * real_plane,
-            &mut self.half_a,
-            zchunk * half_plane,
+            &mut self.real[b0 * real_plane..b1 * real_plane],
+            bchunk * real_plane,
+            &mut self.half_a[b0 * half_plane..b1 * half_plane],
+            bchunk * half_plane,
             &mut self.scratch,
             parts,
-            |ci, r, a, s| backward.run(ci * zchunk, r, a, s),
+            |ci, r, a, s| backward.run(b0 + ci * bchunk, r, a, s),
         );
     }
 
@@ -708,13 +771,13 @@ impl Pme {
             mesh: self.mesh,
             order: p,
         };
-        // Stable counting sort by first (z, y) cell.
-        let k2 = self.mesh[1];
-        let cells = self.mesh[2] * k2;
+        // Stable counting sort by first (y, z) cell in the order of `cell_key`.
+        let (k2, k3) = (self.mesh[1], self.mesh[2]);
+        let cells = k2.div_ceil(ROW_BLOCK) * ROW_BLOCK * k3;
         self.keys.clear();
         self.keys.extend(positions.iter().map(|&r| {
             let b = geometry.base_of(r);
-            (b[2] as usize * k2 + b[1] as usize) as u32
+            cell_key(b[1] as usize, b[2] as usize, k3) as u32
         }));
         self.z_start.clear();
         self.z_start.resize(cells + 1, 0);
@@ -735,6 +798,7 @@ impl Pme {
             self.z_start[c] = self.z_start[c - 1];
         }
         self.z_start[0] = 0;
+        self.planes = self.support_planes();
         // Spline data per sorted slot.
         self.base.resize(n, [0; 3]);
         self.weights.resize(n * 3 * p, 0.0);
@@ -778,6 +842,103 @@ impl Pme {
         self.cache_valid = true;
     }
 
+    /// Makes [`ShortZ`] ready for a run of `width` planes if that pays (transforms of at
+    /// most 3/4 of $K_z$); `false` if the full period is to be used. The kernel is built
+    /// with some room (one spline order more) and kept while the runs fit.
+    fn prepare_short_z(&mut self, width: usize) -> bool {
+        let k3 = self.mesh[2];
+        if !self.allow_short_z {
+            return false;
+        }
+        if self.short_z.as_ref().is_some_and(|s| s.width >= width) {
+            return true;
+        }
+        let pays = |w: usize| 4 * smooth_size(2 * w - 1) <= 3 * k3;
+        if width == 0 || !pays(width) {
+            return false;
+        }
+        let mut w = width + self.order;
+        while !pays(w) {
+            w -= 1;
+        }
+        let len = smooth_size(2 * w - 1);
+        let mut planner = FftPlanner::<f64>::new();
+        let fft = [planner.plan_fft_forward(len), planner.plan_fft_inverse(len)];
+        let [_, k2, _] = self.mesh;
+        let kh = self.kh;
+        let need = fft
+            .iter()
+            .map(|f| f.get_inplace_scratch_len())
+            .max()
+            .unwrap_or(0);
+        if need > self.fft_scratch_len {
+            self.fft_scratch_len = need;
+            for sc in &mut self.scratch {
+                sc.fft.resize(need, Complex64::default());
+            }
+        }
+        // Kernel per (kx, y): the influence function transformed back along z (the
+        // periodic kernel at every plane offset), kept at offsets |d| < w, transformed
+        // with the short length.
+        let mut kernel = vec![0.0; kh * k2 * len];
+        let mut line = vec![Complex64::default(); k3];
+        let mut short = vec![Complex64::default(); len];
+        let mut scratch = vec![Complex64::default(); self.fft_scratch_len.max(need)];
+        let inv_len = 1.0 / len as f64;
+        for (l, kl) in kernel.chunks_mut(len).enumerate() {
+            let g = &self.influence[l * k3..(l + 1) * k3];
+            for (c, &v) in line.iter_mut().zip(g) {
+                *c = Complex64::new(v, 0.0);
+            }
+            self.fft_z[1].process_with_scratch(&mut line, &mut scratch);
+            short.fill(Complex64::default());
+            for d in 0..w {
+                short[d] = Complex64::new(line[d].re, 0.0);
+                if d > 0 {
+                    short[len - d] = Complex64::new(line[k3 - d].re, 0.0);
+                }
+            }
+            fft[0].process_with_scratch(&mut short, &mut scratch);
+            for (k, c) in kl.iter_mut().zip(&short) {
+                *k = c.re * inv_len;
+            }
+        }
+        self.short_z = Some(ShortZ {
+            width: w,
+            len,
+            fft,
+            kernel,
+        });
+        true
+    }
+
+    /// The planes `z0..z1` from the first to the last one that the support of a bucketed
+    /// particle covers (every plane for a support that wraps around the mesh, or no
+    /// particles).
+    fn support_planes(&self) -> (usize, usize) {
+        let [_, k2, k3] = self.mesh;
+        let p = self.order;
+        // Planes that start a support (first plane of some particle).
+        let first: Vec<bool> = (0..k3)
+            .map(|z| {
+                (0..k2).any(|y| {
+                    let c = cell_key(y, z, k3);
+                    self.z_start[c] != self.z_start[c + 1]
+                })
+            })
+            .collect();
+        let covered: Vec<bool> = (0..k3)
+            .map(|z| (0..p.min(k3)).any(|t| first[(z + k3 - t) % k3]))
+            .collect();
+        match (
+            covered.iter().position(|&c| c),
+            covered.iter().rposition(|&c| c),
+        ) {
+            (Some(a), Some(b)) => (a, b + 1),
+            _ => (0, k3),
+        }
+    }
+
     /// Read-only view for the interpolation.
     fn gather_context(&self) -> Gather<'_> {
         Gather {
@@ -794,7 +955,8 @@ impl Pme {
     /// Interpolates $\Phi$ (and its gradient contracted with the moments) at the cached
     /// particles, in the sorted order (for locality in the mesh), then scatters.
     fn gather_particles(&mut self, h: &mut [DVec3], g: Option<&mut [DVec3]>) {
-        let n = h.len();
+        let n = self.z_order.len();
+        let targets = h.len();
         let want_g = g.is_some();
         self.sorted_h.resize(n, DVec3::ZERO);
         self.sorted_g
@@ -816,6 +978,8 @@ impl Pme {
             dweights: &self.dweights,
             ddweights: &self.ddweights,
             moments: &self.sorted_m,
+            index: &self.z_order,
+            targets,
         };
         let (sh, sg) = (&mut self.sorted_h, &mut self.sorted_g);
         #[cfg(feature = "rayon")]
@@ -843,11 +1007,15 @@ impl Pme {
         // Back from mesh units: one derivative with respect to u per factor K/L.
         let scale = ctx.geometry.scale();
         for (k, &j) in self.z_order.iter().enumerate() {
-            h[j as usize] = sh[k] * scale;
+            if (j as usize) < targets {
+                h[j as usize] = sh[k] * scale;
+            }
         }
         if let Some(g) = g {
             for (k, &j) in self.z_order.iter().enumerate() {
-                g[j as usize] = sg[k] * scale;
+                if (j as usize) < targets {
+                    g[j as usize] = sg[k] * scale;
+                }
             }
         }
     }
@@ -1070,74 +1238,128 @@ impl Forward<'_> {
         let p = self.order;
         let comp = k1 * k2;
         let hcomp = kh * k2;
-        for (dz, (rp, hp)) in real
-            .chunks_mut(comp)
-            .zip(half.chunks_mut(hcomp))
-            .enumerate()
-        {
-            let z = z0 + dz;
-            rp.fill(0.0);
-            // Spread rho = sum_j m_j . grad W_j: every particle whose support covers plane
-            // z, in a fixed order: by first row, then by first plane, then by index, so that
-            // the rows being written stay in cache however large the plane.
-            for (c, t) in (0..k2).flat_map(|c| (0..p).map(move |t| (c, t))) {
-                let bucket = (z + k3 * p - t) % k3;
-                let range = self.z_start[bucket * k2 + c] as usize
-                    ..self.z_start[bucket * k2 + c + 1] as usize;
-                for j in range {
-                    let w = &self.weights[j * 3 * p..(j + 1) * 3 * p];
-                    let d = &self.dweights[j * 3 * p..(j + 1) * 3 * p];
-                    let b = self.base[j];
-                    let m = self.moments[j];
-                    let (wz, dzt) = (w[2 * p + t], d[2 * p + t]);
-                    let (bx, by) = (b[0] as usize, b[1] as usize);
-                    let (wx, dx) = (&w[..p], &d[..p]);
-                    for ty in 0..p {
-                        let mut y = by + ty;
-                        if y >= k2 {
-                            y -= k2;
-                        }
-                        let (wy, dy) = (w[p + ty], d[p + ty]);
-                        // rho(x) = a dW_x(x) + c W_x(x) on this row.
-                        let a = m.x * wy * wz;
-                        let c = m.y * dy * wz + m.z * wy * dzt;
-                        let row = &mut rp[y * k1..(y + 1) * k1];
-                        if bx + p <= k1 {
-                            for ((r, &wxt), &dxt) in row[bx..bx + p].iter_mut().zip(wx).zip(dx) {
-                                *r += a * dxt + c * wxt;
-                            }
-                        } else {
-                            for tx in 0..p {
-                                let mut x = bx + tx;
-                                if x >= k1 {
-                                    x -= k1;
-                                }
-                                row[x] += a * dx[tx] + c * wx[tx];
-                            }
-                        }
+        let nz = real.len() / comp;
+        for b0 in (0..nz).step_by(SPREAD_BLOCK) {
+            let b1 = (b0 + SPREAD_BLOCK).min(nz);
+            real[b0 * comp..b1 * comp].fill(0.0);
+            // Spread rho = sum_j m_j . grad W_j: on every plane z the particles whose support
+            // covers it, in a fixed order: by first row, then by first plane, then by index,
+            // so that the rows being written stay in cache however large the plane. A block
+            // of planes is spread row by row, so that a row's particles (contiguous in the
+            // sorted order) are read once for all planes of the block while in cache.
+            for c in 0..k2 {
+                for dz in b0..b1 {
+                    let z = z0 + dz;
+                    let rp = &mut real[dz * comp..(dz + 1) * comp];
+                    for t in 0..p {
+                        let bucket = (z + k3 * p - t) % k3;
+                        let key = cell_key(c, bucket, k3);
+                        let range = self.z_start[key] as usize..self.z_start[key + 1] as usize;
+                        self.spread_bucket(range, t, rp);
                     }
                 }
             }
-            for (rrow, hrow) in rp.chunks_mut(k1).zip(hp.chunks_mut(kh)) {
-                let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
-                assert!(res.is_ok(), "Pme: r2c lengths");
+            for dz in b0..b1 {
+                let rp = &mut real[dz * comp..(dz + 1) * comp];
+                let hp = &mut half[dz * hcomp..(dz + 1) * hcomp];
+                for (rrow, hrow) in rp.chunks_mut(k1).zip(hp.chunks_mut(kh)) {
+                    let res = self.r2c.process_with_scratch(rrow, hrow, &mut s.fft);
+                    assert!(res.is_ok(), "Pme: r2c lengths");
+                }
+                // (y, kx) -> (kx, y), FFT along y.
+                for y in 0..k2 {
+                    for x in 0..kh {
+                        s.plane[x * k2 + y] = hp[y * kh + x];
+                    }
+                }
+                self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
+                hp.copy_from_slice(&s.plane);
             }
-            // (y, kx) -> (kx, y), FFT along y.
-            for y in 0..k2 {
-                for x in 0..kh {
-                    s.plane[x * k2 + y] = hp[y * kh + x];
+        }
+    }
+
+    /// Adds the source density of the sorted slots `range` on the plane `t` of their support
+    /// to the plane `rp`.
+    #[inline]
+    fn spread_bucket(&self, range: std::ops::Range<usize>, t: usize, rp: &mut [f64]) {
+        macro_rules! by_order {
+            ($($p:literal)*) => {
+                match self.order {
+                    $($p => {
+                        for j in range {
+                            self.spread_one::<$p>(j, t, rp);
+                        }
+                    })*
+                    p => unreachable!("order {p}"),
+                }
+            };
+        }
+        by_order!(2 3 4 5 6 7 8 9 10 11 12)
+    }
+
+    /// Adds the source density of sorted slot `j` on the plane `t` of its support to the
+    /// plane `rp` (order `P`: fixed trip counts along the contiguous $x$ axis).
+    #[inline(always)]
+    fn spread_one<const P: usize>(&self, j: usize, t: usize, rp: &mut [f64]) {
+        let [k1, k2, _] = self.pme_mesh;
+        let w = &self.weights[j * 3 * P..(j + 1) * 3 * P];
+        let d = &self.dweights[j * 3 * P..(j + 1) * 3 * P];
+        let b = self.base[j];
+        let m = self.moments[j];
+        let (wz, dzt) = (w[2 * P + t], d[2 * P + t]);
+        let (bx, by) = (b[0] as usize, b[1] as usize);
+        let wx: &[f64; P] = w[..P].try_into().expect("order P");
+        let dx: &[f64; P] = d[..P].try_into().expect("order P");
+        for ty in 0..P {
+            let mut y = by + ty;
+            if y >= k2 {
+                y -= k2;
+            }
+            let (wy, dy) = (w[P + ty], d[P + ty]);
+            // rho(x) = a dW_x(x) + c W_x(x) on this row.
+            let a = m.x * wy * wz;
+            let c = m.y * dy * wz + m.z * wy * dzt;
+            let row = &mut rp[y * k1..(y + 1) * k1];
+            if bx + P <= k1 {
+                let seg: &mut [f64; P] = (&mut row[bx..bx + P]).try_into().expect("order P");
+                for tx in 0..P {
+                    seg[tx] += a * dx[tx] + c * wx[tx];
+                }
+            } else {
+                for tx in 0..P {
+                    let mut x = bx + tx;
+                    if x >= k1 {
+                        x -= k1;
+                    }
+                    row[x] += a * dx[tx] + c * wx[tx];
                 }
             }
-            self.fft_y.process_with_scratch(&mut s.plane, &mut s.fft);
-            hp.copy_from_slice(&s.plane);
         }
     }
 }
+
+/// Rows per block of the particle order (see [`cell_key`]).
+const ROW_BLOCK: usize = 8;
+
+/// Sort key of the cell of first row `y` and first plane `z` ($K_z$ = `k3` planes): blocks
+/// of [`ROW_BLOCK`] rows, in a block by plane, then by row. The interpolation visits the
+/// particles in this order, so that it sweeps the planes once per block of rows with the
+/// rows of the block's supports (a few hundred kB) in cache; each row is loaded about
+/// (`ROW_BLOCK` + order - 1) / `ROW_BLOCK` times per evaluation.
+#[inline]
+fn cell_key(y: usize, z: usize, k3: usize) -> usize {
+    (y / ROW_BLOCK * k3 + z) * ROW_BLOCK + y % ROW_BLOCK
+}
+
+/// Planes spread together in the forward pass (see `Forward::run`).
+const SPREAD_BLOCK: usize = 8;
 
 /// Middle pass: per $k_x$, transpose, FFT along $z$, influence function, inverse FFT.
 struct Middle<'a> {
     /// Mesh size.
     mesh: [usize; 3],
+    /// The planes `z0..z1` that hold sources (zero spectrum elsewhere).
+    planes: (usize, usize),
     /// Half length along $x$.
     kh: usize,
     /// Spectrum after pass 1, layout `[z][kx][y]`.
@@ -1146,17 +1368,29 @@ struct Middle<'a> {
     influence: &'a [f64],
     /// Forward and inverse plans along $z$.
     fft_z: [&'a dyn Fft<f64>; 2],
+    /// The convolution over the run of planes only.
+    short: Option<&'a ShortZ>,
 }
 
 impl Middle<'_> {
     /// Processes the $k_x$ indices from `x0` held in `half_b`.
     fn run(&self, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
+        if let Some(sz) = self.short {
+            self.run_short(sz, x0, half_b, s);
+            return;
+        }
         let [_, k2, k3] = self.mesh;
         let kh = self.kh;
         let comp = k2 * k3;
         for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
             let ix = x0 + dx;
-            for z in 0..k3 {
+            let (z0, z1) = self.planes;
+            for z in (0..z0).chain(z1..k3) {
+                for y in 0..k2 {
+                    bc[y * k3 + z] = Complex64::default();
+                }
+            }
+            for z in z0..z1 {
                 let src = &self.half_a[(z * kh + ix) * k2..][..k2];
                 for (y, &v) in src.iter().enumerate() {
                     bc[y * k3 + z] = v;
@@ -1172,6 +1406,35 @@ impl Middle<'_> {
             self.fft_z[1].process_with_scratch(bc, &mut s.fft);
         }
     }
+
+    /// [`run`](Self::run) by the convolution over the run of planes `z0..z1` only: line
+    /// index `j` is plane `z0 + j`, zero-padded to the length of `sz`.
+    fn run_short(&self, sz: &ShortZ, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
+        let [_, k2, _] = self.mesh;
+        let kh = self.kh;
+        let (z0, z1) = self.planes;
+        let zl = sz.len;
+        let comp = k2 * zl;
+        for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
+            let ix = x0 + dx;
+            for j in z1 - z0..zl {
+                for y in 0..k2 {
+                    bc[y * zl + j] = Complex64::default();
+                }
+            }
+            for z in z0..z1 {
+                let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                for (y, &v) in src.iter().enumerate() {
+                    bc[y * zl + z - z0] = v;
+                }
+            }
+            sz.fft[0].process_with_scratch(bc, &mut s.fft);
+            for (b, &g) in bc.iter_mut().zip(&sz.kernel[ix * comp..(ix + 1) * comp]) {
+                *b *= g;
+            }
+            sz.fft[1].process_with_scratch(bc, &mut s.fft);
+        }
+    }
 }
 
 /// Backward pass: transpose back, inverse FFT along $y$, complex-to-real along $x$.
@@ -1180,6 +1443,10 @@ struct Backward<'a> {
     mesh: [usize; 3],
     /// Half length along $x$.
     kh: usize,
+    /// Length of the $z$ lines of `half_b` ($K_z$, or that of [`ShortZ`]).
+    zlen: usize,
+    /// The plane of index 0 of those lines.
+    zbase: usize,
     /// Spectrum after pass 2, layout `[kx][y][z]`.
     half_b: &'a [Complex64],
     /// Plan along $x$.
@@ -1195,14 +1462,17 @@ impl Backward<'_> {
         let kh = self.kh;
         let comp = k1 * k2;
         let hcomp = kh * k2;
-        let bcomp = k2 * k3;
+        let zl = self.zlen;
+        let bcomp = k2 * zl;
         // Transpose back for all planes of the chunk at once: contiguous runs in z.
         let nz = real.len() / comp;
         debug_assert!(z0 + nz <= k3);
+        let zs = z0 - self.zbase;
+        debug_assert!(zs + nz <= zl);
         for ix in 0..kh {
             let src = &self.half_b[ix * bcomp..][..bcomp];
             for y in 0..k2 {
-                let run = &src[y * k3 + z0..y * k3 + z0 + nz];
+                let run = &src[y * zl + zs..y * zl + zs + nz];
                 for (dz, &v) in run.iter().enumerate() {
                     half[dz * hcomp + ix * k2 + y] = v;
                 }
@@ -1240,6 +1510,11 @@ struct Cached<'a> {
     ddweights: &'a [f64],
     /// Moments per sorted slot, in mesh units.
     moments: &'a [DVec3],
+    /// Particle index per sorted slot.
+    index: &'a [u32],
+    /// Particles below this index are interpolated (the others, e.g. the mirror images of
+    /// ideal poles, only spread).
+    targets: usize,
 }
 
 /// Interpolation of the mesh potential.
@@ -1254,7 +1529,7 @@ impl Gather<'_> {
     /// Field $\sum_g \nabla W(g) P(g)$ and, with the moment `m` (in mesh units), the
     /// moment-contracted Hessian $\sum_g (\nabla\nabla W(g)\cdot\mathbf m) P(g)$ at one point from
     /// its spline data, both in mesh units (derivatives with respect to $u$).
-    #[inline]
+    #[inline(always)]
     fn interpolate(
         &self,
         b: [u32; 3],
@@ -1263,67 +1538,113 @@ impl Gather<'_> {
         ddw: &[f64],
         m: Option<DVec3>,
     ) -> (DVec3, DVec3) {
+        macro_rules! by_order {
+            ($($p:literal)*) => {
+                match self.geometry.order {
+                    $($p => self.interpolate_fixed::<$p>(b, w, dw, ddw, m),)*
+                    p => unreachable!("order {p}"),
+                }
+            };
+        }
+        by_order!(2 3 4 5 6 7 8 9 10 11 12)
+    }
+
+    /// [`interpolate`](Self::interpolate) for order `P`. The sums over the support run as
+    /// vector operations along the contiguous $x$ axis: per plane the rows are combined with
+    /// the $y$ weights, per point the planes with the $z$ weights, and only the last step
+    /// contracts along $x$ (no long dependency chains, fixed trip counts).
+    #[inline(always)]
+    fn interpolate_fixed<const P: usize>(
+        &self,
+        b: [u32; 3],
+        w: &[f64],
+        dw: &[f64],
+        ddw: &[f64],
+        m: Option<DVec3>,
+    ) -> (DVec3, DVec3) {
         let [k1, k2, k3] = self.geometry.mesh;
-        let p = self.geometry.order;
         let comp = k1 * k2;
-        let mut xs = [0usize; MAX_ORDER];
-        let mut ys = [0usize; MAX_ORDER];
-        for t in 0..p {
-            xs[t] = (b[0] as usize + t) % k1;
+        let arr = |s: &[f64]| -> [f64; P] { s[..P].try_into().expect("order P") };
+        let (wx, wy, wz) = (arr(&w[..P]), arr(&w[P..]), arr(&w[2 * P..]));
+        let (dx, dy, dz) = (arr(&dw[..P]), arr(&dw[P..]), arr(&dw[2 * P..]));
+        let bx = b[0] as usize;
+        let wrap = bx + P > k1;
+        let mut ys = [0usize; P];
+        for t in 0..P {
             ys[t] = (b[1] as usize + t) % k2;
         }
-        let (wx, wy, wz) = (&w[..p], &w[p..2 * p], &w[2 * p..3 * p]);
-        let (dx, dy, dz) = (&dw[..p], &dw[p..2 * p], &dw[2 * p..3 * p]);
-        let (ddx, ddy, ddz) = (&ddw[..p], &ddw[p..2 * p], &ddw[2 * p..3 * p]);
-        let bx = b[0] as usize;
-        let wrap = bx + p > k1;
-        let mut buf = [0.0f64; MAX_ORDER];
-        let mut h = DVec3::ZERO;
-        let mut g = DVec3::ZERO;
-        for tz in 0..p {
+        let grad = m.is_some();
+        // Plane sums combined over z: W* with wz, Z* with dz, ZZ* with ddz; *A rows
+        // weighted by wy, *D by dy, *DD by ddy.
+        let [mut wa, mut za, mut wd] = [[0.0f64; P]; 3];
+        let [mut zza, mut zd, mut wdd] = [[0.0f64; P]; 3];
+        let (ddx, ddy, ddz) = if grad {
+            (arr(&ddw[..P]), arr(&ddw[P..]), arr(&ddw[2 * P..]))
+        } else {
+            ([0.0; P], [0.0; P], [0.0; P])
+        };
+        let mut line = [0.0f64; P];
+        for tz in 0..P {
             let z = (b[2] as usize + tz) % k3;
             let plane = &self.real[z * comp..(z + 1) * comp];
-            // Sums over y of the x-line sums (s0 = sum P wx, sx = sum P dx, sxx = sum P ddx)
-            // weighted by wy, dy or ddy.
-            let (mut y_x, mut y_d, mut y_0) = (0.0, 0.0, 0.0);
-            let (mut y_xx, mut y_xd, mut y_dd) = (0.0, 0.0, 0.0);
-            for ty in 0..p {
-                let row = ys[ty] * k1;
-                let line: &[f64] = if wrap {
-                    for tx in 0..p {
-                        buf[tx] = plane[row + xs[tx]];
+            let [mut a, mut d, mut dd] = [[0.0f64; P]; 3];
+            for ty in 0..P {
+                let row = &plane[ys[ty] * k1..(ys[ty] + 1) * k1];
+                if wrap {
+                    for tx in 0..P {
+                        line[tx] = row[(bx + tx) % k1];
                     }
-                    &buf[..p]
                 } else {
-                    &plane[row + bx..row + bx + p]
-                };
-                let (mut s0, mut sx) = (0.0, 0.0);
-                for ((&v, &a), &d) in line.iter().zip(wx).zip(dx) {
-                    s0 += v * a;
-                    sx += v * d;
+                    line.copy_from_slice(&row[bx..bx + P]);
                 }
-                y_x += sx * wy[ty];
-                y_d += s0 * dy[ty];
-                y_0 += s0 * wy[ty];
-                if m.is_some() {
-                    let mut sxx = 0.0;
-                    for (&v, &dd) in line.iter().zip(ddx) {
-                        sxx += v * dd;
+                let (cy, cd) = (wy[ty], dy[ty]);
+                for tx in 0..P {
+                    a[tx] += cy * line[tx];
+                    d[tx] += cd * line[tx];
+                }
+                if grad {
+                    let cdd = ddy[ty];
+                    for tx in 0..P {
+                        dd[tx] += cdd * line[tx];
                     }
-                    y_xx += sxx * wy[ty];
-                    y_xd += sx * dy[ty];
-                    y_dd += s0 * ddy[ty];
                 }
             }
-            h += DVec3::new(y_x * wz[tz], y_d * wz[tz], y_0 * dz[tz]);
-            if let Some(m) = m {
-                g += DVec3::new(
-                    y_xx * wz[tz] * m.x + y_xd * wz[tz] * m.y + y_x * dz[tz] * m.z,
-                    y_xd * wz[tz] * m.x + y_dd * wz[tz] * m.y + y_d * dz[tz] * m.z,
-                    y_x * dz[tz] * m.x + y_d * dz[tz] * m.y + y_0 * ddz[tz] * m.z,
-                );
+            let (cw, cz) = (wz[tz], dz[tz]);
+            for tx in 0..P {
+                wa[tx] += cw * a[tx];
+                za[tx] += cz * a[tx];
+                wd[tx] += cw * d[tx];
+            }
+            if grad {
+                let czz = ddz[tz];
+                for tx in 0..P {
+                    zza[tx] += czz * a[tx];
+                    zd[tx] += cz * d[tx];
+                    wdd[tx] += cw * dd[tx];
+                }
             }
         }
+        let dot = |u: &[f64; P], v: &[f64; P]| -> f64 {
+            let mut s = 0.0;
+            for t in 0..P {
+                s += u[t] * v[t];
+            }
+            s
+        };
+        let h = DVec3::new(dot(&dx, &wa), dot(&wx, &wd), dot(&wx, &za));
+        let g = match m {
+            Some(m) => {
+                // The Hessian of the interpolated potential (symmetric) times m.
+                let (hxx, hxy, hxz) = (dot(&ddx, &wa), dot(&dx, &wd), dot(&dx, &za));
+                let (hyy, hyz, hzz) = (dot(&wx, &wdd), dot(&wx, &zd), dot(&wx, &zza));
+                DVec3::new(
+                    hxx * m.x + hxy * m.y + hxz * m.z,
+                    hxy * m.x + hyy * m.y + hyz * m.z,
+                    hxz * m.x + hyz * m.y + hzz * m.z,
+                )
+            }
+            None => DVec3::ZERO,
+        };
         (h, g)
     }
 
@@ -1345,16 +1666,21 @@ impl Gather<'_> {
                 m,
             )
         };
+        let skip = |j: usize| cache.index[j] as usize >= cache.targets;
         match g {
             Some(g) => {
                 for (k, (hi, gi)) in h.iter_mut().zip(g.iter_mut()).enumerate() {
                     let j = start + k;
-                    (*hi, *gi) = at(j, Some(cache.moments[j]));
+                    if !skip(j) {
+                        (*hi, *gi) = at(j, Some(cache.moments[j]));
+                    }
                 }
             }
             None => {
                 for (k, hi) in h.iter_mut().enumerate() {
-                    *hi = at(start + k, None).0;
+                    if !skip(start + k) {
+                        *hi = at(start + k, None).0;
+                    }
                 }
             }
         }
@@ -1796,6 +2122,52 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Particles in a thin layer of a tall box: the transforms skip the empty planes and the
+    /// convolution along z runs over the layer's planes only (`ShortZ`). The field at the
+    /// particles must equal the field at the same points by the full-period path
+    /// (`field_at_points` transforms every plane), up to rounding, and the force quantity
+    /// must equal the one with the short path switched off.
+    #[test]
+    fn thin_layer_matches_the_full_period() {
+        let lo = DVec3::new(0.0, 0.0, -20.0) * UM;
+        let lengths = DVec3::new(10.0, 9.0, 40.0) * UM;
+        let alpha = 3.5 / (3.0 * UM);
+        let mut rng = Rng::new(11);
+        let pos: Vec<DVec3> = (0..300)
+            .map(|_| {
+                DVec3::new(
+                    rng.uniform() * lengths.x,
+                    rng.uniform() * lengths.y,
+                    (rng.uniform() * 4.0 - 2.0) * UM,
+                )
+            })
+            .collect();
+        let mom: Vec<DVec3> = (0..300)
+            .map(|_| DVec3::new(rng.normal(), rng.normal(), rng.normal() + 2.0) * 1e-13)
+            .collect();
+        let (mesh, order) = Pme::parameters_for(lengths, alpha, 1e-7);
+        let mut pme = Pme::new(lo, lengths, alpha, mesh, order);
+        let n = pos.len();
+        let (mut h, mut g, mut at) = (
+            vec![DVec3::ZERO; n],
+            vec![DVec3::ZERO; n],
+            vec![DVec3::ZERO; n],
+        );
+        pme.apply(&pos, &mom, &mut h, Some(&mut g));
+        let (z0, z1) = pme.planes;
+        assert!(z1 - z0 < mesh[2] / 2, "planes {z0}..{z1} of {}", mesh[2]);
+        assert!(pme.short_z.is_some(), "short convolution along z not used");
+        pme.field_at_points(&pos, &mom, &pos, &mut at);
+        assert!(rel(&h, &at) < 1e-13, "field {:e}", rel(&h, &at));
+        // Field and force quantity with the short path switched off.
+        let mut full = Pme::new(lo, lengths, alpha, mesh, order);
+        let (mut h2, mut g2) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        full.allow_short_z = false;
+        full.apply(&pos, &mom, &mut h2, Some(&mut g2));
+        assert!(rel(&h, &h2) < 1e-13, "field {:e}", rel(&h, &h2));
+        assert!(rel(&g, &g2) < 1e-13, "force {:e}", rel(&g, &g2));
     }
 
     /// Timing at 1e5 particles in 100 x 100 x 40 um: run with

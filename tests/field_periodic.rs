@@ -374,3 +374,44 @@ fn serial_and_parallel_results_are_bitwise_identical() {
         );
     }
 }
+
+#[test]
+fn the_pair_cache_stays_within_its_budget_in_a_padded_slab() {
+    // A wide, thin slab: its periodic cell is mostly vacuum padding, so a pair estimate from
+    // the cell's mean density would be several times too low and let the cache outgrow its
+    // budget (what happened at N = 1e6 before: 6 GB for a 1 GiB budget). For every budget
+    // the cache (the memory with it minus the memory without it) must stay below the
+    // budget; and a generous budget must really cache (the cache is worth something). The
+    // 5 % slack covers the estimate's fluctuation (random positions).
+    let a = 0.5e-6;
+    let (l, h) = (60e-6, 4e-6);
+    let pos = mrfluid::scene::random_suspension(0.3, a, l, l, 0.0, h, 5).unwrap();
+    let mom = vec![DVec3::new(0.0, 0.0, 1e-13); pos.len()];
+    let geometry = Periodicity::Slab {
+        lx: l,
+        ly: l,
+        z_lo: 0.0,
+        z_hi: h,
+    };
+    let n = pos.len();
+    let memory = |budget: usize| {
+        let mut op = PeriodicSum::new(geometry, 1e-5)
+            .unwrap()
+            .with_pair_cache(budget);
+        let mut b = vec![DVec3::ZERO; n];
+        op.fields(&pos, &mom, &mut b);
+        op.fields(&pos, &mom, &mut b);
+        op.memory_bytes()
+    };
+    let base = memory(0);
+    let mut cached_somewhere = false;
+    for budget in [1 << 20, 4 << 20, 16 << 20, 64 << 20, 1 << 30] {
+        let extra = memory(budget).saturating_sub(base);
+        assert!(
+            extra as f64 <= 1.05 * budget as f64,
+            "budget {budget} B, cache {extra} B"
+        );
+        cached_somewhere |= extra > 0;
+    }
+    assert!(cached_somewhere, "no budget up to 1 GiB enabled the cache");
+}

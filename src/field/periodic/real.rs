@@ -426,9 +426,22 @@ impl RealSpace {
         }
         self.target_order(n_targets);
         self.cache_valid = false;
-        // Expected pairs: density times the cut-off sphere.
+        // Expected pairs: density times the cut-off sphere. The density is that of the
+        // sources' own layer, not of the periodic cell: a slab's cell is mostly vacuum
+        // padding, and its mean density would underestimate the pairs (and let the cache
+        // outgrow its budget several times). A layer thinner than 4/3 of the cut-off counts
+        // as that thick, which is exact for a monolayer (pi r_c^2 per unit area).
         let n_src = self.sorted_pos.len();
-        let volume = self.lengths.x * self.lengths.y * self.lengths.z;
+        let (z_min, z_max) = self
+            .sorted_pos
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.z), b.max(p.z))
+            });
+        let thickness = (z_max - z_min)
+            .max(4.0 / 3.0 * self.cutoff)
+            .min(self.lengths.z);
+        let volume = self.lengths.x * self.lengths.y * thickness;
         let expected =
             n_targets as f64 * n_src as f64 / volume * 4.0 / 3.0 * PI * self.cutoff.powi(3);
         if expected * PAIR_BYTES as f64 > budget as f64 {

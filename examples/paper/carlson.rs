@@ -85,34 +85,17 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
 
     let h_max = sim.iter().flatten().map(|p| p.0).fold(0.0f64, f64::max);
     let dense: Vec<f64> = (0..=200).map(|i| h_max * i as f64 / 200.0).collect();
-    let mut plot = Plot::new(
+    let plot = against_carlson(
         format!(
             "Simulated MRF (N = {}, χ_mat = 5.7, {}) vs Carlson (2005) empirical fit",
             all[0].n, cfg.structure
         ),
         Axis::linear("internal field μ₀H_in [T]").range(0.0, h_max),
         Axis::linear("μ₀M [T]"),
-    )
-    .legend(Legend::LowerRight)
-    .size(900, 640);
-    for (k, (s, c)) in all.iter().zip(&sim).enumerate() {
-        plot.push(
-            Series::line(format!("simulated φ = {:.2}", s.phi), c.clone())
-                .marker(Marker::Circle)
-                .color(k),
-        );
-        plot.push(
-            Series::line(
-                format!("Carlson φ = {:.2}", s.phi),
-                dense
-                    .iter()
-                    .map(|&h| (h, carlson_mu0_m(s.phi, h)))
-                    .collect(),
-            )
-            .color(k)
-            .style(LineStyle::Dashed),
-        );
-    }
+        all.iter().map(|s| s.phi).zip(&sim),
+        &dense,
+        carlson_mu0_m,
+    );
     plot.save_svg(&out.path("carlson_comparison.svg"))?;
 
     for (s, c) in all.iter().zip(&sim) {
@@ -201,7 +184,7 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
 
     let h_max = sim.iter().flatten().map(|p| p.0).fold(0.0f64, f64::max);
     let dense: Vec<f64> = (0..=200).map(|i| h_max * i as f64 / 200.0).collect();
-    let mut plot = Plot::new(
+    let mut plot = against_carlson(
         format!(
             "Closed-circuit B-H between ideal poles: simulated MRF (N = {}, χ_mat = 5.7, {}) vs \
              Carlson (2005)",
@@ -209,24 +192,10 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
         ),
         Axis::linear("field in the gap μ₀H_gap [T]").range(0.0, h_max),
         Axis::linear("flux density B = μ₀(H_gap + M_z) [T]"),
-    )
-    .legend(Legend::LowerRight)
-    .size(900, 640);
-    for (k, (s, c)) in all.iter().zip(&sim).enumerate() {
-        plot.push(
-            Series::line(format!("simulated φ = {:.2}", s.phi), c.clone())
-                .marker(Marker::Circle)
-                .color(k),
-        );
-        plot.push(
-            Series::line(
-                format!("Carlson φ = {:.2}", s.phi),
-                dense.iter().map(|&h| (h, carlson_b(s.phi, h))).collect(),
-            )
-            .color(k)
-            .style(LineStyle::Dashed),
-        );
-    }
+        all.iter().map(|s| s.phi).zip(&sim),
+        &dense,
+        carlson_b,
+    );
     plot.push(
         Series::line("vacuum B = μ₀H", vec![(0.0, 0.0), (h_max, h_max)])
             .rgb(120, 120, 120)
@@ -302,4 +271,35 @@ pub fn bh_poles(cfg: &Config, out: &mut Output, all: &[Sweep]) -> Result<(), Box
         );
     }
     Ok(())
+}
+
+/// A plot of simulated curves (markers) against Carlson's fit `fit(phi, h)` on `dense`
+/// (dashed), one colour per volume fraction.
+fn against_carlson<'a>(
+    title: String,
+    x: Axis,
+    y: Axis,
+    curves: impl Iterator<Item = (f64, &'a Vec<(f64, f64)>)>,
+    dense: &[f64],
+    fit: fn(f64, f64) -> f64,
+) -> Plot {
+    let mut plot = Plot::new(title, x, y)
+        .legend(Legend::LowerRight)
+        .size(900, 640);
+    for (k, (phi, c)) in curves.enumerate() {
+        plot.push(
+            Series::line(format!("simulated φ = {phi:.2}"), c.clone())
+                .marker(Marker::Circle)
+                .color(k),
+        );
+        plot.push(
+            Series::line(
+                format!("Carlson φ = {phi:.2}"),
+                dense.iter().map(|&h| (h, fit(phi, h))).collect(),
+            )
+            .color(k)
+            .style(LineStyle::Dashed),
+        );
+    }
+    plot
 }

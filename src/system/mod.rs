@@ -668,8 +668,12 @@ impl System {
         magnitudes: &[f64],
     ) -> Result<Vec<CurveRow>, SweepError> {
         let mut rows = Vec::with_capacity(magnitudes.len());
-        self.sweep(direction, magnitudes, |sys, e, b, row| {
-            let dir = if b == 0.0 { e } else { sys.applied_direction() };
+        self.sweep(direction, magnitudes, |sys, e, row| {
+            let dir = if row.b_applied == 0.0 {
+                e
+            } else {
+                sys.applied_direction()
+            };
             let (d, evals) = sys.tangent_response(dir, false)?;
             rows.push(CurveRow {
                 b_applied: row.b_applied,
@@ -697,7 +701,7 @@ impl System {
         magnitudes: &[f64],
     ) -> Result<Vec<MagnetizationRow>, SweepError> {
         let mut rows = Vec::with_capacity(magnitudes.len());
-        self.sweep(direction, magnitudes, |_, _, _, row| {
+        self.sweep(direction, magnitudes, |_, _, row| {
             rows.push(row);
             Ok(())
         })?;
@@ -709,7 +713,7 @@ impl System {
         &mut self,
         direction: DVec3,
         magnitudes: &[f64],
-        mut each: impl FnMut(&mut Self, DVec3, f64, MagnetizationRow) -> Result<(), SolveError>,
+        mut each: impl FnMut(&mut Self, DVec3, MagnetizationRow) -> Result<(), SolveError>,
     ) -> Result<(), SweepError> {
         let e =
             direction
@@ -742,7 +746,7 @@ impl System {
                 field_evaluations: report.field_evaluations,
                 residual: report.residual,
             };
-            each(self, e, b, row)?;
+            each(self, e, row)?;
         }
         Ok(())
     }

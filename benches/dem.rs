@@ -134,6 +134,7 @@ fn bench_dem(c: &mut Criterion) {
 
         let mut solve_sys = System::builder()
             .magnetic_particles(magnetic, R, iron())
+            .fluid_volume(1e-15)
             .applied_field(DVec3::new(0.0, 0.0, B))
             .allow_overlap(0.5)
             .build()

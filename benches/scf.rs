@@ -30,6 +30,7 @@ fn suspension(n: usize) -> System {
     let pos = jittered_lattice(n, A, 0.3, &mut rng);
     System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, B_LOW))
         .build()
         .expect("valid benchmark scene")

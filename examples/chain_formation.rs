@@ -341,6 +341,12 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         last[2],
         t_start.elapsed().as_secs_f64()
     );
+    println!(
+        "M_MRF divides by the fluid volume {:.4e} m^3 ({}), magnetic boundary {:?}",
+        sys.fluid_volume(),
+        sys.volume_source(),
+        sys.magnetic_boundary()
+    );
     println!("wrote {} files to {}", files.len(), opts.out.display());
     Ok(())
 }

@@ -229,6 +229,7 @@ fn run_solvers(n: usize, rows: &mut Vec<SolverRow>) -> Result<(), Box<dyn Error>
         let build = |solver: SelfConsistentSolver| {
             System::builder()
                 .magnetic_particles(&pos, RADIUS, material.clone())
+                .fluid_volume(1e-15)
                 .applied_field(DVec3::new(0.0, 0.0, b))
                 .solver(solver)
                 .build()

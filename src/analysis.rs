@@ -300,6 +300,7 @@ impl<'a> Snapshot<'a> {
     /// let iron = Material::new(Tanh::new(1.36e6, 5.7)?, -1.0 / 3.0)?;
     /// let sys = System::builder()
     ///     .magnetic_particles(&[DVec3::ZERO, DVec3::new(0.0, 0.0, 1e-6)], 0.5e-6, iron)
+    ///     .fluid_volume(1e-15)
     ///     .build()?;
     /// let snap = Snapshot::from_system(&sys);
     /// assert_eq!(snap.member_count(), 2);

@@ -99,7 +99,7 @@ pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
 pub use system::{
     BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MagnetizationRow, MomentPolicy,
-    RunParameters, StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
+    RunParameters, StepReport, SweepError, System, SystemBuilder, VolumeSource, WallReport, Walls,
 };
 
 /// What nearly every program uses, in one import: `use mrfluid::prelude::*;`.
@@ -110,6 +110,7 @@ pub use system::{
 /// let mut sys = System::builder()
 ///     .magnetic_particles(&[DVec3::ZERO], 0.5e-6, iron)
 ///     .applied_field(DVec3::new(0.0, 0.0, 0.1))
+///     .fluid_volume(1e-17) // an open box has no volume of its own [m^3]
 ///     .build()?;
 /// sys.solve_moments()?;
 /// assert!(sys.moments()[0].z > 0.0);

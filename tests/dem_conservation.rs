@@ -101,6 +101,7 @@ fn free_cloud_keeps_zero_total_momentum() {
     let b = 0.42;
     let mut sys = System::builder()
         .magnetic_particles(&pos, R, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, b))
         .dipoles(DipoleForce::new())
         .contacts(hertz)

@@ -21,6 +21,7 @@ fn system(pos: &[DVec3], method: FieldMethod) -> System {
     let iron = Material::new(Tanh::new(1.709 / MU0, 5.7).unwrap(), -1.0 / 3.0).unwrap();
     System::builder()
         .magnetic_particles(pos, 0.5e-6, iron)
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
         .field_method(method)
         .build()
@@ -60,6 +61,7 @@ fn invalid_accuracy_is_a_typed_error() {
     for acc in [0.0, -1.0, f64::NAN, 2.0] {
         let r = System::builder()
             .magnetic_particles(&lattice(2), 0.5e-6, iron.clone())
+            .fluid_volume(1e-15)
             .field_method(FieldMethod::Auto { accuracy: acc })
             .build();
         assert!(

@@ -29,6 +29,7 @@ fn overlapping_magnetic_particles_are_rejected_naming_the_pair() {
     ];
     let err = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .build()
         .unwrap_err();
     match err {
@@ -49,6 +50,7 @@ fn overlapping_magnetic_particles_are_rejected_naming_the_pair() {
     // Across species: indices follow the build order (species 0 first).
     let err = System::builder()
         .magnetic_particles(&[DVec3::ZERO, DVec3::new(5.0 * A, 0.0, 0.0)], A, iron())
+        .fluid_volume(1e-15)
         .magnetic_particles(&[DVec3::new(5.0 * A, 1.2 * A, 0.0)], 0.3e-6, iron())
         .build()
         .unwrap_err();
@@ -87,6 +89,7 @@ fn overlap_across_a_periodic_face_is_rejected_naming_the_pair() {
     // The same three particles in an open box are far apart: the build succeeds.
     assert!(System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .build()
         .is_ok());
 }
@@ -97,6 +100,7 @@ fn coincident_particles_are_always_rejected() {
     for allow in [0.0, 0.5, 0.99] {
         let err = System::builder()
             .magnetic_particles(&pos, A, iron())
+            .fluid_volume(1e-15)
             .allow_overlap(allow)
             .build()
             .unwrap_err();
@@ -112,11 +116,13 @@ fn touching_is_fine_and_allow_overlap_accepts_small_overlaps() {
     // Exactly touching (up to the rounding of the coordinates).
     assert!(System::builder()
         .magnetic_particles(&pair(2.0 * A), A, iron())
+        .fluid_volume(1e-15)
         .build()
         .is_ok());
     // Touching chains and lattices from the generators too.
     assert!(System::builder()
         .magnetic_particles(&bct_bundle(3, 3, 4, A), A, iron())
+        .fluid_volume(1e-15)
         .magnetic_particles(&[DVec3::new(0.0, 0.0, 100.0 * A)], A, iron())
         .build()
         .is_ok());
@@ -124,11 +130,13 @@ fn touching_is_fine_and_allow_overlap_accepts_small_overlaps() {
     let p = pair(1.98 * A);
     let err = System::builder()
         .magnetic_particles(&p, A, iron())
+        .fluid_volume(1e-15)
         .build()
         .unwrap_err();
     assert!(matches!(err, BuildError::Overlap { i: 0, j: 1, .. }));
     let mut sys = System::builder()
         .magnetic_particles(&p, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
         .allow_overlap(0.05)
         .build()
@@ -138,6 +146,7 @@ fn touching_is_fine_and_allow_overlap_accepts_small_overlaps() {
     // ...but not a 6 % overlap.
     let err = System::builder()
         .magnetic_particles(&pair(1.94 * A), A, iron())
+        .fluid_volume(1e-15)
         .allow_overlap(0.05)
         .build()
         .unwrap_err();
@@ -145,6 +154,7 @@ fn touching_is_fine_and_allow_overlap_accepts_small_overlaps() {
     // Non-magnetic particles may overlap anything (walls are dense ensembles).
     assert!(System::builder()
         .magnetic_particles(&[DVec3::ZERO], A, iron())
+        .fluid_volume(1e-15)
         .non_magnetic_particles(&[DVec3::new(A, 0.0, 0.0), DVec3::new(1.5 * A, 0.0, 0.0)], A)
         .build()
         .is_ok());
@@ -155,6 +165,7 @@ fn invalid_overlap_fractions_are_parameter_errors() {
     for f in [-0.1, 1.0, f64::NAN, f64::INFINITY] {
         let err = System::builder()
             .magnetic_particles(&pair(3.0 * A), A, iron())
+            .fluid_volume(1e-15)
             .allow_overlap(f)
             .build()
             .unwrap_err();
@@ -174,6 +185,7 @@ fn non_finite_inputs_give_typed_errors() {
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let err = System::builder()
             .magnetic_particles(&[DVec3::ZERO, DVec3::new(0.0, bad, 0.0)], A, iron())
+            .fluid_volume(1e-15)
             .build()
             .unwrap_err();
         assert!(
@@ -182,6 +194,7 @@ fn non_finite_inputs_give_typed_errors() {
         );
         let err = System::builder()
             .magnetic_particles(&[DVec3::ZERO], A, iron())
+            .fluid_volume(1e-15)
             .non_magnetic_particles(
                 &[DVec3::new(5.0 * A, 0.0, 0.0), DVec3::new(bad, 0.0, 0.0)],
                 A,
@@ -197,6 +210,7 @@ fn non_finite_inputs_give_typed_errors() {
     for r in [0.0, -A, f64::NAN, f64::INFINITY] {
         let err = System::builder()
             .magnetic_particles(&[DVec3::ZERO], r, iron())
+            .fluid_volume(1e-15)
             .build()
             .unwrap_err();
         assert!(
@@ -219,6 +233,7 @@ fn non_finite_inputs_give_typed_errors() {
     for bad in [f64::NAN, f64::INFINITY] {
         let err = System::builder()
             .magnetic_particles(&[DVec3::ZERO], A, iron())
+            .fluid_volume(1e-15)
             .applied_field(DVec3::new(0.0, bad, 0.1))
             .build()
             .unwrap_err();
@@ -229,6 +244,7 @@ fn non_finite_inputs_give_typed_errors() {
     }
     let mut sys = System::builder()
         .magnetic_particles(&pair(2.0 * A), A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
         .build()
         .unwrap();
@@ -283,6 +299,7 @@ fn solver_settings_are_validated() {
 fn observable_arguments_are_validated() {
     let mut sys = System::builder()
         .magnetic_particles(&pair(2.0 * A), A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
         .build()
         .unwrap();
@@ -353,6 +370,7 @@ fn zero_applied_field_gives_exactly_zero_moments() {
     let pos = bct_bundle(3, 3, 4, A);
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, material(Law::Tanh, 100.0))
+        .fluid_volume(1e-15)
         .dipoles(DipoleForce::new())
         .build()
         .unwrap();
@@ -382,6 +400,7 @@ fn switching_the_field_off_after_a_solve_gives_exactly_zero_moments() {
         ] {
             let mut sys = System::builder()
                 .magnetic_particles(&pos, A, iron())
+                .fluid_volume(1e-15)
                 .applied_field(DVec3::new(0.0, 0.0, 0.14))
                 .solver(solver)
                 .build()
@@ -448,6 +467,7 @@ fn a_particle_in_zero_local_field_has_zero_moment() {
     let build = |solver: mrfluid::SelfConsistentSolver| {
         System::builder()
             .magnetic_particles(&pos, A, iron())
+            .fluid_volume(1e-15)
             .applied_field(b)
             .field_operator(CancelAtZero {
                 b_applied: b,
@@ -486,12 +506,14 @@ fn non_magnetic_particles_never_change_the_moments() {
     let b = DVec3::new(0.1, 0.0, 0.3);
     let mut with = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .non_magnetic_particles(&wall, 0.7 * A)
         .applied_field(b)
         .build()
         .unwrap();
     let mut without = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(b)
         .build()
         .unwrap();

@@ -26,6 +26,7 @@ fn cluster(n: usize, phi: f64, b: DVec3, seed: u64) -> System {
     let pos = random_spheres(n, A, cube_side(n, A, phi), &mut rng);
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(b)
         .dipoles(DipoleForce::new())
         .solver(Anderson::new(1e-12, 20, 200).unwrap())
@@ -102,6 +103,7 @@ fn non_magnetic_particles_feel_no_dipole_force() {
     ];
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .non_magnetic_particles(&walls, A)
         .applied_field(DVec3::new(0.0, 0.0, 0.42))
         .dipoles(DipoleForce::new())
@@ -120,6 +122,7 @@ fn saturated_pair(offset: DVec3) -> (Vec<DVec3>, Vec<DVec3>) {
     let pos = [-0.5 * offset, 0.5 * offset];
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 100.0))
         .dipoles(DipoleForce::new())
         .build()
@@ -162,6 +165,7 @@ fn forces_follow_a_change_of_the_applied_field() {
     let pos = [DVec3::new(0.0, 0.0, -A), DVec3::new(0.0, 0.0, A)];
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.14))
         .dipoles(DipoleForce::new())
         .build()

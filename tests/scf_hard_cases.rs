@@ -46,6 +46,7 @@ fn rho_k_lower_bound(pos: &[DVec3]) -> f64 {
 fn hard_system(pos: &[DVec3], b: DVec3) -> System {
     System::builder()
         .magnetic_particles(pos, A, material(Law::Tanh, CHI_HARD))
+        .fluid_volume(1e-15)
         .applied_field(b)
         .build()
         .unwrap()
@@ -226,6 +227,7 @@ fn observer_is_called_once_per_iteration() {
             // chi = 100 on this small bundle diverges under Picard; use the paper's iron.
             sys = System::builder()
                 .magnetic_particles(&pos, A, iron())
+                .fluid_volume(1e-15)
                 .applied_field(DVec3::new(0.0, 0.0, 0.14))
                 .solver(Picard::default())
                 .build()

@@ -200,6 +200,7 @@ fn far_field_fit_reproduces_the_total_moment() {
     let size = 10.0 * 2.6 * A;
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .build()
         .unwrap();
     // Distances 20 to 100 sample sizes along the field, from the block's centre.

@@ -258,6 +258,7 @@ fn boundary_that_the_box_cannot_carry_is_rejected() {
     let p = [DVec3::ZERO];
     let err = System::builder()
         .magnetic_particles(&p, A, iron())
+        .fluid_volume(1e-15)
         .magnetic_boundary(MagneticBoundary::Poles)
         .build()
         .unwrap_err();
@@ -281,6 +282,7 @@ fn a_periodic_box_defaults_to_the_slab_boundary() {
     assert_eq!(sys.magnetic_boundary(), MagneticBoundary::Slab);
     let open = System::builder()
         .magnetic_particles(&[DVec3::ZERO], A, iron())
+        .fluid_volume(1e-15)
         .build()
         .unwrap();
     assert_eq!(open.magnetic_boundary(), MagneticBoundary::Open);

@@ -29,6 +29,7 @@ fn tight() -> Anderson {
 fn solve(pos: &[DVec3], mat: &Material, b: DVec3) -> Vec<DVec3> {
     let mut sys = System::builder()
         .magnetic_particles(pos, A, mat.clone())
+        .fluid_volume(1e-15)
         .applied_field(b)
         .solver(tight())
         .build()

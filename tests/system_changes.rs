@@ -90,6 +90,7 @@ fn wall_velocities_are_validated_and_need_walls() {
     );
     let mut open = System::builder()
         .magnetic_particles(&[DVec3::ZERO], A, iron())
+        .fluid_volume(1e-15)
         .build()
         .unwrap();
     assert!(matches!(
@@ -137,6 +138,7 @@ fn the_time_step_follows_a_new_drag_law() {
     let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * A)];
     let mut sys = System::builder()
         .magnetic_particles(&pos, A, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.1))
         .dipoles(DipoleForce::new())
         .contacts(Hertz::new(3e7, 0.3).unwrap())

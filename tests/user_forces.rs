@@ -103,6 +103,7 @@ fn chain() -> SystemBuilder {
         .collect();
     System::builder()
         .magnetic_particles(&pos, R, iron())
+        .fluid_volume(1e-15)
         .applied_field(DVec3::new(0.0, 0.0, 0.2))
         .dipoles(DipoleForce::new())
 }

@@ -4,7 +4,7 @@ use glam::DVec3;
 
 use super::params::RunParameters;
 use super::parts::{Models, Scratch, State};
-use super::System;
+use super::{System, VolumeSource};
 use crate::consts::{sphere_volume, IRON_DENSITY};
 use crate::error::{sci, ParameterError};
 use crate::field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
@@ -33,6 +33,7 @@ use crate::solver::SelfConsistentSolver;
 /// let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1.2e-6)];
 /// let system = System::builder()
 ///     .magnetic_particles(&pos, 0.5e-6, iron)
+///     .fluid_volume(1e-15)
 ///     .applied_field(DVec3::new(0.0, 0.0, 0.1))
 ///     .dipoles(DipoleForce::new())
 ///     .contacts(Hertz::new(1e7, 0.3)?)
@@ -239,9 +240,18 @@ impl SystemBuilder {
         self
     }
 
-    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] that Eq. 25 divides by. Default: the volume
-    /// between the walls for a slab box, otherwise the bounding box of the magnetic
-    /// spheres (set it for a meaningful $M_\mathrm{MRF}$ of an isolated cluster).
+    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] that Eq. 25 divides by
+    /// ($\mathbf M_\mathrm{MRF} = \sum_i \mathbf m_i / V_\mathrm{MRF}$, and
+    /// $\mu_{r,\mathrm{dif}} - 1$ likewise).
+    ///
+    /// Default: the volume of the box, $L_x L_y (z_\mathrm{hi} - z_\mathrm{lo})$, for a box
+    /// that has one (a gap between walls that is periodic in x and y, a fully periodic box).
+    /// An open box has no volume, so a system with magnetic particles in an open box needs
+    /// this call: [`build`](Self::build) fails with [`BuildError::FluidVolumeRequired`]
+    /// otherwise. There is no guessed default, because every guess biases the result: the
+    /// spheres' bounding box made $M_\mathrm{MRF}$ of a simple cubic cube 13.6 % too low. For
+    /// a sample of $N$ spheres of volume $V_p$ at volume fraction $\phi$ give
+    /// $N V_p/\phi$. [`System::volume_source`] says which volume a system uses.
     pub fn fluid_volume(mut self, volume: f64) -> Self {
         self.fluid_volume = Some(volume);
         self
@@ -347,6 +357,7 @@ impl SystemBuilder {
     /// let build = |threads| {
     ///     System::builder()
     ///         .magnetic_particles(&pos, 1e-6, iron.clone())
+    ///         .fluid_volume(1e-15)
     ///         .applied_field(DVec3::new(0.0, 0.0, 0.1))
     ///         .threads(threads)
     ///         .build()
@@ -520,7 +531,7 @@ impl SystemBuilder {
                 self.allow_overlap,
             ));
         }
-        let fluid_volume = match self.fluid_volume {
+        let (fluid_volume, volume_source) = match self.fluid_volume {
             Some(v) => {
                 if !(v > 0.0 && v.is_finite()) {
                     return Err(ParameterError::NotPositive {
@@ -529,13 +540,9 @@ impl SystemBuilder {
                     }
                     .into());
                 }
-                v
+                (v, VolumeSource::Given)
             }
-            None => default_volume(
-                &self.sim_box,
-                &positions[..n_magnetic],
-                &radii[..n_magnetic],
-            ),
+            None => box_volume(&self.sim_box, n_magnetic)?,
         };
         check_in_box(&positions[..n_mobile], &self.sim_box)?;
         let magnetic_boundary = self.magnetic_boundary.unwrap_or(
@@ -655,6 +662,7 @@ impl SystemBuilder {
             materials,
             b_applied: b,
             fluid_volume,
+            volume_source,
             magnetic_boundary,
             periodicity,
             field_accuracy: match self.field_method {
@@ -718,22 +726,18 @@ fn check_radius(r: f64) -> Result<(), ParameterError> {
     }
 }
 
-fn default_volume(sim_box: &SimBox, positions: &[DVec3], radii: &[f64]) -> f64 {
-    let (lo, hi) = (sim_box.lo(), sim_box.hi());
-    let v = (hi - lo).element_product();
+/// The fluid volume when none is given: the box's (between the walls, times the lateral
+/// periods); an open box has none, which is an error if there are magnetic particles and
+/// an unbounded volume (so that $\mathbf M_\mathrm{MRF} = 0$) if there are none.
+fn box_volume(sim_box: &SimBox, n_magnetic: usize) -> Result<(f64, VolumeSource), BuildError> {
+    let v = (sim_box.hi() - sim_box.lo()).element_product();
     if v.is_finite() && v > 0.0 {
-        return v;
+        Ok((v, VolumeSource::Box))
+    } else if n_magnetic == 0 {
+        Ok((f64::INFINITY, VolumeSource::Unbounded))
+    } else {
+        Err(BuildError::FluidVolumeRequired { n_magnetic })
     }
-    if positions.is_empty() {
-        return 1.0;
-    }
-    let mut a = DVec3::splat(f64::INFINITY);
-    let mut b = DVec3::splat(f64::NEG_INFINITY);
-    for (p, r) in positions.iter().zip(radii) {
-        a = a.min(*p - DVec3::splat(*r));
-        b = b.max(*p + DVec3::splat(*r));
-    }
-    (b - a).element_product()
 }
 
 /// First pair (lowest `i`, then lowest `j`) whose overlap exceeds `allowed` times the
@@ -907,6 +911,18 @@ pub enum BuildError {
         needed: f64,
         /// Allowed overlap as a fraction of the smaller radius.
         allowed: f64,
+    },
+    /// The box is open (not periodic, no walls), so it has no volume for
+    /// $\mathbf M_\mathrm{MRF}$ (Eq. 25), and none was given.
+    #[error(
+        "the box is open, so it has no volume to divide the moment of the {n_magnetic} \
+         magnetic particles by (M_MRF, Eq. 25): give the fluid volume with \
+         SystemBuilder::fluid_volume (for N spheres of volume V_p at volume fraction phi: \
+         N V_p / phi), or use a periodic box"
+    )]
+    FluidVolumeRequired {
+        /// Number of magnetic particles.
+        n_magnetic: usize,
     },
     /// A particle lies outside the simulation box (through a wall).
     #[error(

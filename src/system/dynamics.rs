@@ -621,6 +621,7 @@ mod tests {
             .collect();
         let mut sys = System::builder()
             .magnetic_particles(&pos, 1e-6, iron)
+            .fluid_volume(1e-15)
             .build()
             .unwrap();
         let m = |t: f64| DVec3::new(0.01 * t + 0.002 * t * t, 0.0, 1.0 + 0.05 * t) * 1e-12;

@@ -55,7 +55,7 @@ pub use params::{MomentPolicy, RunParameters};
 ///
 /// | concern | methods |
 /// |---|---|
-/// | the scene | [`len`](Self::len), [`n_magnetic`](Self::n_magnetic), [`n_mobile`](Self::n_mobile), [`positions`](Self::positions), [`velocities`](Self::velocities), [`radii`](Self::radii), [`sim_box`](Self::sim_box), [`applied_field`](Self::applied_field), [`fluid_volume`](Self::fluid_volume) |
+/// | the scene | [`len`](Self::len), [`n_magnetic`](Self::n_magnetic), [`n_mobile`](Self::n_mobile), [`positions`](Self::positions), [`velocities`](Self::velocities), [`radii`](Self::radii), [`sim_box`](Self::sim_box), [`applied_field`](Self::applied_field), [`fluid_volume`](Self::fluid_volume), [`volume_source`](Self::volume_source) |
 /// | changing the scene between steps | [`set_applied_field`](Self::set_applied_field), [`set_wall_velocities`](Self::set_wall_velocities), [`set_drag`](Self::set_drag) (viscosity, fluid flow), [`set_positions`](Self::set_positions), [`set_solver`](Self::set_solver) |
 /// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
@@ -221,9 +221,18 @@ impl System {
         self.models.solver = solver.into();
     }
 
-    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] used by [`magnetization`](Self::magnetization).
+    /// The fluid volume $V_\mathrm{MRF}$ \[m³\] used by [`magnetization`](Self::magnetization)
+    /// and [`differential_permeability`](Self::differential_permeability): the box's, or
+    /// the one given to [`SystemBuilder::fluid_volume`]; infinite for an open box without
+    /// magnetic particles. [`volume_source`](Self::volume_source) says which; state it
+    /// beside every $M_\mathrm{MRF}$ you report.
     pub fn fluid_volume(&self) -> f64 {
         self.models.fluid_volume
+    }
+
+    /// Where [`fluid_volume`](Self::fluid_volume) comes from.
+    pub fn volume_source(&self) -> VolumeSource {
+        self.models.volume_source
     }
 
     /// The report of the last successful moment solve.
@@ -749,6 +758,31 @@ impl System {
             each(self, e, row)?;
         }
         Ok(())
+    }
+}
+
+/// Where a system's fluid volume $V_\mathrm{MRF}$ (Eq. 25) comes from
+/// ([`System::volume_source`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum VolumeSource {
+    /// The box: $L_x L_y (z_\mathrm{hi} - z_\mathrm{lo})$ of a periodic gap or a fully
+    /// periodic box.
+    Box,
+    /// Given by the user ([`SystemBuilder::fluid_volume`]).
+    Given,
+    /// An open box without magnetic particles: the volume is unbounded and
+    /// $\mathbf M_\mathrm{MRF} = 0$.
+    Unbounded,
+}
+
+impl std::fmt::Display for VolumeSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Box => "the box",
+            Self::Given => "given",
+            Self::Unbounded => "unbounded (open box, no magnetic particles)",
+        })
     }
 }
 

@@ -50,6 +50,7 @@ pub(crate) struct Models {
     pub materials: Vec<Material>,
     pub b_applied: DVec3,
     pub fluid_volume: f64,
+    pub volume_source: super::VolumeSource,
     pub magnetic_boundary: MagneticBoundary,
     pub periodicity: Option<Periodicity>,
     /// Accuracy of the field method (`None` for the exact sums), for `field_at`.

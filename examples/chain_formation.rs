@@ -41,6 +41,7 @@ use mrfluid::{
 #[path = "support/plot.rs"]
 mod plot;
 
+use mrfluid::analysis::{contacts, ContactRule, Snapshot};
 use mrfluid::io::CsvWriter;
 use plot::{Axis, Legend, LineStyle, Plot, Series};
 
@@ -136,23 +137,15 @@ fn main() -> ExitCode {
     }
 }
 
-/// Fraction of the first `n` particles with a bond within `ANGLE` of z (minimum image).
+/// Fraction of the `n` suspended particles with a bond within `ANGLE` of z (minimum image).
 fn aligned_fraction(sys: &System, n: usize) -> f64 {
-    let p = sys.positions();
-    let reach2 = (2.0 * R * (1.0 + TOUCH)).powi(2);
-    let cos_min = ANGLE.to_radians().cos();
-    let mut flagged = vec![false; n];
-    for i in 0..n {
-        for j in (i + 1)..n {
-            let d = sys.sim_box().minimum_image(p[i] - p[j]);
-            let r2 = d.length_squared();
-            if r2 < reach2 && d.z.abs() >= cos_min * r2.sqrt() {
-                flagged[i] = true;
-                flagged[j] = true;
-            }
-        }
-    }
-    flagged.iter().filter(|f| **f).count() as f64 / n.max(1) as f64
+    // the library's measure (`mrfluid::analysis`): members are the mobile particles, wall
+    // spheres apart; contact within 2 R (1 + TOUCH), minimum image across the periodic faces
+    debug_assert_eq!(n, sys.n_mobile());
+    let aligned = ContactRule::new(TOUCH)
+        .and_then(|rule| contacts(&Snapshot::from_system(sys), rule).aligned(DVec3::Z, ANGLE));
+    // TOUCH and ANGLE are valid constants, so the measure cannot fail
+    aligned.map_or(f64::NAN, |a| a.particle_fraction)
 }
 
 fn write_frame(sys: &System, dir: &Path, k: usize) -> Result<PathBuf, Box<dyn Error>> {

@@ -33,6 +33,8 @@
 //! - [`scene`], [`geometry`], [`neighbour`], [`integrate`], [`io`]: suspensions, the box,
 //!   cell lists, the [`Integrator`]s and time steps, XYZ/VTK/CSV output.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
+//! - [`two_sphere`]: the exact linear two-sphere problem (moments, force, energy at any gap),
+//!   the reference for the point-dipole model near contact.
 //! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,
 //!   gap-spanning clusters, radial and angular distributions).
 //!
@@ -72,6 +74,7 @@ pub mod rng;
 pub mod scene;
 pub mod solver;
 pub mod system;
+pub mod two_sphere;
 mod validate;
 
 pub use analysis::{

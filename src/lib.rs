@@ -32,6 +32,8 @@
 //!   [`FieldMethod`] chooses between them.
 //! - [`scene`], [`geometry`], [`neighbour`], [`integrate`], [`io`]: suspensions, the box,
 //!   cell lists, the [`Integrator`]s and time steps, XYZ/VTK/CSV output.
+//! - [`progress`]: observers of long work (sweeps, the tangent solve, random placement)
+//!   that report [`Progress`] and stop cleanly through `ControlFlow`.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
 //! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,
 //!   gap-spanning clusters, radial and angular distributions).
@@ -68,6 +70,7 @@ pub mod inverse;
 pub mod io;
 pub mod magnetization;
 pub mod neighbour;
+pub mod progress;
 pub mod rng;
 pub mod scene;
 pub mod solver;
@@ -94,6 +97,7 @@ pub use io::{write_vtk, write_xyz, CsvWriter, Frame};
 pub use magnetization::{
     Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
 };
+pub use progress::{Outcome, Progress};
 pub use scene::random_suspension;
 pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
@@ -117,6 +121,7 @@ pub use system::{
 /// ```
 pub mod prelude {
     pub use crate::glam::DVec3;
+    pub use crate::progress::{Outcome, Progress};
     pub use crate::{
         random_suspension, write_xyz, BuildError, DipoleForce, FieldMethod, FluidVelocity,
         FrohlichKennelly, Hertz, Langevin, MagneticBoundary, MagnetizationModel, Material,

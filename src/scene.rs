@@ -5,7 +5,9 @@
 //! the random ones take a seed and use [`crate::rng::Rng`], so the same seed gives the
 //! same scene on every platform.
 
+use std::convert::Infallible;
 use std::f64::consts::PI;
+use std::ops::ControlFlow;
 
 use glam::DVec3;
 
@@ -13,6 +15,7 @@ use crate::consts::sphere_volume;
 use crate::error::{ParameterError, SceneError};
 use crate::geometry::SimBox;
 use crate::neighbour::{CellGrid, NeighbourList};
+use crate::progress::{self, Outcome, Progress};
 use crate::rng::Rng;
 use crate::validate::{finite, finite_vec, positive};
 
@@ -21,6 +24,11 @@ pub const MAX_PARTICLES: usize = 10_000_000;
 
 /// Largest volume fraction [`random_suspension`] accepts.
 pub const MAX_RANDOM_PHI: f64 = 0.45;
+
+/// [`Progress::what`] of the placement stage of [`random_suspension_until`].
+const PLACING: &str = "placing spheres";
+/// [`Progress::what`] of the relaxation stage of [`random_suspension_until`].
+const RELAXING: &str = "removing overlaps";
 
 /// Relative margin kept between particles (and to the walls) by [`random_suspension`].
 const MARGIN: f64 = 1e-4;
@@ -94,6 +102,56 @@ pub fn random_suspension(
     z_hi: f64,
     seed: u64,
 ) -> Result<Vec<DVec3>, SceneError> {
+    let out = random_suspension_until(
+        phi,
+        radius,
+        lx,
+        ly,
+        z_lo,
+        z_hi,
+        seed,
+        progress::never::<Infallible>,
+    )?;
+    match out {
+        Outcome::Finished(positions) => Ok(positions),
+        Outcome::Stopped { value, .. } => match value {},
+    }
+}
+
+/// As [`random_suspension`], calling `observer` as the work goes on (the convention of
+/// [`crate::progress`]): after every sphere placed, with [`Progress`] `{ what: "placing
+/// spheres", done: spheres placed, total: Some(N) }`, then after every relaxation sweep,
+/// with `{ what: "removing overlaps", done: sweeps, total: None, residual: Some(overlapping
+/// pairs) }` (this stage ends when the residual is 0; it is often a single sweep below
+/// $\phi \approx 0.3$). `ControlFlow::Break(value)` stops the work and returns
+/// [`Outcome::Stopped`] with `value` and no positions (a part-way placement may overlap).
+/// Without a stop the positions equal [`random_suspension`]'s bit for bit: the observer
+/// does not touch the generator.
+///
+/// ```
+/// use std::ops::ControlFlow;
+/// use mrfluid::{progress::Outcome, scene::random_suspension_until};
+/// // stop after 10 spheres
+/// let out = random_suspension_until(0.3, 0.5e-6, 10e-6, 10e-6, 0.0, 10e-6, 7, |p| {
+///     if p.done == 10 { ControlFlow::Break(p.total) } else { ControlFlow::Continue(()) }
+/// })?;
+/// assert_eq!(out, Outcome::Stopped { partial: (), value: Some(573) });
+/// # Ok::<(), mrfluid::error::SceneError>(())
+/// ```
+///
+/// # Errors
+/// As [`random_suspension`].
+#[allow(clippy::too_many_arguments)]
+pub fn random_suspension_until<B>(
+    phi: f64,
+    radius: f64,
+    lx: f64,
+    ly: f64,
+    z_lo: f64,
+    z_hi: f64,
+    seed: u64,
+    mut observer: impl FnMut(&Progress) -> ControlFlow<B>,
+) -> Result<Outcome<Vec<DVec3>, B>, SceneError> {
     if !(phi > 0.0 && phi <= MAX_RANDOM_PHI) {
         return Err(ParameterError::OutOfRange {
             name: "volume fraction phi",
@@ -134,21 +192,37 @@ pub fn random_suspension(
     let mut rng = Rng::new(seed);
     let contact = 2.0 * radius * (1.0 + MARGIN);
     let sim_box = SimBox::slab(lx, ly, z_lo, z_hi)?;
-    let mut positions = insert(n, &sim_box, zmin, zmax, contact, &mut rng)?;
-    relax(&mut positions, radius, contact, &sim_box, zmin, zmax)?;
-    Ok(positions)
+    let mut positions = match insert(n, &sim_box, zmin, zmax, contact, &mut rng, &mut observer)? {
+        ControlFlow::Continue(positions) => positions,
+        ControlFlow::Break(value) => return Ok(Outcome::Stopped { partial: (), value }),
+    };
+    let relaxed = relax(
+        &mut positions,
+        radius,
+        contact,
+        &sim_box,
+        zmin,
+        zmax,
+        &mut observer,
+    )?;
+    Ok(match relaxed {
+        ControlFlow::Continue(()) => Outcome::Finished(positions),
+        ControlFlow::Break(value) => Outcome::Stopped { partial: (), value },
+    })
 }
 
 /// Random sequential addition on a [`CellGrid`] of cells at least `contact` wide; spheres
-/// with no free spot after a few attempts are placed at random.
-fn insert(
+/// with no free spot after a few attempts are placed at random; `observe`'s break value
+/// when it stopped the placement.
+fn insert<B>(
     n: usize,
     sim_box: &SimBox,
     zmin: f64,
     zmax: f64,
     contact: f64,
     rng: &mut Rng,
-) -> Result<Vec<DVec3>, SceneError> {
+    observe: &mut dyn FnMut(&Progress) -> ControlFlow<B>,
+) -> Result<ControlFlow<B, Vec<DVec3>>, SceneError> {
     const ATTEMPTS: usize = 24;
     let (lx, ly) = sim_box.periodic_lengths().unwrap_or((1.0, 1.0));
     let mut grid = CellGrid::new(
@@ -180,20 +254,26 @@ fn insert(
         }
         grid.insert(positions.len(), candidate);
         positions.push(candidate);
+        let progress = Progress::counted(PLACING, positions.len() as u64, n as u64);
+        if let ControlFlow::Break(value) = observe(&progress) {
+            return Ok(ControlFlow::Break(value));
+        }
     }
-    Ok(positions)
+    Ok(ControlFlow::Continue(positions))
 }
 
 /// Removes overlaps by Jacobi sweeps of pairwise pushes (each pair closer than `contact`
-/// is moved apart by its full overlap, half to each side); walls are projected.
-fn relax(
+/// is moved apart by its full overlap, half to each side); walls are projected;
+/// `observe`'s break value when it stopped the relaxation.
+fn relax<B>(
     positions: &mut [DVec3],
     radius: f64,
     contact: f64,
     sim_box: &SimBox,
     zmin: f64,
     zmax: f64,
-) -> Result<(), SceneError> {
+    observe: &mut dyn FnMut(&Progress) -> ControlFlow<B>,
+) -> Result<ControlFlow<B>, SceneError> {
     const SWEEPS: usize = 20_000;
     let n = positions.len();
     let (lx, ly) = sim_box
@@ -228,8 +308,12 @@ fn relax(
                 shift[j] -= push;
             }
         }
+        let progress = Progress::iterative(RELAXING, sweep as u64 + 1, overlaps as f64);
+        if let ControlFlow::Break(value) = observe(&progress) {
+            return Ok(ControlFlow::Break(value));
+        }
         if overlaps == 0 {
-            return Ok(());
+            return Ok(ControlFlow::Continue(()));
         }
         // over-relax mildly in the first sweeps, where most pairs have a single contact
         let omega = if sweep < 50 { 1.2 } else { 1.0 };
@@ -530,6 +614,40 @@ impl Suspension {
     /// negative or not finite, or the volume fraction in the region between the walls'
     /// spheres exceeds [`MAX_RANDOM_PHI`]; otherwise as [`random_suspension`].
     pub fn in_gap(&self, sim_box: &SimBox, wall_radius: f64) -> Result<Vec<DVec3>, SceneError> {
+        match self.in_gap_until(sim_box, wall_radius, progress::never::<Infallible>)? {
+            Outcome::Finished(positions) => Ok(positions),
+            Outcome::Stopped { value, .. } => match value {},
+        }
+    }
+
+    /// As [`in_gap`](Self::in_gap), reporting the placement to `observer` as
+    /// [`random_suspension_until`] does (spheres placed of $N$, then relaxation sweeps), and
+    /// stopping on `ControlFlow::Break` with [`Outcome::Stopped`]. Without a stop the
+    /// positions equal [`in_gap`](Self::in_gap)'s bit for bit.
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// use mrfluid::{scene::Suspension, SimBox};
+    /// let sim_box = SimBox::slab(8e-6, 8e-6, 0.0, 6e-6)?;
+    /// let mut placed = 0;
+    /// let out = Suspension::new(0.2, 0.5e-6).in_gap_until(&sim_box, 0.5e-6, |p| {
+    ///     if p.what == "placing spheres" {
+    ///         placed = p.done;
+    ///     }
+    ///     ControlFlow::<()>::Continue(())
+    /// })?;
+    /// assert_eq!(placed, out.finished().map_or(0, |pos| pos.len() as u64));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`in_gap`](Self::in_gap).
+    pub fn in_gap_until<B>(
+        &self,
+        sim_box: &SimBox,
+        wall_radius: f64,
+        observer: impl FnMut(&Progress) -> ControlFlow<B>,
+    ) -> Result<Outcome<Vec<DVec3>, B>, SceneError> {
         let Some((lx, ly)) = sim_box.periodic_lengths().filter(|_| sim_box.has_walls()) else {
             return Err(ParameterError::Malformed {
                 name: "Suspension::in_gap box",
@@ -564,7 +682,7 @@ impl Suspension {
             }
             .into());
         }
-        random_suspension(
+        random_suspension_until(
             phi,
             self.radius,
             lx,
@@ -572,6 +690,7 @@ impl Suspension {
             z_lo + wall_radius,
             z_hi - wall_radius,
             self.seed,
+            observer,
         )
     }
 }

@@ -1,9 +1,24 @@
 //! Restarted GMRES on vectors of `DVec3`, for the tangent (linearized) self-consistent
 //! problem.
 
+use std::ops::ControlFlow;
+
 use glam::DVec3;
 
 use super::{dot, norm};
+
+/// How [`gmres`] ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct GmresOutcome {
+    /// Matrix-vector products.
+    pub matvecs: usize,
+    /// Final relative residual (the recurrence's estimate when stopped inside a cycle).
+    pub residual: f64,
+    /// Whether the residual reached the tolerance.
+    pub converged: bool,
+    /// Whether the observer stopped the iteration (then `x` is not a solution).
+    pub stopped: bool,
+}
 
 /// Scratch for [`gmres`]: the Krylov basis and the small Hessenberg problem.
 #[derive(Debug, Clone, Default)]
@@ -15,7 +30,11 @@ pub(crate) struct GmresWorkspace {
 
 /// Solves $A x = b$ by GMRES(`restart`) from the initial `x`, stopping at
 /// $\lVert b - Ax\rVert \le$ `tol` $\lVert b\rVert$ or after `max_matvecs` products.
-/// `matvec(v, out)` writes $A v$. Returns (matvecs, final relative residual, converged).
+/// `matvec(v, out)` writes $A v$. `observe(matvecs, relative residual)` is called after
+/// every product (with the residual known at that point: the true one after a restart's
+/// product, the recurrence's estimate inside a cycle); `Break` stops at once, leaving `x`
+/// part-way.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn gmres(
     matvec: &mut dyn FnMut(&[DVec3], &mut [DVec3]),
     b: &[DVec3],
@@ -24,12 +43,19 @@ pub(crate) fn gmres(
     restart: usize,
     max_matvecs: usize,
     ws: &mut GmresWorkspace,
-) -> (usize, f64, bool) {
+    observe: &mut dyn FnMut(usize, f64) -> ControlFlow<()>,
+) -> GmresOutcome {
     let n = b.len();
     let bnorm = norm(b);
+    let end = |matvecs: usize, residual: f64, stopped: bool| GmresOutcome {
+        matvecs,
+        residual,
+        converged: !stopped && residual <= tol,
+        stopped,
+    };
     if bnorm == 0.0 {
         x.fill(DVec3::ZERO);
-        return (0, 0.0, true);
+        return end(0, 0.0, false);
     }
     ws.w.resize(n, DVec3::ZERO);
     ws.r.resize(n, DVec3::ZERO);
@@ -56,7 +82,12 @@ pub(crate) fn gmres(
         let beta = norm(&ws.r);
         rel = beta / bnorm;
         if rel <= tol || matvecs >= max_matvecs || !rel.is_finite() {
-            return (matvecs, rel, rel <= tol);
+            // the last product is reported too, so that `done` reaches the count returned
+            let stopped = observe(matvecs, rel).is_break();
+            return end(matvecs, rel, stopped);
+        }
+        if observe(matvecs, rel).is_break() {
+            return end(matvecs, rel, true);
         }
         for i in 0..n {
             ws.basis[0][i] = ws.r[i] / beta;
@@ -100,6 +131,9 @@ pub(crate) fn gmres(
             g[k] *= cs[k];
             k_used = k + 1;
             rel = g[k + 1].abs() / bnorm;
+            if observe(matvecs, rel).is_break() {
+                return end(matvecs, rel, true);
+            }
             if rel <= tol || matvecs >= max_matvecs || hn == 0.0 {
                 break;
             }

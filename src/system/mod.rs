@@ -26,6 +26,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+use std::convert::Infallible;
+use std::ops::ControlFlow;
 use std::sync::PoisonError;
 
 use glam::DVec3;
@@ -37,6 +39,7 @@ use crate::field::periodic::{MagneticBoundary, PeriodicSum};
 use crate::field::FieldOperator;
 use crate::force::ForceContext;
 use crate::geometry::SimBox;
+use crate::progress::{self, Outcome, Progress};
 use crate::solver::{
     self, Iterate, MagneticProblem, SelfConsistentSolver, SolveError, SolveReport,
 };
@@ -79,6 +82,9 @@ pub struct System {
 
 /// Tolerance of the tangent (linear) solve behind $\mu_{r,\mathrm{dif}}$: relative residual.
 const TANGENT_TOLERANCE: f64 = 1e-11;
+
+/// [`Progress::what`] of the tangent solve.
+const TANGENT_WHAT: &str = "tangent solve (GMRES)";
 
 /// One row of [`System::magnetization_sweep`]: a magnetization curve without
 /// $\mu_{r,\mathrm{dif}}$. Signs as in [`CurveRow`].
@@ -552,25 +558,32 @@ impl System {
 
     /// Solves the tangent problem $(I - J T)\\,\delta\mathbf m = J\\,\hat{\mathbf e}$ for the
     /// moment response to a unit change of the applied field along `e`; `at_zero` uses the
-    /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\\, I$.
-    fn tangent_response(&mut self, e: DVec3, at_zero: bool) -> Result<(f64, usize), SolveError> {
+    /// zero-field Jacobian $J_i = V_i\chi_{\mathrm{part},i}/\mu_0\\, I$. `observer` sees every
+    /// GMRES product; a stop changes nothing (the Krylov workspace is scratch).
+    fn tangent_response<B>(
+        &mut self,
+        e: DVec3,
+        at_zero: bool,
+        observer: &mut dyn FnMut(&Progress) -> ControlFlow<B>,
+    ) -> Result<Outcome<(f64, usize), B>, SolveError> {
         let mut ws = std::mem::take(&mut self.scratch.gmres_ws);
-        let result = self.tangent_solve(e, at_zero, &mut ws);
+        let result = self.tangent_solve(e, at_zero, &mut ws, observer);
         self.scratch.gmres_ws = ws;
         result
     }
 
     /// [`tangent_response`](Self::tangent_response) with the Krylov workspace `ws`; a query
     /// (the field operator through its lock).
-    fn tangent_solve(
+    fn tangent_solve<B>(
         &self,
         e: DVec3,
         at_zero: bool,
         ws: &mut solver::GmresWorkspace,
-    ) -> Result<(f64, usize), SolveError> {
+        observer: &mut dyn FnMut(&Progress) -> ControlFlow<B>,
+    ) -> Result<Outcome<(f64, usize), B>, SolveError> {
         let n = self.models.n_magnetic;
         if n == 0 {
-            return Ok((0.0, 0));
+            return Ok(Outcome::Finished((0.0, 0)));
         }
         let mut jac = Vec::with_capacity(n);
         if at_zero {
@@ -600,17 +613,39 @@ impl System {
                 out[i] = v[i] - jac[i].apply(fields[i]);
             }
         };
-        let (iterations, residual, converged) =
-            solver::gmres(&mut matvec, &rhs, &mut x, TANGENT_TOLERANCE, 40, 400, ws);
-        if !converged {
+        let mut stop = None;
+        let mut observe = |matvecs: usize, residual: f64| {
+            let progress = Progress::iterative(TANGENT_WHAT, matvecs as u64, residual);
+            match observer(&progress) {
+                ControlFlow::Continue(()) => ControlFlow::Continue(()),
+                ControlFlow::Break(b) => {
+                    stop = Some(b);
+                    ControlFlow::Break(())
+                }
+            }
+        };
+        let out = solver::gmres(
+            &mut matvec,
+            &rhs,
+            &mut x,
+            TANGENT_TOLERANCE,
+            40,
+            400,
+            ws,
+            &mut observe,
+        );
+        if let Some(value) = stop {
+            return Ok(Outcome::Stopped { partial: (), value });
+        }
+        if !out.converged {
             return Err(SolveError::NotConverged {
                 report: Box::new(SolveReport {
                     method: "gmres",
-                    iterations,
+                    iterations: out.matvecs,
                     field_evaluations: evals,
-                    residual,
+                    residual: out.residual,
                     max_step: f64::NAN,
-                    stop: if residual.is_finite() {
+                    stop: if out.residual.is_finite() {
                         solver::StopReason::MaxIterations
                     } else {
                         solver::StopReason::NonFinite
@@ -619,7 +654,10 @@ impl System {
             });
         }
         let dm: DVec3 = x.iter().copied().sum();
-        Ok((MU0 * e.dot(dm) / self.models.fluid_volume, evals))
+        Ok(Outcome::Finished((
+            MU0 * e.dot(dm) / self.models.fluid_volume,
+            evals,
+        )))
     }
 
     fn applied_direction(&self) -> DVec3 {
@@ -636,10 +674,60 @@ impl System {
     /// # Errors
     /// [`SolveError::NotConverged`] if the moment solve or the tangent solve fails.
     pub fn differential_permeability(&mut self) -> Result<f64, SolveError> {
+        match self.differential_permeability_until(progress::never::<Infallible>)? {
+            Outcome::Finished(mu) => Ok(mu),
+            Outcome::Stopped { value, .. } => match value {},
+        }
+    }
+
+    /// As [`differential_permeability`](Self::differential_permeability), calling
+    /// `observer` after every matrix-vector product of the GMRES tangent solve with
+    /// [`Progress`] `{ what: "tangent solve (GMRES)", done: products so far, total: None,
+    /// residual: Some(relative residual) }` (the solve ends at a relative residual of
+    /// $10^{-11}$, at most 400 products). `ControlFlow::Break(value)` stops the solve and
+    /// returns [`Outcome::Stopped`] with `value`; nothing of the system changes (moments,
+    /// dipolar fields, forces and [`last_report`](Self::last_report) are those before the
+    /// call, as the tangent solve only reads them). The moment solve that runs first if the
+    /// moments are not solved is not observed (observe it with
+    /// [`solve_moments_with`](Self::solve_moments_with)).
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// use mrfluid::prelude::*;
+    /// use mrfluid::progress::Outcome;
+    /// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+    /// let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1e-6), DVec3::new(0.0, 1e-6, 0.0)];
+    /// let mut sys = System::builder()
+    ///     .magnetic_particles(&pos, 0.5e-6, iron)
+    ///     .applied_field(DVec3::new(0.0, 0.0, 0.1))
+    ///     .fluid_volume(1e-17)
+    ///     .build()?;
+    /// sys.solve_moments()?;
+    /// let mut products = 0;
+    /// let out = sys.differential_permeability_until(|p| {
+    ///     products = p.done;
+    ///     ControlFlow::<()>::Continue(())
+    /// })?;
+    /// assert_eq!(out, Outcome::Finished(sys.differential_permeability()?));
+    /// assert!(products > 1);
+    /// // stopping after the first product gives no value and changes nothing
+    /// let out = sys.differential_permeability_until(|_| ControlFlow::Break("enough"));
+    /// assert_eq!(out?, Outcome::Stopped { partial: (), value: "enough" });
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`differential_permeability`](Self::differential_permeability).
+    pub fn differential_permeability_until<B>(
+        &mut self,
+        mut observer: impl FnMut(&Progress) -> ControlFlow<B>,
+    ) -> Result<Outcome<f64, B>, SolveError> {
         self.ensure_solved()?;
         let e = self.applied_direction();
-        let (d, _) = self.tangent_response(e, false)?;
-        Ok(1.0 + d)
+        Ok(match self.tangent_response(e, false, &mut observer)? {
+            Outcome::Finished((d, _)) => Outcome::Finished(1.0 + d),
+            Outcome::Stopped { value, .. } => Outcome::Stopped { partial: (), value },
+        })
     }
 
     /// The low-field susceptibility $\chi_\mathrm{MRF} = \mu_{r,\mathrm{dif}}(0) - 1$ (Eq. 29),
@@ -651,7 +739,10 @@ impl System {
     pub fn low_field_susceptibility(&self) -> Result<f64, SolveError> {
         let e = self.applied_direction();
         let mut ws = solver::GmresWorkspace::default();
-        Ok(self.tangent_solve(e, true, &mut ws)?.0)
+        match self.tangent_solve(e, true, &mut ws, &mut progress::never::<Infallible>)? {
+            Outcome::Finished((chi, _)) => Ok(chi),
+            Outcome::Stopped { value, .. } => match value {},
+        }
     }
 
     /// Sweeps the applied field along the unit `direction` over `magnitudes` \[T\],
@@ -667,25 +758,86 @@ impl System {
         direction: DVec3,
         magnitudes: &[f64],
     ) -> Result<Vec<CurveRow>, SweepError> {
+        match self.magnetization_curve_until(direction, magnitudes, |_, _| {
+            ControlFlow::<Infallible>::Continue(())
+        })? {
+            Outcome::Finished(rows) => Ok(rows),
+            Outcome::Stopped { value, .. } => match value {},
+        }
+    }
+
+    /// As [`magnetization_curve`](Self::magnetization_curve), calling `observer` after
+    /// every finished field with [`Progress`] `{ what: "magnetization curve", done: rows
+    /// finished, total: Some(magnitudes.len()) }` and the row just finished.
+    /// `ControlFlow::Break(value)` after row $k$ stops the sweep and returns
+    /// [`Outcome::Stopped`] with the $k$ rows as `partial` and `value` unchanged; the system
+    /// is then left at the $k$-th field with the moments of that field's solve, exactly as a
+    /// sweep of the first $k$ fields leaves it. Without a stop the rows equal
+    /// [`magnetization_curve`](Self::magnetization_curve)'s bit for bit.
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// use mrfluid::prelude::*;
+    /// use mrfluid::progress::Outcome;
+    /// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+    /// let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1e-6)];
+    /// let mut sys = System::builder()
+    ///     .magnetic_particles(&pos, 0.5e-6, iron)
+    ///     .fluid_volume(1e-17)
+    ///     .build()?;
+    /// let fields = [0.1, 0.2, 0.3, 0.4];
+    /// // stop once mu_r,dif falls below that of the first row
+    /// let mut first = None;
+    /// let out = sys.magnetization_curve_until(DVec3::Z, &fields, |p, row| {
+    ///     let mu0 = *first.get_or_insert(row.mu_r_dif);
+    ///     if row.mu_r_dif < mu0 { ControlFlow::Break(p.done) } else { ControlFlow::Continue(()) }
+    /// })?;
+    /// let Outcome::Stopped { partial, value } = out else { panic!("mu_r,dif falls") };
+    /// assert_eq!((partial.len(), value), (2, 2));
+    /// assert_eq!(sys.applied_field(), DVec3::new(0.0, 0.0, 0.2)); // at the last finished field
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`magnetization_curve`](Self::magnetization_curve).
+    pub fn magnetization_curve_until<B>(
+        &mut self,
+        direction: DVec3,
+        magnitudes: &[f64],
+        mut observer: impl FnMut(&Progress, &CurveRow) -> ControlFlow<B>,
+    ) -> Result<Outcome<Vec<CurveRow>, B, Vec<CurveRow>>, SweepError> {
+        let total = magnitudes.len() as u64;
         let mut rows = Vec::with_capacity(magnitudes.len());
-        self.sweep(direction, magnitudes, |sys, e, row| {
+        let stop = self.sweep(direction, magnitudes, |sys, e, row| {
             let dir = if row.b_applied == 0.0 {
                 e
             } else {
                 sys.applied_direction()
             };
-            let (d, evals) = sys.tangent_response(dir, false)?;
-            rows.push(CurveRow {
+            let (d, evals) =
+                match sys.tangent_response(dir, false, &mut progress::never::<Infallible>)? {
+                    Outcome::Finished(t) => t,
+                    Outcome::Stopped { value, .. } => match value {},
+                };
+            let row = CurveRow {
                 b_applied: row.b_applied,
                 magnetization: row.magnetization,
                 scaled_magnetization: row.scaled_magnetization,
                 mu_r_dif: 1.0 + d,
                 field_evaluations: row.field_evaluations + evals,
                 residual: row.residual,
-            });
-            Ok(())
+            };
+            rows.push(row);
+            let progress = Progress::counted("magnetization curve", rows.len() as u64, total);
+            Ok(observer(&progress, &row))
         })?;
-        Ok(rows)
+        Ok(match stop {
+            None => Outcome::Finished(rows),
+            Some(value) => Outcome::Stopped {
+                partial: rows,
+                value,
+            },
+        })
     }
 
     /// As [`magnetization_curve`](Self::magnetization_curve) without the differential
@@ -700,21 +852,69 @@ impl System {
         direction: DVec3,
         magnitudes: &[f64],
     ) -> Result<Vec<MagnetizationRow>, SweepError> {
-        let mut rows = Vec::with_capacity(magnitudes.len());
-        self.sweep(direction, magnitudes, |_, _, row| {
-            rows.push(row);
-            Ok(())
-        })?;
-        Ok(rows)
+        match self.magnetization_sweep_until(direction, magnitudes, |_, _| {
+            ControlFlow::<Infallible>::Continue(())
+        })? {
+            Outcome::Finished(rows) => Ok(rows),
+            Outcome::Stopped { value, .. } => match value {},
+        }
     }
 
-    /// The loop of the sweeps: set the field, solve warm, hand the row to `each`.
-    fn sweep(
+    /// As [`magnetization_sweep`](Self::magnetization_sweep) with an observer, as
+    /// [`magnetization_curve_until`](Self::magnetization_curve_until) (`what:
+    /// "magnetization sweep"`): a stop after row $k$ returns the $k$ rows and leaves the
+    /// system at the $k$-th field.
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// use mrfluid::prelude::*;
+    /// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+    /// let mut sys = System::builder()
+    ///     .magnetic_particles(&[DVec3::ZERO], 0.5e-6, iron)
+    ///     .fluid_volume(1e-17)
+    ///     .build()?;
+    /// let mut seen = Vec::new();
+    /// let out = sys.magnetization_sweep_until(DVec3::Z, &[0.1, 0.2, 0.3], |p, row| {
+    ///     seen.push((p.done, p.total, row.b_applied));
+    ///     ControlFlow::<()>::Continue(())
+    /// })?;
+    /// assert_eq!(seen, [(1, Some(3), 0.1), (2, Some(3), 0.2), (3, Some(3), 0.3)]);
+    /// assert_eq!(out.finished().map(|rows| rows.len()), Some(3));
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`magnetization_curve`](Self::magnetization_curve).
+    pub fn magnetization_sweep_until<B>(
         &mut self,
         direction: DVec3,
         magnitudes: &[f64],
-        mut each: impl FnMut(&mut Self, DVec3, MagnetizationRow) -> Result<(), SolveError>,
-    ) -> Result<(), SweepError> {
+        mut observer: impl FnMut(&Progress, &MagnetizationRow) -> ControlFlow<B>,
+    ) -> Result<Outcome<Vec<MagnetizationRow>, B, Vec<MagnetizationRow>>, SweepError> {
+        let total = magnitudes.len() as u64;
+        let mut rows = Vec::with_capacity(magnitudes.len());
+        let stop = self.sweep(direction, magnitudes, |_, _, row| {
+            rows.push(row);
+            let progress = Progress::counted("magnetization sweep", rows.len() as u64, total);
+            Ok(observer(&progress, &row))
+        })?;
+        Ok(match stop {
+            None => Outcome::Finished(rows),
+            Some(value) => Outcome::Stopped {
+                partial: rows,
+                value,
+            },
+        })
+    }
+
+    /// The loop of the sweeps: set the field, solve warm, hand the row to `each`; stops
+    /// (returning the break value) when `each` breaks.
+    fn sweep<B>(
+        &mut self,
+        direction: DVec3,
+        magnitudes: &[f64],
+        mut each: impl FnMut(&mut Self, DVec3, MagnetizationRow) -> Result<ControlFlow<B>, SolveError>,
+    ) -> Result<Option<B>, SweepError> {
         let e =
             direction
                 .try_normalize()
@@ -746,9 +946,11 @@ impl System {
                 field_evaluations: report.field_evaluations,
                 residual: report.residual,
             };
-            each(self, e, row)?;
+            if let ControlFlow::Break(value) = each(self, e, row)? {
+                return Ok(Some(value));
+            }
         }
-        Ok(())
+        Ok(None)
     }
 }
 

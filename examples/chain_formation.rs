@@ -40,9 +40,12 @@ use mrfluid::{
 
 #[path = "support/plot.rs"]
 mod plot;
+#[path = "support/progress.rs"]
+mod progress;
 
 use mrfluid::io::CsvWriter;
 use plot::{Axis, Legend, LineStyle, Plot, Series};
+use progress::Bar;
 
 /// Particle radius \[m\] (1 um diameter, paper Sec. 5).
 const R: f64 = 0.5e-6;
@@ -191,7 +194,12 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     let v_part = mrfluid::consts::sphere_volume(R);
     let l = (setup.n * v_part / (PHI * gap)).sqrt();
     let phi_gen = PHI * gap / (gap - 2.0 * R_WALL);
-    let pos = mrfluid::scene::random_suspension(phi_gen, R, l, l, R_WALL, gap - R_WALL, 42)?;
+    let mut bar = Bar::new("chain formation");
+    let pos =
+        mrfluid::scene::random_suspension_until(phi_gen, R, l, l, R_WALL, gap - R_WALL, 42, |p| {
+            bar.observe(p)
+        })?
+        .into_result()?;
     let n = pos.len();
     let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
     let hertz = Hertz::new(YOUNG, POISSON)?;
@@ -283,20 +291,18 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
 
     for step in 1..=setup.steps {
         let report = sys.step(dt)?;
+        bar.steps("DEM steps", step, setup.steps);
         evals_since += report.field_evaluations;
         steps_since += 1;
         if step % setup.sample_every == 0 {
             let row = sample(&sys, evals_since, steps_since)?;
-            eprint!(
-                "\rstep {step:>5}/{}  t = {:7.3} us  M/Ms = {:.4}  aligned = {:.3}  {:.1} evals/step  [{:.1} s]",
-                setup.steps,
+            bar.message(format!(
+                "t = {:.3} us  M/Ms = {:.4}  aligned = {:.3}  {:.1} evals/step",
                 row[0] * 1e6,
                 row[1],
                 row[2],
                 evals_since as f64 / steps_since as f64,
-                t_start.elapsed().as_secs_f64()
-            );
-            std::io::stderr().flush()?;
+            ));
             series.push(row);
             evals_since = 0;
             steps_since = 0;
@@ -306,7 +312,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             frame_k += 1;
         }
     }
-    eprintln!();
+    bar.finish();
     table.flush()?;
 
     let svg_path = opts.out.join("chain_formation.svg");

@@ -34,6 +34,8 @@ use mrfluid::MagneticBoundary;
 
 #[path = "../support/plot.rs"]
 pub mod plot;
+#[path = "../support/progress.rs"]
+pub mod progress;
 
 pub mod carlson;
 pub mod contact;

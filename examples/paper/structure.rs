@@ -535,7 +535,13 @@ pub fn relaxed_sample(
     let dt = TimeStep::estimate(&scales, &Overdamped::new())
         .map_err(|e| dem(&e))?
         .recommended();
-    sys.run(steps as u64, dt, |_| {}).map_err(|e| dem(&e))?;
+    let mut bar = super::progress::Bar::new("      structure");
+    let start = sys.step_count();
+    sys.run(steps as u64, dt, |s| {
+        bar.steps("DEM relaxation", s.step_count() - start, steps as u64)
+    })
+    .map_err(|e| dem(&e))?;
+    bar.finish();
     let mut out = random.clone();
     out.positions = sys.positions().to_vec();
     if let Some(l) = period {

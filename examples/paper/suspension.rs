@@ -28,6 +28,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 
 use mrfluid::{MagneticBoundary, SimBox};
 
+use super::progress::Bar;
 use super::structure::{
     random_cube, random_cube_walls, relaxed_sample, Sample, StructureError, MAX_OVERLAP,
     RELAX_FIELD,
@@ -268,7 +269,13 @@ pub fn curve(
 ) -> Result<Vec<CurveRow>, Box<dyn Error>> {
     let mut sys = build(sample, material, 0.0)?;
     sys.reset_moments();
-    Ok(sys.magnetization_curve(DVec3::Z, fields)?)
+    // a bar on a terminal (hidden in logs), one step per field
+    let mut bar = Bar::new(format!("      N = {}", sample.len()));
+    let rows = sys
+        .magnetization_curve_until(DVec3::Z, fields, |p, _| bar.observe(p))?
+        .into_result()?;
+    bar.finish();
+    Ok(rows)
 }
 
 /// Settings of the magnetization-curve sweeps.

@@ -22,8 +22,9 @@
 //! frames for OVITO or ASE; wall spheres are labelled `W`), `chain_formation.csv` (time
 //! series) and `chain_formation.svg` (M_MRF/M_S_MRF and the aligned fraction over time).
 //! The structure measure is the fraction of magnetic particles with at least one partner
-//! closer than 2.04 R whose bond lies within 30 degrees of the field. Exits with a nonzero
-//! status on any error.
+//! closer than 2.04 R whose bond lies within 30 degrees of the field. A progress bar (the
+//! placement, then the steps) is drawn on stderr when it is a terminal and `CI` is unset.
+//! Exits with a nonzero status on any error.
 
 use std::error::Error;
 use std::fs::File;
@@ -194,7 +195,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     let v_part = mrfluid::consts::sphere_volume(R);
     let l = (setup.n * v_part / (PHI * gap)).sqrt();
     let phi_gen = PHI * gap / (gap - 2.0 * R_WALL);
-    let mut bar = Bar::new("chain formation");
+    let mut bar = Bar::new("chains");
     let pos =
         mrfluid::scene::random_suspension_until(phi_gen, R, l, l, R_WALL, gap - R_WALL, 42, |p| {
             bar.observe(p)
@@ -296,13 +297,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         steps_since += 1;
         if step % setup.sample_every == 0 {
             let row = sample(&sys, evals_since, steps_since)?;
-            bar.message(format!(
-                "t = {:.3} us  M/Ms = {:.4}  aligned = {:.3}  {:.1} evals/step",
-                row[0] * 1e6,
-                row[1],
-                row[2],
-                evals_since as f64 / steps_since as f64,
-            ));
+            bar.message(format!("M/Ms {:.4} aligned {:.3}", row[1], row[2]));
             series.push(row);
             evals_since = 0;
             steps_since = 0;

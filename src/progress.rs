@@ -22,12 +22,14 @@
 //!
 //! DEM runs use the same `ControlFlow` convention through `System::run_until` (its observer
 //! gets the system; a stop returns `Ok(Some(value))`). `SystemBuilder::build` takes no
-//! observer: at $N = 10^5$ it is a small part of a second (measured in the CHANGELOG entry
-//! of this module), the random placement before it is the slow part.
+//! observer: it is not the slow part. Measured at $N = 10^5$ (spheres at $\phi = 0.3$ in a
+//! 60 um slab with wall layers, the slab's particle-mesh sum, 2 shared cores) the build took
+//! 0.75 s, against 5 s for placing the spheres with `Suspension::in_gap` before it; the
+//! moment solve after it is observed by `System::solve_moments_with`.
 //!
 //! ```
 //! use std::ops::ControlFlow;
-//! use mrfluid::progress::{Outcome, Progress};
+//! use mrfluid::progress::Progress;
 //! use mrfluid::scene::random_suspension_until;
 //! let mut seen = Vec::new();
 //! let out = random_suspension_until(0.2, 0.5e-6, 8e-6, 8e-6, 0.0, 8e-6, 1, |p: &Progress| {

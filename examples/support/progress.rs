@@ -72,8 +72,8 @@ impl Bar {
         if self.stage != Some((what, total)) {
             self.stage = Some((what, total));
             let template = match total {
-                Some(_) => "{prefix} {wide_msg} [{bar:30}] {pos}/{len} {elapsed} (eta {eta})",
-                None => "{prefix} {wide_msg} {spinner} {pos} {elapsed}",
+                Some(_) => "{prefix} [{bar:25}] {pos}/{len} {elapsed} (eta {eta}) {wide_msg}",
+                None => "{prefix} {spinner} {pos} {elapsed} {wide_msg}",
             };
             let style = ProgressStyle::with_template(template)
                 .unwrap_or_else(|_| ProgressStyle::default_bar())

@@ -1,5 +1,5 @@
 //! Output: extended XYZ frames (OVITO, ASE), legacy VTK polydata (ParaView, VisIt) and CSV
-//! time series.
+//! time series; input: extended XYZ frames ([`read_xyz`]), e.g. as initial positions.
 //!
 //! The writers take any [`std::io::Write`] (wrap files in a [`std::io::BufWriter`]) and a
 //! [`Frame`] of borrowed slices, so writing allocates nothing per particle. Numbers are
@@ -9,7 +9,7 @@
 //! input (slice lengths, labels with white space) is [`std::io::ErrorKind::InvalidInput`].
 
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufRead, BufWriter, Write};
 use std::path::Path;
 
 use glam::DVec3;
@@ -232,6 +232,383 @@ pub fn write_xyz(mut out: impl Write, frame: &Frame<'_>) -> io::Result<()> {
         out.write_all(b"\n")?;
     }
     Ok(())
+}
+
+/// One extended XYZ frame read back by [`read_xyz`]. Per-particle data is in file order;
+/// the columns a file lacks are `None`.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub struct XyzFrame {
+    /// The label of each particle (`M`, `N`, `W` as [`write_xyz`] writes them, or the
+    /// species given to [`Frame::with_species`]); empty strings without a species column.
+    pub species: Vec<String>,
+    /// Particle centres \[m\] (column `pos`).
+    pub positions: Vec<DVec3>,
+    /// Radii \[m\] (column `radius`).
+    pub radii: Option<Vec<f64>>,
+    /// Moments [A m²] (column `moment`).
+    pub moments: Option<Vec<DVec3>>,
+    /// Velocities [m/s] (column `velo`).
+    pub velocities: Option<Vec<DVec3>>,
+    /// Forces \[N\] (column `force`).
+    pub forces: Option<Vec<DVec3>>,
+    /// `Time=` \[s\] of the comment line.
+    pub time: Option<f64>,
+    /// The box: a slab from `Lattice`, `Origin` and `pbc="T T F"`, open for `pbc="F F F"`
+    /// or without a lattice.
+    pub sim_box: SimBox,
+}
+
+impl XyzFrame {
+    /// Number of particles.
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Whether the frame has no particles.
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Positions \[m\] of the particles labelled `label`, in file order: e.g. `"M"` for the
+    /// magnetic and `"N"` for the non-magnetic mobile particles of a frame that
+    /// [`write_xyz`] wrote from a system, as initial positions for a builder.
+    pub fn positions_of(&self, label: &str) -> Vec<DVec3> {
+        self.positions
+            .iter()
+            .zip(&self.species)
+            .filter(|(_, s)| *s == label)
+            .map(|(p, _)| *p)
+            .collect()
+    }
+}
+
+/// Why [`read_xyz`] could not read a frame. Line numbers count from 1 at the first line
+/// read (the particle count).
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReadError {
+    /// Reading failed.
+    #[error("reading the XYZ frame failed: {0}")]
+    Io(#[from] io::Error),
+    /// The input ended before the frame did.
+    #[error(
+        "the XYZ frame ends at line {line}, but its count line announced {expected} particles \
+         (found {found}): the file is truncated"
+    )]
+    Truncated {
+        /// The last line read (0 for empty input).
+        line: usize,
+        /// Particles announced.
+        expected: usize,
+        /// Particle lines found.
+        found: usize,
+    },
+    /// The first line is not a particle count.
+    #[error("line {line}: {text:?} is not a particle count (a non-negative integer)")]
+    BadCount {
+        /// The line.
+        line: usize,
+        /// Its text.
+        text: String,
+    },
+    /// The comment line cannot be used.
+    #[error("line {line}: {reason}")]
+    BadHeader {
+        /// The line.
+        line: usize,
+        /// What is wrong and how to fix it.
+        reason: &'static str,
+    },
+    /// A particle line has too few or too many fields for the `Properties`.
+    #[error(
+        "line {line}: {found} fields where the Properties of the comment line give {expected}"
+    )]
+    FieldCount {
+        /// The line.
+        line: usize,
+        /// Fields the properties need.
+        expected: usize,
+        /// Fields found.
+        found: usize,
+    },
+    /// A field is not a number.
+    #[error("line {line}, field {field}: {text:?} is not a number")]
+    BadNumber {
+        /// The line.
+        line: usize,
+        /// The field (1 is the first).
+        field: usize,
+        /// Its text.
+        text: String,
+    },
+}
+
+/// A column of the `Properties` key: its name, type letter and width.
+struct Column {
+    name: String,
+    kind: u8,
+    width: usize,
+}
+
+/// `key=value` pairs of an extended XYZ comment line (values may be double-quoted).
+fn header_pairs(line: &str) -> Option<Vec<(String, String)>> {
+    let mut out = Vec::new();
+    let mut rest = line.trim();
+    while !rest.is_empty() {
+        let eq = rest.find('=')?;
+        let key = rest[..eq].trim().to_string();
+        if key.is_empty() || key.contains(char::is_whitespace) {
+            return None;
+        }
+        let after = &rest[eq + 1..];
+        let (value, tail) = if let Some(quoted) = after.strip_prefix('"') {
+            let end = quoted.find('"')?;
+            (&quoted[..end], &quoted[end + 1..])
+        } else {
+            let end = after.find(char::is_whitespace).unwrap_or(after.len());
+            (&after[..end], &after[end..])
+        };
+        out.push((key, value.to_string()));
+        rest = tail.trim_start();
+    }
+    Some(out)
+}
+
+fn parse_properties(spec: &str) -> Option<Vec<Column>> {
+    let parts: Vec<&str> = spec.split(':').collect();
+    if parts.is_empty() || parts.len() % 3 != 0 {
+        return None;
+    }
+    parts
+        .chunks(3)
+        .map(|c| {
+            let kind = match c[1] {
+                "S" | "R" | "I" | "L" => c[1].as_bytes()[0],
+                _ => return None,
+            };
+            let width = c[2].parse().ok().filter(|w| *w > 0)?;
+            Some(Column {
+                name: c[0].to_string(),
+                kind,
+                width,
+            })
+        })
+        .collect()
+}
+
+fn numbers(text: &str) -> Option<Vec<f64>> {
+    text.split_whitespace().map(|t| t.parse().ok()).collect()
+}
+
+/// The box of a comment line: `pbc="T T F"` with a diagonal `Lattice` and an `Origin` at
+/// x = y = 0 (as [`write_xyz`] writes a slab) gives the slab; `pbc="F F F"` or no lattice
+/// an open box.
+fn header_box(pairs: &[(String, String)], line: usize) -> Result<SimBox, ReadError> {
+    let get = |k: &str| {
+        pairs
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.as_str())
+    };
+    let bad = |reason| Err(ReadError::BadHeader { line, reason });
+    let pbc = get("pbc").map(|p| p.split_whitespace().collect::<Vec<_>>());
+    let periodic = match pbc.as_deref() {
+        None | Some(["F", "F", "F"]) => false,
+        Some(["T", "T", "F"]) => true,
+        _ => {
+            return bad(
+                "pbc must be \"T T F\" (a slab periodic in x and y) or \"F F F\" (open); \
+                 other periodicities are not mrfluid boxes",
+            )
+        }
+    };
+    if !periodic {
+        return Ok(SimBox::OPEN);
+    }
+    let Some(lattice) = get("Lattice").and_then(numbers).filter(|l| l.len() == 9) else {
+        return bad("a periodic frame needs Lattice=\"lx 0 0 0 ly 0 0 0 lz\" (nine numbers)");
+    };
+    if [1, 2, 3, 5, 6, 7].iter().any(|&k| lattice[k] != 0.0) {
+        return bad("the Lattice must be diagonal (an orthorhombic slab)");
+    }
+    let origin = match get("Origin").map(numbers) {
+        None => vec![0.0; 3],
+        Some(Some(o)) if o.len() == 3 => o,
+        Some(_) => return bad("Origin must be three numbers \"x y z\""),
+    };
+    if origin[0] != 0.0 || origin[1] != 0.0 {
+        return bad("the Origin of a slab must be at x = y = 0 (mrfluid's periodic cell)");
+    }
+    SimBox::slab(lattice[0], lattice[4], origin[2], origin[2] + lattice[8]).or(bad(
+        "the Lattice lengths must be positive and finite (a slab needs walls: lz > 0)",
+    ))
+}
+
+/// Reads one extended XYZ frame, as [`write_xyz`] writes it (and as OVITO and ASE write
+/// the columns it knows): the particle count, a comment line with `Properties=` (required,
+/// with a `pos:R:3` column; `species:S:1`, `radius:R:1`, `moment:R:3`, `velo:R:3`,
+/// `force:R:3` are read when present, other columns are skipped), `Time=`, `Lattice=`,
+/// `Origin=` and `pbc=`, then one line per particle. Numbers parse to the `f64` that was
+/// written, bit for bit. Call it again on the same reader (`&mut reader`) for the next
+/// frame of a trajectory.
+///
+/// ```
+/// use mrfluid::glam::DVec3;
+/// use mrfluid::io::{read_xyz, write_xyz, Frame};
+/// use mrfluid::SimBox;
+/// let pos = [DVec3::new(1e-6, 2e-6, 1e-6), DVec3::new(3e-6, 1e-6, 1.5e-6)];
+/// let radii = [0.5e-6, 0.4e-6];
+/// let m = [DVec3::new(0.0, 0.0, 1e-13)];
+/// let sim_box = SimBox::slab(4e-6, 4e-6, 0.0, 2e-6)?;
+/// let mut text = Vec::new();
+/// write_xyz(&mut text, &Frame::new(&pos, &radii).with_moments(&m).with_box(&sim_box))?;
+/// let frame = read_xyz(&text[..])?;
+/// assert_eq!(frame.positions, pos);
+/// assert_eq!(frame.radii.as_deref(), Some(&radii[..]));
+/// assert_eq!(frame.positions_of("M"), [pos[0]]);
+/// assert_eq!(frame.sim_box, sim_box);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+///
+/// # Errors
+/// [`ReadError::BadCount`], [`ReadError::BadHeader`] (no `Properties`, no `pos` column, a
+/// box that is not a slab), [`ReadError::FieldCount`], [`ReadError::BadNumber`] with the
+/// line number; [`ReadError::Truncated`] when the input ends early; [`ReadError::Io`].
+pub fn read_xyz(mut input: impl BufRead) -> Result<XyzFrame, ReadError> {
+    let mut buf = String::new();
+    let mut line_no = 0usize;
+    let mut next_line = |buf: &mut String| -> Result<bool, ReadError> {
+        buf.clear();
+        let read = input.read_line(buf)?;
+        if read > 0 {
+            line_no += 1;
+        }
+        Ok(read > 0)
+    };
+    if !next_line(&mut buf)? {
+        return Err(ReadError::Truncated {
+            line: 0,
+            expected: 1,
+            found: 0,
+        });
+    }
+    let n: usize = buf.trim().parse().map_err(|_| ReadError::BadCount {
+        line: 1,
+        text: buf.trim_end().to_string(),
+    })?;
+    if !next_line(&mut buf)? {
+        return Err(ReadError::Truncated {
+            line: 1,
+            expected: n,
+            found: 0,
+        });
+    }
+    let bad_header = |reason| ReadError::BadHeader { line: 2, reason };
+    let pairs = header_pairs(buf.trim_end()).ok_or(bad_header(
+        "the comment line must be key=value pairs (values with spaces in double quotes)",
+    ))?;
+    let get = |k: &str| {
+        pairs
+            .iter()
+            .find(|(key, _)| key == k)
+            .map(|(_, v)| v.as_str())
+    };
+    let columns = get("Properties").ok_or(bad_header(
+        "no Properties= key: this is not an extended XYZ frame (write it with write_xyz)",
+    ))?;
+    let columns = parse_properties(columns).ok_or(bad_header(
+        "Properties must be name:type:width triples, type S, R, I or L, width at least 1",
+    ))?;
+    let find = |name: &str, kind: u8, width: usize| -> Result<Option<usize>, ReadError> {
+        let mut offset = 0;
+        for c in &columns {
+            if c.name == name {
+                return if c.kind == kind && c.width == width {
+                    Ok(Some(offset))
+                } else {
+                    Err(bad_header(
+                        "a known column has the wrong type or width (pos, moment, velo, \
+                         force are R:3; radius is R:1; species is S:1)",
+                    ))
+                };
+            }
+            offset += c.width;
+        }
+        Ok(None)
+    };
+    let pos_at = find("pos", b'R', 3)?.ok_or(bad_header(
+        "Properties has no pos:R:3 column: positions are needed",
+    ))?;
+    let species_at = find("species", b'S', 1)?;
+    let radius_at = find("radius", b'R', 1)?;
+    let moment_at = find("moment", b'R', 3)?;
+    let velo_at = find("velo", b'R', 3)?;
+    let force_at = find("force", b'R', 3)?;
+    let width: usize = columns.iter().map(|c| c.width).sum();
+    let time =
+        match get("Time") {
+            Some(t) => Some(t.parse::<f64>().map_err(|_| {
+                bad_header("Time= must be a number (the simulation time in seconds)")
+            })?),
+            None => None,
+        };
+    let sim_box = header_box(&pairs, 2)?;
+    let mut frame = XyzFrame {
+        species: Vec::with_capacity(n),
+        positions: Vec::with_capacity(n),
+        radii: radius_at.map(|_| Vec::with_capacity(n)),
+        moments: moment_at.map(|_| Vec::with_capacity(n)),
+        velocities: velo_at.map(|_| Vec::with_capacity(n)),
+        forces: force_at.map(|_| Vec::with_capacity(n)),
+        time,
+        sim_box,
+    };
+    for k in 0..n {
+        if !next_line(&mut buf)? {
+            return Err(ReadError::Truncated {
+                line: 2 + k,
+                expected: n,
+                found: k,
+            });
+        }
+        let line = 3 + k;
+        let fields: Vec<&str> = buf.split_whitespace().collect();
+        if fields.len() != width {
+            return Err(ReadError::FieldCount {
+                line,
+                expected: width,
+                found: fields.len(),
+            });
+        }
+        let number = |at: usize| -> Result<f64, ReadError> {
+            fields[at].parse().map_err(|_| ReadError::BadNumber {
+                line,
+                field: at + 1,
+                text: fields[at].to_string(),
+            })
+        };
+        let vector = |at: usize| -> Result<DVec3, ReadError> {
+            Ok(DVec3::new(number(at)?, number(at + 1)?, number(at + 2)?))
+        };
+        frame.positions.push(vector(pos_at)?);
+        frame
+            .species
+            .push(species_at.map_or(String::new(), |at| fields[at].to_string()));
+        if let (Some(at), Some(v)) = (radius_at, frame.radii.as_mut()) {
+            v.push(number(at)?);
+        }
+        for (at, v) in [
+            (moment_at, frame.moments.as_mut()),
+            (velo_at, frame.velocities.as_mut()),
+            (force_at, frame.forces.as_mut()),
+        ] {
+            if let (Some(at), Some(v)) = (at, v) {
+                v.push(vector(at)?);
+            }
+        }
+    }
+    Ok(frame)
 }
 
 /// Writes a legacy VTK polydata file (ASCII, format version 3.0; ParaView and VisIt read

@@ -48,6 +48,9 @@
 //! ## Feature flags
 //! - `rayon`: parallel field sums, chosen with `SystemBuilder::threads` (off by default;
 //!   results are bitwise identical to serial ones either way).
+//! - `serde`: checkpoints as JSON files (`Checkpoint::write_json`,
+//!   `Checkpoint::read_json`; `serde`, `serde_json`, glam's `serde`). Without it
+//!   [`System::checkpoint`] and [`System::restore`] still restart a run in memory.
 //!
 //! ## MSRV
 //! Rust 1.89 (the AVX-512 intrinsics of the direct field sum were stabilised in 1.89).
@@ -90,16 +93,19 @@ pub use force::{
 pub use geometry::SimBox;
 pub use integrate::StepError;
 pub use integrate::{Integrator, Overdamped, TimeStep, VelocityVerlet};
-pub use io::{write_vtk, write_xyz, CsvWriter, Frame};
+pub use io::{read_xyz, write_vtk, write_xyz, CsvWriter, Frame, XyzFrame};
 pub use magnetization::{
     Eq10Solution, FrohlichKennelly, Langevin, MagnetizationModel, Material, Tanh,
 };
 pub use scene::random_suspension;
 pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
+#[cfg(feature = "serde")]
+pub use system::CheckpointError;
 pub use system::{
-    BuildError, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MagnetizationRow, MomentPolicy,
-    RunParameters, StepReport, SweepError, System, SystemBuilder, WallReport, Walls,
+    BuildError, Checkpoint, ContactSummary, CurveRow, FarFieldFit, FieldMethod, MagnetizationRow,
+    MomentPolicy, RestoreError, RunParameters, StepReport, SweepError, System, SystemBuilder,
+    WallReport, Walls,
 };
 
 /// What nearly every program uses, in one import: `use mrfluid::prelude::*;`.
@@ -118,10 +124,10 @@ pub use system::{
 pub mod prelude {
     pub use crate::glam::DVec3;
     pub use crate::{
-        random_suspension, write_xyz, BuildError, DipoleForce, FieldMethod, FluidVelocity,
-        FrohlichKennelly, Hertz, Langevin, MagneticBoundary, MagnetizationModel, Material,
-        Overdamped, RunParameters, SimBox, SolveError, StepError, Stokes, System, Tanh, TimeStep,
-        VelocityVerlet, MU0,
+        random_suspension, read_xyz, write_xyz, BuildError, Checkpoint, DipoleForce, FieldMethod,
+        FluidVelocity, FrohlichKennelly, Hertz, Langevin, MagneticBoundary, MagnetizationModel,
+        Material, Overdamped, RestoreError, RunParameters, SimBox, SolveError, StepError, Stokes,
+        System, Tanh, TimeStep, VelocityVerlet, MU0,
     };
 }
 

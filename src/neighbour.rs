@@ -387,6 +387,13 @@ impl NeighbourList {
         }
     }
 
+    /// The positions \[m\] of the last build (`None` before the first): the reference of the
+    /// rebuild schedule, saved by a checkpoint so that a restored run rebuilds when the
+    /// saved one would.
+    pub(crate) fn reference(&self) -> Option<&[DVec3]> {
+        self.built.then_some(&self.reference[..])
+    }
+
     /// Rebuilds if [`needs_rebuild`](Self::needs_rebuild); returns whether it did.
     pub fn update(
         &mut self,

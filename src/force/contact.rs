@@ -131,6 +131,26 @@ impl ContactState {
     pub fn torques(&self) -> &[DVec3] {
         &self.torques
     }
+
+    /// Every pair's history with its key `(i, j)`, `i < j`, sorted by key (for checkpoints).
+    pub(crate) fn entries(&self) -> Vec<((u32, u32), ContactHistory)> {
+        let mut v: Vec<_> = self.histories.iter().map(|(k, (h, _))| (*k, *h)).collect();
+        v.sort_unstable_by_key(|(k, _)| *k);
+        v
+    }
+
+    /// A state holding `entries` (all of the current generation) and `torques` \[N m\], as
+    /// [`entries`](Self::entries) and [`torques`](Self::torques) gave them.
+    pub(crate) fn from_entries(
+        entries: impl IntoIterator<Item = ((u32, u32), ContactHistory)>,
+        torques: Vec<DVec3>,
+    ) -> Self {
+        Self {
+            histories: entries.into_iter().map(|(k, h)| (k, (h, 0))).collect(),
+            generation: 0,
+            torques,
+        }
+    }
 }
 
 /// A contact law between spheres. Implementable outside the crate.

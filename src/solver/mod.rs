@@ -392,6 +392,26 @@ impl SolverWorkspace {
         self.hist_len = 0;
         self.hist_next = 0;
     }
+
+    /// The Anderson secant history a dynamics solve would reuse: the columns in use of
+    /// $\Delta F$ and $\Delta G$ (in ring order) and the next ring position (for checkpoints).
+    pub(crate) fn anderson_history(&self) -> (&[Vec<DVec3>], &[Vec<DVec3>], usize) {
+        let k = self.hist_len.min(self.d_f.len()).min(self.d_g.len());
+        (&self.d_f[..k], &self.d_g[..k], self.hist_next)
+    }
+
+    /// Sets the history that [`anderson_history`](Self::anderson_history) returned.
+    pub(crate) fn set_anderson_history(
+        &mut self,
+        d_f: Vec<Vec<DVec3>>,
+        d_g: Vec<Vec<DVec3>>,
+        next: usize,
+    ) {
+        self.hist_len = d_f.len();
+        self.hist_next = next;
+        self.d_f = d_f;
+        self.d_g = d_g;
+    }
 }
 
 fn norm(v: &[DVec3]) -> f64 {

@@ -42,12 +42,19 @@ use crate::solver::{
 };
 
 mod builder;
+pub mod checkpoint;
 mod control;
 mod dynamics;
 mod params;
 mod parts;
 
 pub use builder::{BuildError, FieldMethod, SystemBuilder};
+#[cfg(feature = "serde")]
+pub use checkpoint::CheckpointError;
+pub use checkpoint::{
+    AndersonHistory, Checkpoint, PairHistory, PredictorState, RestoreError, SceneFingerprint,
+    CHECKPOINT_FORMAT, CHECKPOINT_VERSION,
+};
 pub use dynamics::{ContactSummary, StepReport, WallReport, Walls};
 pub use params::{MomentPolicy, RunParameters};
 

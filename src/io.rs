@@ -377,7 +377,7 @@ fn header_pairs(line: &str) -> Option<Vec<(String, String)>> {
 
 fn parse_properties(spec: &str) -> Option<Vec<Column>> {
     let parts: Vec<&str> = spec.split(':').collect();
-    if parts.is_empty() || parts.len() % 3 != 0 {
+    if parts.is_empty() || !parts.len().is_multiple_of(3) {
         return None;
     }
     parts

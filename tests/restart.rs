@@ -158,7 +158,7 @@ fn verlet_direct_hertz_restart_equals_the_continuous_run_bit_for_bit() {
         "no neighbour-list rebuild after the checkpoint"
     );
     assert!(c.reports.iter().all(|r| r.moments_solved));
-    assert!(c.checkpoint.anderson.delta_residual.len() > 0);
+    assert!(!c.checkpoint.anderson.delta_residual.is_empty());
 }
 
 /// Overdamped dynamics in a slab between walls of spheres, the particle-mesh periodic sum
@@ -634,7 +634,8 @@ fn malformed_xyz_is_rejected_with_the_line_number() {
     let good = "2\nProperties=species:S:1:pos:R:3:radius:R:1 Time=0e0\n\
                 M 0e0 0e0 0e0 5e-7\nN 1e-6 0e0 0e0 5e-7\n";
     assert!(read_xyz(good.as_bytes()).is_ok());
-    let cases: [(&str, fn(&ReadError) -> bool); 8] = [
+    type Check = fn(&ReadError) -> bool;
+    let cases: [(&str, Check); 8] = [
         ("two\nProperties=pos:R:3\n", |e| {
             matches!(e, ReadError::BadCount { line: 1, .. })
         }),

@@ -219,7 +219,7 @@ pub struct SceneFingerprint {
     pub solver: String,
     /// `Debug` text of the run parameters.
     pub run_parameters: String,
-    /// Fluid volume [m³] of the magnetization.
+    /// Fluid volume \[m³\] of the magnetization.
     pub fluid_volume: f64,
     /// Particle density [kg/m³].
     pub density: f64,
@@ -350,9 +350,10 @@ impl System {
         st.dipolar_fields.clone_from(&c.dipolar_fields);
         st.contacts = ContactState::from_entries(
             c.contact_histories.iter().map(|h| {
-                let mut history = ContactHistory::default();
-                history.tangential_displacement = h.tangential_displacement;
-                history.scalar = h.scalar;
+                let history = ContactHistory {
+                    tangential_displacement: h.tangential_displacement,
+                    scalar: h.scalar,
+                };
                 ((h.i, h.j), history)
             }),
             c.contact_torques.clone(),

@@ -520,7 +520,10 @@ mod json {
         let back = Checkpoint::read_json(text.as_bytes()).unwrap();
         let mut other = build();
         other.restore(&back).unwrap();
-        assert_eq!(format!("{:?}", other.checkpoint()), format!("{:?}", sys.checkpoint()));
+        assert_eq!(
+            format!("{:?}", other.checkpoint()),
+            format!("{:?}", sys.checkpoint())
+        );
     }
 
     /// f64 values that a naive decimal round trip loses: the smallest subnormal, a

@@ -399,6 +399,44 @@ fn stopping_the_tangent_solve_changes_nothing() {
     );
 }
 
+/// The zero-field tangent solve behind chi_MRF (Eq. 29): products counted from 1, the
+/// same value bit for bit as without an observer, and a stop that returns its value.
+#[test]
+fn the_low_field_susceptibility_reports_and_stops() {
+    let sys = system(&suspension());
+    let mut done = Vec::new();
+    let chi = sys
+        .low_field_susceptibility_until(|pr| {
+            done.push(pr.done);
+            ControlFlow::<()>::Continue(())
+        })
+        .unwrap()
+        .finished()
+        .unwrap();
+    assert!(done.len() > 3);
+    assert!(done.iter().enumerate().all(|(k, d)| *d == k as u64 + 1));
+    assert_eq!(
+        chi.to_bits(),
+        sys.low_field_susceptibility().unwrap().to_bits()
+    );
+    let out = sys
+        .low_field_susceptibility_until(|pr| {
+            if pr.done == 2 {
+                ControlFlow::Break("stop")
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
+        .unwrap();
+    assert_eq!(
+        out,
+        Outcome::Stopped {
+            partial: (),
+            value: "stop"
+        }
+    );
+}
+
 /// Placement: spheres placed 1..=N of N, then relaxation sweeps 1, 2, ... whose overlap
 /// count ends at 0; a stop returns no positions and its value.
 #[test]

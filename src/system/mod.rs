@@ -69,9 +69,10 @@ pub use params::{MomentPolicy, RunParameters};
 /// | changing the scene between steps | [`set_applied_field`](Self::set_applied_field), [`set_wall_velocities`](Self::set_wall_velocities), [`set_drag`](Self::set_drag) (viscosity, fluid flow), [`set_positions`](Self::set_positions), [`set_solver`](Self::set_solver) |
 /// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
-/// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep) |
+/// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep), and with progress and stopping [`magnetization_curve_until`](Self::magnetization_curve_until), [`magnetization_sweep_until`](Self::magnetization_sweep_until), [`differential_permeability_until`](Self::differential_permeability_until), [`low_field_susceptibility_until`](Self::low_field_susceptibility_until) |
 /// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy) |
 /// | dynamics (Eq. 1) | [`step`](Self::step), [`run`](Self::run), [`run_until`](Self::run_until), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
+/// | save and restart | [`checkpoint`](Self::checkpoint), [`restore`](Self::restore) |
 ///
 /// Inside, one struct per concern: the dynamic state (positions, velocities, moments,
 /// forces, time), the models (the scene's fixed properties, materials, applied field, box
@@ -753,12 +754,29 @@ impl System {
     /// # Errors
     /// [`SolveError::NotConverged`] if the tangent solve fails.
     pub fn low_field_susceptibility(&self) -> Result<f64, SolveError> {
-        let e = self.applied_direction();
-        let mut ws = solver::GmresWorkspace::default();
-        match self.tangent_solve(e, true, &mut ws, &mut progress::never::<Infallible>)? {
-            Outcome::Finished((chi, _)) => Ok(chi),
+        match self.low_field_susceptibility_until(progress::never::<Infallible>)? {
+            Outcome::Finished(chi) => Ok(chi),
             Outcome::Stopped { value, .. } => match value {},
         }
+    }
+
+    /// As [`low_field_susceptibility`](Self::low_field_susceptibility), calling `observer`
+    /// after every GMRES product of the zero-field tangent solve, as
+    /// [`differential_permeability_until`](Self::differential_permeability_until) does; a
+    /// stop returns [`Outcome::Stopped`]. A query: nothing in the system changes either way.
+    ///
+    /// # Errors
+    /// As [`low_field_susceptibility`](Self::low_field_susceptibility).
+    pub fn low_field_susceptibility_until<B>(
+        &self,
+        mut observer: impl FnMut(&Progress) -> ControlFlow<B>,
+    ) -> Result<Outcome<f64, B>, SolveError> {
+        let e = self.applied_direction();
+        let mut ws = solver::GmresWorkspace::default();
+        Ok(match self.tangent_solve(e, true, &mut ws, &mut observer)? {
+            Outcome::Finished((chi, _)) => Outcome::Finished(chi),
+            Outcome::Stopped { value, .. } => Outcome::Stopped { partial: (), value },
+        })
     }
 
     /// Sweeps the applied field along the unit `direction` over `magnitudes` \[T\],

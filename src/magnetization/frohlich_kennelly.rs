@@ -1,4 +1,5 @@
 use super::{check_law_parameters, MagnetizationModel};
+use crate::consts::MU0;
 use crate::error::ParameterError;
 
 /// The Frohlich-Kennelly law (paper Eq. 14), for a particle inside an infinite chain:
@@ -21,6 +22,16 @@ use crate::error::ParameterError;
 /// (exact for tiny fields, exact zero at zero) and $M = \pm M_S (1 - r)$ otherwise (no
 /// cancellation since $r \le 1/2$; finite for huge and infinite $x$); $M^\prime = (\chi r)\\,r$.
 /// A few ulps everywhere.
+///
+/// # Coenergy
+/// [`coenergy_density`](MagnetizationModel::coenergy_density) is the closed form
+/// $\mu_0\Phi = \mu_0 (M_S^2/\chi)\left[a - \ln(1 + a)\right]$, $a = \lvert x\rvert$. For
+/// $a \le 1$, where $a - \ln(1+a)$ cancels, it is evaluated through $u = a/(2+a)$
+/// ($\ln(1+a) = 2\,\mathrm{artanh}\,u$) as
+/// $\mu_0\chi H^2\left[1/(2+a) - 2a\sum_{k\ge0} u^{2k}/(2k+3)\,/(2+a)^3\right]$, a series in
+/// $u^2 \le 1/9$ summed to 17 terms (remainder below $10^{-17}$ relative), with no
+/// subnormal intermediate for tiny fields; beyond, directly (cancels by at most a factor
+/// 3.3). A few ulps everywhere; finite for every finite field whose $M_S H$ is.
 ///
 /// # Limits
 /// $M/M_S = x - x\lvert x\rvert + O(x^3)$ for small $x$; $M/M_S = 1 - 1/x + O(x^{-2})$ for
@@ -94,5 +105,27 @@ impl MagnetizationModel for FrohlichKennelly {
     }
     fn name(&self) -> &'static str {
         "Frohlich-Kennelly"
+    }
+    fn coenergy_density(&self, h_in: f64) -> f64 {
+        let h = h_in.abs();
+        let a = self.b * h;
+        if a.is_nan() {
+            return f64::NAN;
+        }
+        let phi = if a <= 1.0 {
+            // a - ln(1 + a) = a u - 2 u^3 sum_k u^{2k} / (2k + 3), u = a / (2 + a), and
+            // u^3 / a^2 = a / (2 + a)^3, so with chi H^2 = (Ms^2 / chi) a^2:
+            let r = 1.0 / (2.0 + a);
+            let u = a * r;
+            let t = u * u;
+            let mut sum = 0.0;
+            for k in (0..17).rev() {
+                sum = sum * t + 1.0 / (2.0 * f64::from(k) + 3.0);
+            }
+            self.chi * h * h * (r - 2.0 * a * r * r * r * sum)
+        } else {
+            self.ms / self.b * (a - a.ln_1p())
+        };
+        MU0 * phi
     }
 }

@@ -1,4 +1,5 @@
 use super::{check_law_parameters, MagnetizationModel};
+use crate::consts::MU0;
 use crate::error::ParameterError;
 
 /// The modified Langevin law (paper Eq. 13), a phenomenological model for isotropic
@@ -36,6 +37,15 @@ use crate::error::ParameterError;
 ///
 /// Measured against a double-double continued fraction in `tests/magnetization.rs`: below
 /// $10^{-14}$ relative error for $\lvert y\rvert$ from $10^{-300}$ to $10^{300}$.
+///
+/// # Coenergy
+/// [`coenergy_density`](MagnetizationModel::coenergy_density) is the closed form
+/// $\mu_0\Phi = \mu_0 \frac{M_S^2}{3\chi}\ln\frac{\sinh y}{y}$ (the integral of
+/// $\coth t - 1/t$), evaluated as $\mu_0\chi H^2/2$ for $\lvert y\rvert < 10^{-8}$ (the
+/// dropped $y^2/30$ is below half an ulp), as $\ln(1 + s)$ with the series
+/// $s = \sinh y/y - 1 = \sum_{k\ge1} y^{2k}/(2k+1)!$ (16 terms) up to $a = \lvert y\rvert = 2$,
+/// and as $a - \ln(2a) + \ln(1 - e^{-2a})$ beyond (no overflow; cancels by at most a
+/// factor 3.5, at $a = 2$). A few ulps everywhere.
 ///
 /// # Limits
 /// $M/M_S = x - \tfrac35 x^3 + O(x^5)$ with $x = \chi H_\mathrm{in}/M_S$;
@@ -208,5 +218,38 @@ impl MagnetizationModel for Langevin {
     }
     fn name(&self) -> &'static str {
         "modified Langevin"
+    }
+    fn coenergy_density(&self, h_in: f64) -> f64 {
+        let h = h_in.abs();
+        let a = self.b * h;
+        if a.is_nan() {
+            return f64::NAN;
+        }
+        let phi = if a < 1e-8 {
+            0.5 * self.chi * h * h
+        } else {
+            let ln_sinhc = if a <= 2.0 {
+                // s = sum_{k=1}^{16} t^k / (2k+1)!, by Horner from the top term.
+                let t = a * a;
+                let mut coef = 1.0;
+                let mut coefs = [0.0; 16];
+                for (k, c) in coefs.iter_mut().enumerate() {
+                    let n = 2.0 * (k as f64 + 1.0);
+                    coef /= n * (n + 1.0);
+                    *c = coef;
+                }
+                let s = coefs.iter().rev().fold(0.0, |acc, c| (acc + c) * t);
+                s.ln_1p()
+            } else {
+                let ln_2a = if a < 1e300 {
+                    (2.0 * a).ln()
+                } else {
+                    a.ln() + std::f64::consts::LN_2
+                };
+                (a - ln_2a) + (-(-2.0 * a).exp()).ln_1p()
+            };
+            self.ms / self.b * ln_sinhc
+        };
+        MU0 * phi
     }
 }

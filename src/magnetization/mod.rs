@@ -33,6 +33,7 @@ use crate::validate::{finite, non_negative, positive};
 
 mod frohlich_kennelly;
 mod langevin;
+mod quadrature;
 mod tanh;
 
 pub use frohlich_kennelly::FrohlichKennelly;
@@ -99,6 +100,40 @@ pub trait MagnetizationModel: Debug + Send + Sync {
     /// Short name for reports and plot legends.
     fn name(&self) -> &'static str {
         "custom"
+    }
+    /// The magnetic coenergy density of the law, $\mu_0\,\Phi(H_\mathrm{in})$ [J/m³], with
+    ///
+    /// $$ \Phi(H) = \int_0^{H} M(h)\,\mathrm dh \quad [\mathrm{A^2/m^2}], \qquad
+    ///    \frac{\mathrm d\Phi}{\mathrm dH} = M(H), $$
+    ///
+    /// for the inner field `h_in` [A/m]: the Legendre term of the particle free energy
+    /// ([`Material::free_energy_density`], and `System::magnetic_free_energy` for the
+    /// whole sample). Even in `h_in` (the law is odd), zero at zero, convex, $\chi H^2/2$ in
+    /// the linear regime and $M_S\lvert H\rvert$ minus a constant or a logarithm at
+    /// saturation; `+inf` for an infinite field, NaN for NaN.
+    ///
+    /// The default integrates [`magnetization`](Self::magnetization) by adaptive 8-point
+    /// Gauss-Legendre quadrature, split at $h_0 = M_S/\chi$ and then on doubling intervals
+    /// (so that a field of $10^{300}$ A/m costs about $10^3$ panels), to a relative
+    /// $10^{-15}$ for a smooth law; a kink in a user law is resolved by bisection down to
+    /// a width of $2^{-48}$ of its piece. The shipped laws override it by closed forms.
+    ///
+    /// ```
+    /// use mrfluid::{MagnetizationModel, MU0};
+    /// /// A linear material, M = chi H: Phi = chi H^2 / 2.
+    /// #[derive(Debug)]
+    /// struct Linear;
+    /// impl MagnetizationModel for Linear {
+    ///     fn saturation(&self) -> f64 { 1e300 }
+    ///     fn susceptibility(&self) -> f64 { 2.0 }
+    ///     fn magnetization(&self, h: f64) -> f64 { 2.0 * h }
+    ///     fn derivative(&self, _h: f64) -> f64 { 2.0 }
+    /// }
+    /// let w = Linear.coenergy_density(-1000.0); // the default quadrature
+    /// assert!((w - MU0 * 1.0e6).abs() < 1e-14 * w);
+    /// ```
+    fn coenergy_density(&self, h_in: f64) -> f64 {
+        MU0 * quadrature::field_integral(self, h_in)
     }
 }
 
@@ -436,6 +471,59 @@ impl Material {
         let unit = (b_ext / s).normalize();
         let b = s * (b_ext / s).length();
         unit * self.magnetization(b / MU0)
+    }
+
+    /// The free energy density $g(M)$ [J/m³] of a particle of this material magnetized to
+    /// `magnetization` $M$ [A/m], given the inner field `h_in` $H_\mathrm{in}$ [A/m] at
+    /// which the law gives $M$:
+    ///
+    /// $$ g(M) = \mu_0\left[M H_\mathrm{in} - \Phi(H_\mathrm{in}) - \tfrac12\alpha M^2\right],
+    ///    \qquad \Phi(H) = \int_0^H M(h)\,\mathrm dh, $$
+    ///
+    /// with $\mu_0\Phi$ the law's [`coenergy_density`](MagnetizationModel::coenergy_density).
+    ///
+    /// # Where it comes from
+    /// It is the function whose derivative is the external field of Eq. 10: with
+    /// $H_\mathrm{in}(M)$ the inverse of the law and $H_\mathrm{in} = h_\mathrm{ext} + \alpha M$
+    /// (Eq. 9),
+    /// $g^\prime(M) = \mu_0 h_\mathrm{ext}(M) = \mu_0\left[H_\mathrm{in}(M) - \alpha M\right]$, and
+    /// integrating $\int_0^M H_\mathrm{in}(m)\,\mathrm dm = M H_\mathrm{in} - \Phi(H_\mathrm{in})$
+    /// by parts gives the form above. A particle of volume $V$ in the external field
+    /// $\mathbf B$ minimises $V g(\lvert\mathbf M\rvert) - V\mathbf M\cdot\mathbf B$ exactly at the
+    /// solution of Eq. 10 ($g^\prime = \mu_0 h_\mathrm{ext} = \lvert\mathbf B\rvert$, $\mathbf M$
+    /// along $\mathbf B$). $g$ is convex ($g^{\prime\prime} = \mu_0(1/M^\prime - \alpha) > 0$
+    /// as $\alpha\chi < 1$); for a linear law $g = \mu_0 M^2/(2\chi_\mathrm{part})$.
+    ///
+    /// # A field that does not match
+    /// $M H - \Phi(H)$ is concave in $H$ with its maximum where the law gives $M$, so an
+    /// `h_in` off by $\delta$ gives $g$ low by $\tfrac12\mu_0 M^\prime(H)\delta^2$: second order.
+    /// This is how the system uses it, with the inner field from the local field of the
+    /// current moments (exact at self-consistency) instead of inverting the law.
+    ///
+    /// Cancellation: at saturation $M H$ and $\Phi$ both grow like $M_S H$ while $g$ stays
+    /// of order $\mu_0 M_S^2/\chi$, so the relative rounding error grows like
+    /// $\chi H/M_S$ ulps (about 10 ulps at 1 T for iron).
+    ///
+    /// ```
+    /// use mrfluid::{FrohlichKennelly, MagnetizationModel, Material, MU0};
+    /// let mat = Material::new(FrohlichKennelly::new(1.0e6, 4.0)?, -1.0 / 3.0)?;
+    /// // Low field, linear law: g = mu0 M^2 / (2 chi_part).
+    /// let h = 0.1;
+    /// let m = mat.law().magnetization(h);
+    /// let g = mat.free_energy_density(m, h);
+    /// assert!((g - MU0 * m * m / (2.0 * mat.chi_part())).abs() < 1e-5 * g);
+    /// // g'(M) = mu0 h_ext: a central difference along the law (h_ext = H_in - alpha M).
+    /// let (h, dh) = (3.0e5, 1.0);
+    /// let (m1, m2) = (mat.law().magnetization(h - dh), mat.law().magnetization(h + dh));
+    /// let slope = (mat.free_energy_density(m2, h + dh) - mat.free_energy_density(m1, h - dh))
+    ///     / (m2 - m1);
+    /// let m = mat.law().magnetization(h);
+    /// assert!((slope - MU0 * (h - mat.alpha() * m)).abs() < 1e-8 * slope);
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn free_energy_density(&self, magnetization: f64, h_in: f64) -> f64 {
+        let m = magnetization;
+        MU0 * (m * h_in - 0.5 * self.alpha * m * m) - self.law.coenergy_density(h_in)
     }
 
     /// Converts $\chi_\mathrm{mat}$ to $\chi_\mathrm{part}$ for this material's $\alpha$

@@ -1,4 +1,5 @@
 use super::{check_law_parameters, MagnetizationModel};
+use crate::consts::MU0;
 use crate::error::ParameterError;
 
 /// The hyperbolic-tangent law (paper Eq. 12), for axially anisotropic material with the
@@ -27,6 +28,14 @@ use crate::error::ParameterError;
 ///   $\mathrm{sech}^2 x = 4e/(1+e)^2$; for $\lvert x\rvert < 0.55$ the same with
 ///   $e - 1 = \mathrm{expm1}(-2\lvert x\rvert)$, so that neither $1-e$ nor $1+e$ cancels.
 ///   Relative error a few ulps for both values.
+///
+/// # Coenergy
+/// [`coenergy_density`](MagnetizationModel::coenergy_density) is the closed form
+/// $\mu_0\Phi = \mu_0 (M_S^2/\chi)\ln\cosh x$, evaluated as $\mu_0\chi H^2/2$ for
+/// $\lvert x\rvert < 10^{-8}$ (the dropped $x^2/6$ is below half an ulp), as
+/// $\ln(1 + 2\sinh^2(x/2))$ up to $\lvert x\rvert = 1$ (no cancellation) and as
+/// $\lvert x\rvert - \ln 2 + \ln(1 + e^{-2\lvert x\rvert})$ beyond (no overflow of
+/// $\cosh$); a few ulps everywhere.
 ///
 /// # Limits
 /// $M/M_S = x - x^3/3 + O(x^5)$ for small $x$; $M \to \pm M_S$ and $M^\prime \to 0$ (underflowing
@@ -123,5 +132,23 @@ impl MagnetizationModel for Tanh {
     }
     fn name(&self) -> &'static str {
         "tanh"
+    }
+    fn coenergy_density(&self, h_in: f64) -> f64 {
+        let x = self.b * h_in.abs();
+        if x.is_nan() {
+            return f64::NAN;
+        }
+        let phi = if x < LINEAR_BELOW {
+            0.5 * self.chi * h_in * h_in
+        } else {
+            let ln_cosh = if x <= 1.0 {
+                let s = (0.5 * x).sinh();
+                (2.0 * s * s).ln_1p()
+            } else {
+                (x - std::f64::consts::LN_2) + (-2.0 * x).exp().ln_1p()
+            };
+            self.ms / self.b * ln_cosh
+        };
+        MU0 * phi
     }
 }

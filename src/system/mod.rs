@@ -44,6 +44,7 @@ use crate::solver::{
 mod builder;
 mod control;
 mod dynamics;
+mod energy;
 mod params;
 mod parts;
 
@@ -498,9 +499,19 @@ impl System {
         Ok(&self.state.forces)
     }
 
-    /// Sum of the potential energies \[J\] of the forces that have one (dipolar energy at
-    /// the current moments, elastic contact energy, user forces' energies), not re-solving
-    /// anything.
+    /// Sum of the potential energies \[J\] of the forces that have one, not re-solving
+    /// anything: the *fixed-moment* dipole energy $\sum_{i<j} E_{ij}$ (Eq. 2) of the current
+    /// moments, $-\frac12\sum_i\mathbf m_i\cdot\mathbf B_{i,\mathrm{dip}}$ through the field
+    /// operator (images included; only with a dipole slot), plus the elastic energy of the
+    /// contact law, plus the energies of the user's force fields that report one.
+    ///
+    /// Which energy is conserved: `kinetic_energy() + potential_energy()` is conserved by
+    /// dynamics with the moments held fixed (a [`MomentPolicy`] between re-solves). When
+    /// the moments are re-solved every step, the conserved energy is
+    /// [`total_energy`](Self::total_energy), built on the
+    /// [`magnetic_free_energy`](Self::magnetic_free_energy) of the induced moments, which
+    /// adds their internal energy and their energy in the applied field; this sum drifts
+    /// instead (`magnetic_free_energy` derives both).
     #[must_use]
     pub fn potential_energy(&self) -> f64 {
         let (st, m) = (&self.state, &self.models);

@@ -109,8 +109,9 @@ impl MagnetizationModel for FrohlichKennelly {
     fn coenergy_density(&self, h_in: f64) -> f64 {
         let h = h_in.abs();
         let a = self.b * h;
-        if a.is_nan() {
-            return f64::NAN;
+        if !a.is_finite() {
+            // NaN stays NaN; an infinite field has an infinite integral
+            return a;
         }
         let phi = if a <= 1.0 {
             // a - ln(1 + a) = a u - 2 u^3 sum_k u^{2k} / (2k + 3), u = a / (2 + a), and

@@ -222,8 +222,9 @@ impl MagnetizationModel for Langevin {
     fn coenergy_density(&self, h_in: f64) -> f64 {
         let h = h_in.abs();
         let a = self.b * h;
-        if a.is_nan() {
-            return f64::NAN;
+        if !a.is_finite() {
+            // NaN stays NaN; an infinite field has an infinite integral
+            return a;
         }
         let phi = if a < 1e-8 {
             0.5 * self.chi * h * h

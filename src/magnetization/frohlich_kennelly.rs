@@ -27,8 +27,8 @@ use crate::error::ParameterError;
 /// [`coenergy_density`](MagnetizationModel::coenergy_density) is the closed form
 /// $\mu_0\Phi = \mu_0 (M_S^2/\chi)\left[a - \ln(1 + a)\right]$, $a = \lvert x\rvert$. For
 /// $a \le 1$, where $a - \ln(1+a)$ cancels, it is evaluated through $u = a/(2+a)$
-/// ($\ln(1+a) = 2\,\mathrm{artanh}\,u$) as
-/// $\mu_0\chi H^2\left[1/(2+a) - 2a\sum_{k\ge0} u^{2k}/(2k+3)\,/(2+a)^3\right]$, a series in
+/// ($\ln(1+a) = 2\\,\mathrm{artanh}\\,u$) as
+/// $\mu_0\chi H^2\left[1/(2+a) - 2a\sum_{k\ge0} u^{2k}/(2k+3)\\,/(2+a)^3\right]$, a series in
 /// $u^2 \le 1/9$ summed to 17 terms (remainder below $10^{-17}$ relative), with no
 /// subnormal intermediate for tiny fields; beyond, directly (cancels by at most a factor
 /// 3.3). A few ulps everywhere; finite for every finite field whose $M_S H$ is.

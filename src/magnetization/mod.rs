@@ -101,9 +101,9 @@ pub trait MagnetizationModel: Debug + Send + Sync {
     fn name(&self) -> &'static str {
         "custom"
     }
-    /// The magnetic coenergy density of the law, $\mu_0\,\Phi(H_\mathrm{in})$ [J/m³], with
+    /// The magnetic coenergy density of the law, $\mu_0\\,\Phi(H_\mathrm{in})$ [J/m³], with
     ///
-    /// $$ \Phi(H) = \int_0^{H} M(h)\,\mathrm dh \quad [\mathrm{A^2/m^2}], \qquad
+    /// $$ \Phi(H) = \int_0^{H} M(h)\\,\mathrm dh \quad [\mathrm{A^2/m^2}], \qquad
     ///    \frac{\mathrm d\Phi}{\mathrm dH} = M(H), $$
     ///
     /// for the inner field `h_in` [A/m]: the Legendre term of the particle free energy
@@ -478,7 +478,7 @@ impl Material {
     /// which the law gives $M$:
     ///
     /// $$ g(M) = \mu_0\left[M H_\mathrm{in} - \Phi(H_\mathrm{in}) - \tfrac12\alpha M^2\right],
-    ///    \qquad \Phi(H) = \int_0^H M(h)\,\mathrm dh, $$
+    ///    \qquad \Phi(H) = \int_0^H M(h)\\,\mathrm dh, $$
     ///
     /// with $\mu_0\Phi$ the law's [`coenergy_density`](MagnetizationModel::coenergy_density).
     ///
@@ -487,7 +487,7 @@ impl Material {
     /// $H_\mathrm{in}(M)$ the inverse of the law and $H_\mathrm{in} = h_\mathrm{ext} + \alpha M$
     /// (Eq. 9),
     /// $g^\prime(M) = \mu_0 h_\mathrm{ext}(M) = \mu_0\left[H_\mathrm{in}(M) - \alpha M\right]$, and
-    /// integrating $\int_0^M H_\mathrm{in}(m)\,\mathrm dm = M H_\mathrm{in} - \Phi(H_\mathrm{in})$
+    /// integrating $\int_0^M H_\mathrm{in}(m)\\,\mathrm dm = M H_\mathrm{in} - \Phi(H_\mathrm{in})$
     /// by parts gives the form above. A particle of volume $V$ in the external field
     /// $\mathbf B$ minimises $V g(\lvert\mathbf M\rvert) - V\mathbf M\cdot\mathbf B$ exactly at the
     /// solution of Eq. 10 ($g^\prime = \mu_0 h_\mathrm{ext} = \lvert\mathbf B\rvert$, $\mathbf M$
@@ -505,7 +505,7 @@ impl Material {
     /// $\chi H/M_S$ ulps (about 10 ulps at 1 T for iron).
     ///
     /// ```
-    /// use mrfluid::{FrohlichKennelly, MagnetizationModel, Material, MU0};
+    /// use mrfluid::{FrohlichKennelly, Material, MU0};
     /// let mat = Material::new(FrohlichKennelly::new(1.0e6, 4.0)?, -1.0 / 3.0)?;
     /// // Low field, linear law: g = mu0 M^2 / (2 chi_part).
     /// let h = 0.1;

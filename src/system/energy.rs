@@ -16,8 +16,8 @@ impl System {
     /// The magnetic free energy $F(\mathbf m; \mathbf r)$ \[J\] of the current moments and
     /// positions (derived below):
     ///
-    /// $$ F = \sum_i V_i\\, g_i(M_i) - \sum_i \mathbf m_i\cdot\mathbf B_\mathrm{applied}
-    ///   - \frac12\sum_i \mathbf m_i\cdot\mathbf B_{i,\mathrm{dip}}, \qquad
+    /// $$ F = \sum_i V_i\\, g_i(M_i) - \sum_i \mathbf m_i\cdot\mathbf B_\mathrm{applied} -
+    ///   \frac12\sum_i \mathbf m_i\cdot\mathbf B_{i,\mathrm{dip}}, \qquad
     ///   M_i = \lvert\mathbf m_i\rvert/V_i, $$
     ///
     /// with $g_i$ of [`Material::free_energy_density`](crate::Material::free_energy_density)
@@ -42,13 +42,8 @@ impl System {
     ///
     /// # Derivation
     /// The self-consistent moments of Eqs. 7, 8 and 10 are the stationary point, at fixed
-    /// positions $\mathbf r$, of
-    ///
-    /// $$ F(\mathbf m; \mathbf r) = \sum_i V_i\\, g_i(\lvert\mathbf m_i\rvert/V_i)
-    ///    - \sum_i \mathbf m_i\cdot\mathbf B_\mathrm{applied}
-    ///    - \frac12\sum_i \mathbf m_i\cdot\mathbf B_{i,\mathrm{dip}}(\mathbf m; \mathbf r), $$
-    ///
-    /// with $\mathbf B_{i,\mathrm{dip}} = \sum_{j\ne i}\mathbf B_{ij}$ the dipolar part of the
+    /// positions $\mathbf r$, of $F(\mathbf m; \mathbf r)$ above, with the dipolar fields
+    /// $\mathbf B_{i,\mathrm{dip}}(\mathbf m; \mathbf r) = \sum_{j\ne i}\mathbf B_{ij}$, the dipolar part of the
     /// local field (Eqs. 7-8) as the system's field operator defines it (periodic and pole
     /// images included), so that the last term is the dipole energy of Eq. 2 at fixed
     /// moments, and $g_i$ the particle's free energy density
@@ -60,7 +55,7 @@ impl System {
     /// whose derivative is $g^\prime(M) = \mu_0 (H_\mathrm{in} - \alpha M) = \mu_0 h_\mathrm{ext}$ by
     /// Eq. 9. The dipolar field is linear in the moments with a symmetric operator
     /// ($\mathbf B_{i,\mathrm{dip}} = \sum_j T_{ij}\mathbf m_j$, $T_{ij} = T_{ji}^\top$), so
-    /// $\partial F/\partial\mathbf m_i = g_i^\prime\\,\hat{\mathbf m}_i - \mathbf B_{i,\mathrm{ext}}$:
+    /// $\partial F/\partial\mathbf m_i = g_i^\prime\\,\hat{\mathbf m}\_i - \mathbf B_{i,\mathrm{ext}}$:
     /// it vanishes exactly when $\mathbf m_i$ is along $\mathbf B_{i,\mathrm{ext}}$ with
     /// $g_i^\prime = \lvert\mathbf B_{i,\mathrm{ext}}\rvert$, i.e. Eq. 10 with Eq. 9.
     ///

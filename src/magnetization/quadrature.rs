@@ -27,26 +27,29 @@ fn rule() -> &'static [(f64, f64); POINTS] {
     static RULE: OnceLock<[(f64, f64); POINTS]> = OnceLock::new();
     RULE.get_or_init(|| {
         let n = POINTS as f64;
+        // P_n(x) and P_n^\prime(x) by the recurrence (j+1) P_{j+1} = (2j+1) x P_j - j P_{j-1}.
+        let legendre = |x: f64| {
+            let (mut p0, mut p1) = (1.0, x);
+            for j in 1..POINTS {
+                let j = j as f64;
+                let p2 = ((2.0 * j + 1.0) * x * p1 - j * p0) / (j + 1.0);
+                p0 = p1;
+                p1 = p2;
+            }
+            (p1, n * (x * p1 - p0) / (x * x - 1.0))
+        };
         let mut out = [(0.0, 0.0); POINTS];
         for (k, slot) in out.iter_mut().enumerate() {
             let mut x = (std::f64::consts::PI * (k as f64 + 0.75) / (n + 0.5)).cos();
-            let mut dp = 1.0;
             for _ in 0..100 {
-                // P_n(x) and P_n'(x) by the recurrence (j+1) P_{j+1} = (2j+1) x P_j - j P_{j-1}.
-                let (mut p0, mut p1) = (1.0, x);
-                for j in 1..POINTS {
-                    let j = j as f64;
-                    let p2 = ((2.0 * j + 1.0) * x * p1 - j * p0) / (j + 1.0);
-                    p0 = p1;
-                    p1 = p2;
-                }
-                dp = n * (x * p1 - p0) / (x * x - 1.0);
-                let dx = p1 / dp;
+                let (p, dp) = legendre(x);
+                let dx = p / dp;
                 x -= dx;
                 if dx.abs() <= 1e-16 {
                     break;
                 }
             }
+            let dp = legendre(x).1;
             *slot = (x, 2.0 / ((1.0 - x * x) * dp * dp));
         }
         out

@@ -394,7 +394,7 @@ fn dipole_forces_are_minus_the_free_energy_gradient_with_resolved_moments() {
             naive_miss = naive_miss.max((f - fd_fixed).length() / f.length());
         }
         // The fixed-moment dipole energy, differentiated along the same re-solved path,
-        // is not the potential of these forces: it misses by tens of percent.
+        // is not the potential of these forces: it misses them by more than 5 %.
         assert!(
             naive_miss > 0.05,
             "{name}: naive gradient within {naive_miss:e}"

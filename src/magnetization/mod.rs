@@ -107,14 +107,15 @@ pub trait MagnetizationModel: Debug + Send + Sync {
     ///    \frac{\mathrm d\Phi}{\mathrm dH} = M(H), $$
     ///
     /// for the inner field `h_in` [A/m]: the Legendre term of the particle free energy
-    /// ([`Material::free_energy_density`], and `System::magnetic_free_energy` for the
-    /// whole sample). Even in `h_in` (the law is odd), zero at zero, convex, $\chi H^2/2$ in
+    /// ([`Material::free_energy_density`], and
+    /// [`System::magnetic_free_energy`](crate::System::magnetic_free_energy) for the whole
+    /// sample). Even in `h_in` (the law is odd), zero at zero, convex, $\chi H^2/2$ in
     /// the linear regime and $M_S\lvert H\rvert$ minus a constant or a logarithm at
     /// saturation; `+inf` for an infinite field, NaN for NaN.
     ///
     /// The default integrates [`magnetization`](Self::magnetization) by adaptive 8-point
     /// Gauss-Legendre quadrature, split at $h_0 = M_S/\chi$ and then on doubling intervals
-    /// (so that a field of $10^{300}$ A/m costs about $10^3$ panels), to a relative
+    /// (so that a field of $10^{300}$ A/m costs about $10^3$ pieces), to a relative
     /// $10^{-15}$ for a smooth law; a kink in a user law is resolved by bisection down to
     /// a width of $2^{-48}$ of its piece. The shipped laws override it by closed forms.
     ///

@@ -48,6 +48,7 @@ mod builder;
 pub mod checkpoint;
 mod control;
 mod dynamics;
+mod energy;
 mod params;
 mod parts;
 
@@ -70,7 +71,7 @@ pub use params::{MomentPolicy, RunParameters};
 /// | the models | [`magnetic_boundary`](Self::magnetic_boundary), [`field_method_name`](Self::field_method_name), [`solver`](Self::solver), [`integrator`](Self::integrator), [`time_step`](Self::time_step) |
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
 /// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep), and with progress and stopping [`magnetization_curve_until`](Self::magnetization_curve_until), [`magnetization_sweep_until`](Self::magnetization_sweep_until), [`differential_permeability_until`](Self::differential_permeability_until), [`low_field_susceptibility_until`](Self::low_field_susceptibility_until) |
-/// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy) |
+/// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy), [`magnetic_free_energy`](Self::magnetic_free_energy) (conserved with re-solved moments), [`total_energy`](Self::total_energy) |
 /// | dynamics (Eq. 1) | [`step`](Self::step), [`run`](Self::run), [`run_until`](Self::run_until), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
 /// | save and restart | [`checkpoint`](Self::checkpoint), [`restore`](Self::restore) |
 ///
@@ -521,9 +522,19 @@ impl System {
         Ok(&self.state.forces)
     }
 
-    /// Sum of the potential energies \[J\] of the forces that have one (dipolar energy at
-    /// the current moments, elastic contact energy, user forces' energies), not re-solving
-    /// anything.
+    /// Sum of the potential energies \[J\] of the forces that have one, not re-solving
+    /// anything: the *fixed-moment* dipole energy $\sum_{i<j} E_{ij}$ (Eq. 2) of the current
+    /// moments, $-\frac12\sum_i\mathbf m_i\cdot\mathbf B_{i,\mathrm{dip}}$ through the field
+    /// operator (images included; only with a dipole slot), plus the elastic energy of the
+    /// contact law, plus the energies of the user's force fields that report one.
+    ///
+    /// Which energy is conserved: `kinetic_energy() + potential_energy()` is conserved by
+    /// dynamics with the moments held fixed (a [`MomentPolicy`] between re-solves). When
+    /// the moments are re-solved every step, the conserved energy is
+    /// [`total_energy`](Self::total_energy), built on the
+    /// [`magnetic_free_energy`](Self::magnetic_free_energy) of the induced moments, which
+    /// adds their internal energy and their energy in the applied field; this sum drifts
+    /// instead (`magnetic_free_energy` derives both).
     #[must_use]
     pub fn potential_energy(&self) -> f64 {
         let (st, m) = (&self.state, &self.models);

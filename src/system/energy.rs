@@ -159,6 +159,13 @@ impl System {
     /// \[J\] (the terms of [`potential_energy`](Self::potential_energy) other than the dipole
     /// slot's).
     fn non_magnetic_energy(&self) -> f64 {
+        self.energy_terms(false)
+    }
+
+    /// The energies of the force slots in slot order (dipolar at the current moments if
+    /// `with_dipoles`, elastic contacts, then the user's fields), each only where it
+    /// exists, summed left to right; one force context for all.
+    pub(super) fn energy_terms(&self, with_dipoles: bool) -> f64 {
         let (st, m) = (&self.state, &self.models);
         let mut op = m.field_op.lock().unwrap_or_else(PoisonError::into_inner);
         let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
@@ -169,12 +176,13 @@ impl System {
         if let Some(list) = &self.scratch.neighbours {
             ctx = ctx.with_neighbours(list);
         }
-        let elastic = m.contacts.as_ref().map_or(0.0, |law| law.energy(&ctx));
-        let user: f64 = m
-            .user_forces
-            .iter()
-            .filter_map(|f| f.energy(&mut ctx))
-            .sum();
-        elastic + user
+        let dipolar = if with_dipoles {
+            m.dipoles.as_ref().and_then(|d| d.energy(&mut ctx))
+        } else {
+            None
+        };
+        let elastic = m.contacts.as_ref().map(|law| law.energy(&ctx));
+        let user: Vec<Option<f64>> = m.user_forces.iter().map(|f| f.energy(&mut ctx)).collect();
+        [dipolar, elastic].into_iter().chain(user).flatten().sum()
     }
 }

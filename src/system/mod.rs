@@ -537,20 +537,7 @@ impl System {
     /// instead (`magnetic_free_energy` derives both).
     #[must_use]
     pub fn potential_energy(&self) -> f64 {
-        let (st, m) = (&self.state, &self.models);
-        let mut op = m.field_op.lock().unwrap_or_else(PoisonError::into_inner);
-        let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
-            .with_moments(&st.moments, &mut **op)
-            .with_box(&m.sim_box)
-            .with_mobile(m.n_mobile)
-            .with_time(st.time);
-        if let Some(list) = &self.scratch.neighbours {
-            ctx = ctx.with_neighbours(list);
-        }
-        let dipolar = m.dipoles.as_ref().and_then(|d| d.energy(&mut ctx));
-        let elastic = m.contacts.as_ref().map(|law| law.energy(&ctx));
-        let user: Vec<Option<f64>> = m.user_forces.iter().map(|f| f.energy(&mut ctx)).collect();
-        [dipolar, elastic].into_iter().chain(user).flatten().sum()
+        self.energy_terms(true)
     }
 
     /// Evaluates every force of the current state into `state.forces`: the dipole slot, the

@@ -16,8 +16,8 @@
 use mrfluid::dipole::dipole_energy;
 use mrfluid::glam::DVec3;
 use mrfluid::{
-    Anderson, DipoleForce, FrohlichKennelly, Hertz, Langevin, MagnetizationModel, Material, System,
-    Tanh, VelocityVerlet, MU0,
+    Anderson, DipoleForce, FieldMethod, FrohlichKennelly, Hertz, Langevin, MagneticBoundary,
+    MagnetizationModel, Material, SimBox, System, Tanh, VelocityVerlet, MU0,
 };
 
 /// Carbonyl iron of the paper (Sec. 3.2.3): mu0 Ms = 1.709 T [A/m], chi_mat = 5.7.
@@ -487,4 +487,50 @@ fn verlet_with_resolved_moments_conserves_total_energy_tanh() {
 #[test]
 fn verlet_with_resolved_moments_conserves_total_energy_frohlich_kennelly() {
     second_order(fk_iron);
+}
+
+/// The same gradient check under the laterally periodic boundaries (slab and ideal poles),
+/// with the converged image sums (`FieldMethod::Direct`): the free energy F uses the field
+/// operator's own sums, so its gradient must be the dipole forces there too. The cell is
+/// 6 R wide, so the nearest images sit 2-6 R away and carry a large part of the field.
+#[test]
+fn forces_are_minus_the_free_energy_gradient_under_periodic_boundaries() {
+    for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
+        let shift = DVec3::new(1.5 * R, 1.5 * R, 1.5 * R);
+        let pos: Vec<DVec3> = cluster_positions().iter().map(|p| *p + shift).collect();
+        let mut sys = System::builder()
+            .magnetic_particles(&pos, R, tanh_iron())
+            .sim_box(SimBox::slab(6.0 * R, 6.0 * R, 0.0, 6.0 * R).unwrap())
+            .magnetic_boundary(boundary)
+            .field_method(FieldMethod::Direct)
+            .applied_field(DVec3::new(0.03, 0.0, 0.25))
+            .dipoles(DipoleForce::new())
+            .solver(Anderson::new(1e-13, 20, 500).unwrap())
+            .build()
+            .unwrap();
+        sys.solve_moments().unwrap();
+        let forces = sys.update_forces().unwrap().to_vec();
+        // as in the open case: h = 1e-4 R, tolerance 1e-5 of |F_i| (the image sums are
+        // converged far below that)
+        let h = 1e-4 * R;
+        for i in 0..pos.len() {
+            let mut fd = DVec3::ZERO;
+            for k in 0..3 {
+                let mut e = [0.0; 2];
+                for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
+                    let mut p = pos.clone();
+                    p[i][k] += sign * h;
+                    sys.set_positions(&p).unwrap();
+                    sys.solve_moments().unwrap();
+                    e[s] = sys.magnetic_free_energy();
+                }
+                fd[k] = -(e[0] - e[1]) / (2.0 * h);
+            }
+            let f = forces[i];
+            assert!(
+                (f - fd).length() < 1e-5 * f.length(),
+                "{boundary:?}, particle {i}: force {f} vs -grad F {fd}"
+            );
+        }
+    }
 }

@@ -187,7 +187,11 @@ impl TwoSpheres {
     ///
     /// # Errors
     /// [`TwoSphereError::Overlap`] if the spheres overlap; [`TwoSphereError::Parameter`]
-    /// for a non-finite argument or `order` outside `1..=4096`.
+    /// for a non-finite argument or `order` outside `1..=2048`.
+    ///
+    /// Cost: two dense LU decompositions of $2L$ unknowns ($\tfrac{16}{3}L^3$ flops each)
+    /// and $32 L^2$ bytes; measured 0.003 s at $L = 128$, 0.19 s at 512 and 2.1 s at 1024
+    /// (one core of the 2-core Xeon of `docs/performance.md`, under load).
     pub fn solve(
         &self,
         separation: DVec3,
@@ -195,11 +199,11 @@ impl TwoSpheres {
         order: usize,
     ) -> Result<TwoSphereSolution, TwoSphereError> {
         let (d, e) = self.check(separation, h)?;
-        if !(1..=4096).contains(&order) {
+        if !(1..=2048).contains(&order) {
             return Err(ParameterError::OutOfRange {
                 name: "two-sphere truncation order",
                 value: order as f64,
-                range: "[1, 4096]",
+                range: "[1, 2048]",
             }
             .into());
         }
@@ -209,10 +213,11 @@ impl TwoSpheres {
     }
 
     /// Solves with the order doubled from 16 until the moments and the force change by
-    /// less than `tolerance` (relative to their largest magnitudes), up to order 2048.
+    /// less than `tolerance` (relative to their largest magnitudes), up to order 1024
+    /// (a few seconds; see [`solve`](Self::solve) for the cost).
     ///
     /// # Errors
-    /// As [`solve`](Self::solve); [`TwoSphereError::NotConverged`] if order 2048 does not
+    /// As [`solve`](Self::solve); [`TwoSphereError::NotConverged`] if order 1024 does not
     /// reach `tolerance` (touching spheres: use [`touching`](Self::touching)).
     pub fn solve_converged(
         &self,
@@ -239,7 +244,7 @@ impl TwoSpheres {
                     ..next
                 });
             }
-            if order >= 2048 {
+            if order >= 1024 {
                 return Err(TwoSphereError::NotConverged {
                     order,
                     change,
@@ -255,7 +260,10 @@ impl TwoSpheres {
     /// the extrapolation of orders $L_0, 2L_0, 4L_0$ (`base_order` $= L_0$, at most 1024)
     /// to $L \to \infty$ by fitting $x_L = x_\infty + c\\,L^{-p}$ to the three, component by
     /// component, and [`TwoSphereSolution::error`] is the extrapolation's change from the
-    /// last order, an upper estimate of its error. The order reported is $4L_0$.
+    /// last order, an estimate of its error. The order reported is $4L_0$. For the $\chi$ of
+    /// iron (5.7) the orders agree to $10^{-8}$ by $L = 128$ even at contact; for very
+    /// permeable spheres convergence at contact is slow (at $\chi = 10^4$, $L_0 = 128$
+    /// reports an error of 5 %), so read `error` before using the result.
     ///
     /// # Errors
     /// As [`solve`](Self::solve).

@@ -311,3 +311,21 @@ fn the_multipole_solution_equals_an_independent_galerkin_solution() {
         }
     }
 }
+
+#[test]
+fn very_permeable_touching_spheres_report_their_slow_convergence() {
+    // chi = 1e4 at contact: the series converge slowly, and the result must say so rather
+    // than look converged: the extrapolated value and the last order differ, and the
+    // reported error is that difference (above 1e-3 here), not a rounding-level number
+    let pair = TwoSpheres::new(A, A, 1e4, 1e4).unwrap();
+    let s = pair.touching(DVec3::Z, DVec3::Z, 64).unwrap();
+    let last = pair.solve(DVec3::Z * 2.0 * A, DVec3::Z, 256).unwrap();
+    assert!(s.error > 1e-3, "{}", s.error);
+    let diff = (s.moments[0] - last.moments[0]).length() / s.moments[0].length();
+    assert!(diff <= s.error * (1.0 + 1e-12), "{diff} vs {}", s.error);
+    // and the moment is above the iron value's, as a more permeable pair must be
+    let iron = TwoSpheres::new(A, A, CHI, CHI).unwrap();
+    let r = |p: &TwoSpheres, m: f64| m / p.isolated_moment(0, DVec3::Z).z;
+    let iron_t = iron.touching(DVec3::Z, DVec3::Z, 64).unwrap();
+    assert!(r(&pair, s.moments[0].z) > r(&iron, iron_t.moments[0].z));
+}

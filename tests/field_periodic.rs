@@ -362,6 +362,11 @@ fn serial_and_parallel_results_are_bitwise_identical() {
             out.push(bits(&f));
             op.fields(&moved, &mom, &mut b);
             out.push(bits(&b));
+            // A second move with forces: the pair cache is rebuilt and evaluated in one pass
+            // (fused), with the force quantity.
+            op.fields_and_forces(&pos, &mom, &mut b, &mut f);
+            out.push(bits(&b));
+            out.push(bits(&f));
             results.push(out);
         }
         assert!(
@@ -414,4 +419,150 @@ fn the_pair_cache_stays_within_its_budget_in_a_padded_slab() {
         cached_somewhere |= extra > 0;
     }
     assert!(cached_somewhere, "no budget up to 1 GiB enabled the cache");
+}
+
+/// A random suspension of `n` spheres of radius `a` between `0` and `h` in a square cell of
+/// side `l`, with moments along z and a varying transverse part.
+fn suspension(l: f64, h: f64, seed: u64) -> (Vec<DVec3>, Vec<DVec3>) {
+    let pos = mrfluid::scene::random_suspension(0.3, 0.5e-6, l, l, 0.0, h, seed).unwrap();
+    let mom = (0..pos.len())
+        .map(|k| {
+            DVec3::new(
+                0.3 * ((k % 7) as f64 - 3.0),
+                0.2 * ((k % 5) as f64 - 2.0),
+                3.0,
+            ) * 1e-13
+        })
+        .collect();
+    (pos, mom)
+}
+
+#[test]
+fn ideal_poles_mesh_fills_in_the_images_as_if_they_were_spread() {
+    // The pole images (x, y, 2 z_lo - z) with moments (-m_x, -m_y, m_z) are not spread on
+    // the mesh: their source density is the particles' one mirrored and negated (pme.rs,
+    // `Pme::set_mirror`). Independent computation: the fully periodic sum of the particles
+    // and their images written out, in the box of height 2h that the poles' sum uses
+    // (docs/boundaries.md: the images make the 2h-periodic system). Same density, so the
+    // same splitting parameter, cut-off and mesh; the real-space pairs are the same, and the
+    // mesh differs only by the rounding of the images' spline weights (u -> K - u) and the
+    // order of the sums: 1e-13 relative (measured about 1e-15) against an error of eps.
+    let (l, h) = (12e-6, 5e-6);
+    let (pos, mom) = suspension(l, h, 7);
+    let n = pos.len();
+    assert!(n > 200, "{n} particles");
+    let (z_lo, z_hi) = (0.0, h);
+    let poles = Periodicity::Poles {
+        lx: l,
+        ly: l,
+        z_lo,
+        z_hi,
+    };
+    let full = Periodicity::Full {
+        lo: DVec3::new(0.0, 0.0, z_lo - h),
+        lengths: DVec3::new(l, l, 2.0 * h),
+    };
+    let mut all_pos = pos.clone();
+    let mut all_mom = mom.clone();
+    all_pos.extend(pos.iter().map(|r| DVec3::new(r.x, r.y, 2.0 * z_lo - r.z)));
+    all_mom.extend(mom.iter().map(|m| DVec3::new(-m.x, -m.y, m.z)));
+    // Probe points inside the gap, off the particles.
+    let probes: Vec<DVec3> = (0..20)
+        .map(|k| {
+            DVec3::new(
+                0.37 * l,
+                (k as f64 + 0.5) / 20.0 * l,
+                (k as f64 + 0.3) / 20.5 * h,
+            )
+        })
+        .collect();
+    for eps in [1e-3, 1e-5, 1e-7] {
+        let mut a = PeriodicSum::new(poles, eps).unwrap();
+        let mut b = PeriodicSum::new(full, eps).unwrap();
+        assert_eq!(a.plan(n).unwrap().mesh, b.plan(2 * n).unwrap().mesh);
+        let (mut ba, mut fa) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        let (mut bb, mut fb) = (vec![DVec3::ZERO; 2 * n], vec![DVec3::ZERO; 2 * n]);
+        a.fields_and_forces(&pos, &mom, &mut ba, &mut fa);
+        b.fields_and_forces(&all_pos, &all_mom, &mut bb, &mut fb);
+        let (eb, ef) = (rms_rel(&ba, &bb[..n]), rms_rel(&fa, &fb[..n]));
+        assert!(eb < 1e-13, "eps {eps}: fields differ by {eb:.2e}");
+        assert!(ef < 1e-13, "eps {eps}: forces differ by {ef:.2e}");
+        let (mut pa, mut pb) = (
+            vec![DVec3::ZERO; probes.len()],
+            vec![DVec3::ZERO; probes.len()],
+        );
+        a.field_at_points(&pos, &mom, &probes, &mut pa);
+        b.field_at_points(&all_pos, &all_mom, &probes, &mut pb);
+        let ep = rms_rel(&pa, &pb);
+        assert!(ep < 1e-13, "eps {eps}: probe fields differ by {ep:.2e}");
+    }
+}
+
+#[test]
+fn the_pair_cache_built_with_the_first_evaluation_gives_the_cached_fields() {
+    // After a move the first call builds the real-space pair cache and evaluates from the
+    // pairs as it writes them (fused); later calls at the same positions read the cache.
+    // Both are the same arithmetic on the same pairs: bitwise equal. Against an operator
+    // without the cache (pair terms per call, the 1/(4 pi) applied at the end instead of
+    // per pair) they agree to rounding: 1e-12 relative, far above it and far below eps.
+    let (l, h) = (14e-6, 5e-6);
+    let (pos, mom) = suspension(l, h, 11);
+    let n = pos.len();
+    let moved: Vec<Vec<DVec3>> = (1..=2)
+        .map(|s| {
+            pos.iter()
+                .enumerate()
+                .map(|(k, p)| *p + DVec3::new(2e-9 * s as f64 * ((k % 3) as f64 - 1.0), 0.0, 0.0))
+                .collect()
+        })
+        .collect();
+    let bits = |v: &[DVec3]| -> Vec<[u64; 3]> {
+        v.iter().map(|b| b.to_array().map(f64::to_bits)).collect()
+    };
+    for geo in [
+        Periodicity::Slab {
+            lx: l,
+            ly: l,
+            z_lo: 0.0,
+            z_hi: h,
+        },
+        Periodicity::Poles {
+            lx: l,
+            ly: l,
+            z_lo: 0.0,
+            z_hi: h,
+        },
+    ] {
+        let mut op = PeriodicSum::new(geo, 1e-5).unwrap();
+        let mut plain = PeriodicSum::new(geo, 1e-5).unwrap().with_pair_cache(0);
+        let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        let (mut b2, mut f2) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        let (mut b3, mut f3) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        for p in [&pos, &moved[0], &moved[1]] {
+            // Fields only after a move (fused), then fields and forces (cached).
+            op.fields(p, &mom, &mut b);
+            op.fields_and_forces(p, &mom, &mut b2, &mut f2);
+            assert!(
+                bits(&b) == bits(&b2),
+                "{geo:?}: fused and cached fields differ"
+            );
+            plain.fields_and_forces(p, &mom, &mut b3, &mut f3);
+            assert!(rms_rel(&b, &b3) < 1e-12, "{geo:?}: fused field");
+            assert!(rms_rel(&f2, &f3) < 1e-12, "{geo:?}: cached forces");
+        }
+        // Fields and forces right after a move (fused, with the force quantity), then the
+        // same call again (cached).
+        let back = pos.clone();
+        op.fields_and_forces(&back, &mom, &mut b, &mut f);
+        op.fields_and_forces(&back, &mom, &mut b2, &mut f2);
+        assert!(
+            bits(&b) == bits(&b2) && bits(&f) == bits(&f2),
+            "{geo:?}: fused forces"
+        );
+        plain.fields_and_forces(&back, &mom, &mut b3, &mut f3);
+        assert!(
+            rms_rel(&f, &f3) < 1e-12,
+            "{geo:?}: fused forces against uncached"
+        );
+    }
 }

@@ -707,6 +707,9 @@ impl PeriodicSum {
                 pme::Pme::parameters_for_particles(lengths, alpha, PME_TARGET_FACTOR * eps, n_src);
             let mut p = pme::Pme::new(lo, lengths, alpha, mesh, order);
             p.set_threads(self.threads);
+            // The pole images are the particles mirrored in the planes z_lo (the middle of
+            // the box) and z_lo - h (its edge): the mesh fills them in instead of spreading.
+            p.set_mirror(matches!(self.geometry, Periodicity::Poles { .. }));
             let (mesh, order) = (p.mesh(), p.order());
             (Recip::Mesh(Box::new(p)), mesh, order, 0)
         };
@@ -754,22 +757,26 @@ impl PeriodicSum {
         match &mut p.recip {
             Recip::Exact(k) => k.load(&self.src_pos, &self.src_mom),
             Recip::Mesh(m) => {
+                // For poles the mesh takes the particles alone and fills in their images
+                // (`Pme::set_mirror`); the real-space sum needs the images explicitly.
+                let mesh_sources = if matches!(self.geometry, Periodicity::Poles { .. }) {
+                    n
+                } else {
+                    self.src_pos.len()
+                };
+                let (mesh_pos, mesh_mom) =
+                    (&self.src_pos[..mesh_sources], &self.src_mom[..mesh_sources]);
                 if let Some(pts) = points {
                     self.rec_h.resize(pts.len(), DVec3::ZERO);
-                    m.field_at_points(&self.src_pos, &self.src_mom, pts, &mut self.rec_h);
+                    m.field_at_points(mesh_pos, mesh_mom, pts, &mut self.rec_h);
                 } else {
                     // Fields at the particles only (not at the mirror images of poles).
                     self.rec_h.resize(n, DVec3::ZERO);
                     if grad {
                         self.rec_g.resize(n, DVec3::ZERO);
-                        m.apply(
-                            &self.src_pos,
-                            &self.src_mom,
-                            &mut self.rec_h,
-                            Some(&mut self.rec_g),
-                        );
+                        m.apply(mesh_pos, mesh_mom, &mut self.rec_h, Some(&mut self.rec_g));
                     } else {
-                        m.apply(&self.src_pos, &self.src_mom, &mut self.rec_h, None);
+                        m.apply(mesh_pos, mesh_mom, &mut self.rec_h, None);
                     }
                 }
             }
@@ -802,9 +809,16 @@ impl PeriodicSum {
         // The real-space pair cache serves every call at the particles while they stay put
         // (the iterations of a solve, its tangent problem and the forces after it); probe
         // points are computed on the fly.
-        if points.is_none() && self.pair_cache_budget > 0 {
-            p.real.build_cache(n, self.pair_cache_budget, self.threads);
-        }
+        // A build also evaluates the real-space sum at the targets (fused: the neighbours
+        // are visited once after a move, not once to build and once to evaluate).
+        let fused = points.is_none()
+            && self.pair_cache_budget > 0
+            && p.real.build_cache(
+                n,
+                self.pair_cache_budget,
+                self.threads,
+                grad.then_some(&self.src_mom[..n]),
+            );
         let use_cache = points.is_none() && p.real.has_cache();
         // Targets at the particles run in cell order (memory locality), probe points in
         // their own order.
@@ -831,7 +845,10 @@ impl PeriodicSum {
                 Some(pts) => (pts[i], DVec3::ZERO, None),
                 None => (src_pos[i], src_mom[i], Some(i)),
             };
-            let (mut h, mut g) = if use_cache {
+            let (mut h, mut g) = if fused {
+                let (fh, fg) = p.real.fused();
+                (fh[k], if grad { fg[k] } else { DVec3::ZERO })
+            } else if use_cache {
                 if grad {
                     p.real.cached_field_and_gradient(k, m)
                 } else {

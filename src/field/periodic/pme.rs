@@ -157,6 +157,10 @@ pub(crate) struct Pme {
     short_z: Option<ShortZ>,
     /// Whether [`ShortZ`] may be used (tests compare with it off).
     allow_short_z: bool,
+    /// Mirror sources (ideal poles): every source $(\mathbf r, \mathbf m)$ stands also for its
+    /// image at $u_z \to K_z - u_z$ with moment $(-m_x, -m_y, m_z)$, which is not spread but
+    /// filled in from the real planes (see [`set_mirror`](Self::set_mirror)).
+    mirror: bool,
     /// Real mesh, layout `[z][y][x]`: source density $\rho$, then potential $P$.
     real: Vec<f64>,
     /// Complex half mesh, layout `[z][kx][y]`.
@@ -447,6 +451,7 @@ impl Pme {
             influence,
             short_z: None,
             allow_short_z: true,
+            mirror: false,
             real: vec![0.0; k1 * k2 * k3],
             half_a: vec![Complex64::default(); kh * k2 * k3],
             half_b: Vec::new(),
@@ -540,6 +545,27 @@ impl Pme {
     /// every value. Without the feature the setting is stored and ignored.
     pub(crate) fn set_threads(&mut self, threads: usize) {
         self.threads = threads;
+    }
+
+    /// With `mirror`, every source given to [`apply`](Self::apply) and
+    /// [`field_at_points`](Self::field_at_points) stands also for its mirror image in the
+    /// planes $u_z = 0$ and $u_z = K_z/2$ (scaled coordinates, $u_z = K_z (z - z_\mathrm{lo})/L_z$):
+    /// the image at $u_z^{\prime} = K_z - u_z$ with moment $(-m_x, -m_y, m_z)$, as the ideal
+    /// poles place them (docs/boundaries.md). The images are not spread. Their source density
+    /// is the real one mirrored and negated, exactly: with the weight of mesh plane $g$ for a
+    /// source at $u$ being $M_p(u - g)$ (periodic in $K_z$) and $M_p(x) = M_p(p - x)$, the
+    /// image has $M_p(K_z - u - g) = M_p(u - g^{\prime})$ with $g^{\prime} = K_z - p - g$ (mod
+    /// $K_z$), and $M_p^{\prime}(K_z - u - g) = -M_p^{\prime}(u - g^{\prime})$, so that
+    /// $\rho_\mathrm{img}(g) = -\rho(g^{\prime})$ for each of the three moment components. That
+    /// holds plane by plane, so after the transforms along $x$ and $y$ as well: the real
+    /// planes alone are spread and transformed, and the $z$ lines of the middle pass take
+    /// $A(g) - A(g^{\prime})$. Halves the spreading, the plane transforms and the memory of the
+    /// spline cache of the ideal poles; any $K_z \ge p$ works.
+    pub(crate) fn set_mirror(&mut self, mirror: bool) {
+        if self.mirror != mirror {
+            self.mirror = mirror;
+            self.cache_valid = false;
+        }
     }
 
     /// Number of parts for the parallel split.
@@ -697,7 +723,8 @@ impl Pme {
 
         // Pass 2: per kx, transpose to [kx][y][z], FFT along z, multiply, inverse FFT: over
         // the whole period, or over the run of planes when that is much shorter.
-        let short = !all_planes && self.prepare_short_z(z1 - z0);
+        // The mirrored planes fill (nearly) the whole period: no short convolution.
+        let short = !all_planes && !self.mirror && self.prepare_short_z(z1 - z0);
         let xchunk = kh.div_ceil(parts.min(kh));
         let (zlen, zbase) = match (&self.short_z, short) {
             (Some(sz), true) => (sz.len, z0),
@@ -711,6 +738,7 @@ impl Pme {
             influence: &self.influence,
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
             short: self.short_z.as_ref().filter(|_| short),
+            mirror: self.mirror.then_some(self.order),
         };
         // Sized on first use: the short convolution needs only its own length.
         if self.half_b.len() < kh * k2 * zlen {
@@ -1370,6 +1398,9 @@ struct Middle<'a> {
     fft_z: [&'a dyn Fft<f64>; 2],
     /// The convolution over the run of planes only.
     short: Option<&'a ShortZ>,
+    /// Add the mirrored, negated planes: line index $g$ takes $A(g) - A(K_z - p - g)$ (see
+    /// [`Pme::set_mirror`]); $p$ = the B-spline order.
+    mirror: Option<usize>,
 }
 
 impl Middle<'_> {
@@ -1385,15 +1416,34 @@ impl Middle<'_> {
         for (dx, bc) in half_b.chunks_mut(comp).enumerate() {
             let ix = x0 + dx;
             let (z0, z1) = self.planes;
-            for z in (0..z0).chain(z1..k3) {
-                for y in 0..k2 {
-                    bc[y * k3 + z] = Complex64::default();
+            if let Some(p) = self.mirror {
+                // Real planes, then the mirrored ones subtracted: a plane g gets A(g) (if it
+                // holds sources) first and -A(g') after, in this fixed order.
+                bc.fill(Complex64::default());
+                for z in z0..z1 {
+                    let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                    for (y, &v) in src.iter().enumerate() {
+                        bc[y * k3 + z] = v;
+                    }
                 }
-            }
-            for z in z0..z1 {
-                let src = &self.half_a[(z * kh + ix) * k2..][..k2];
-                for (y, &v) in src.iter().enumerate() {
-                    bc[y * k3 + z] = v;
+                for z in z0..z1 {
+                    let zm = (2 * k3 - p - z) % k3;
+                    let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                    for (y, &v) in src.iter().enumerate() {
+                        bc[y * k3 + zm] -= v;
+                    }
+                }
+            } else {
+                for z in (0..z0).chain(z1..k3) {
+                    for y in 0..k2 {
+                        bc[y * k3 + z] = Complex64::default();
+                    }
+                }
+                for z in z0..z1 {
+                    let src = &self.half_a[(z * kh + ix) * k2..][..k2];
+                    for (y, &v) in src.iter().enumerate() {
+                        bc[y * k3 + z] = v;
+                    }
                 }
             }
             self.fft_z[0].process_with_scratch(bc, &mut s.fft);

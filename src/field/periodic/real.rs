@@ -157,6 +157,11 @@ pub(crate) struct RealSpace {
     targets: Vec<usize>,
     /// Target count `targets` was built for (`usize::MAX`: stale).
     targets_for: usize,
+    /// Real-space $\mathbf H$ per target slot, computed while the cache was built (the
+    /// evaluation fused with the build, [`build_cache`](Self::build_cache)).
+    fused_h: Vec<DVec3>,
+    /// $\nabla(\mathbf m_i\cdot\mathbf H)$ per target slot, likewise (when asked for).
+    fused_g: Vec<DVec3>,
 }
 
 /// One cached real-space pair term: source index (in cell order), the periodic image (the
@@ -420,9 +425,24 @@ impl RealSpace {
     /// `n_targets` sources as targets (CSR by slot in [`target_order`](Self::target_order)),
     /// if it fits in `budget` bytes. Parallel over `threads`
     /// contiguous parts; the cache is the same for every thread count.
-    pub(crate) fn build_cache(&mut self, n_targets: usize, budget: usize, threads: usize) {
+    ///
+    /// A build also evaluates the real-space sum at every target from the pairs just
+    /// written (still in cache), with the moments of the last [`load`](Self::load) and, with
+    /// `moments` (the targets' moments, by source index), the force quantity: the same
+    /// arithmetic as [`cached_field`](Self::cached_field) and
+    /// [`cached_field_and_gradient`](Self::cached_field_and_gradient), so bitwise the same
+    /// values, which [`fused`](Self::fused) returns. The first evaluation after a move then
+    /// reads the neighbours once instead of twice. Returns whether it built (and so
+    /// evaluated).
+    pub(crate) fn build_cache(
+        &mut self,
+        n_targets: usize,
+        budget: usize,
+        threads: usize,
+        moments: Option<&[DVec3]>,
+    ) -> bool {
         if self.cache_valid && self.cache_span.len() == n_targets {
-            return;
+            return false;
         }
         self.target_order(n_targets);
         self.cache_valid = false;
@@ -447,7 +467,7 @@ impl RealSpace {
         if expected * PAIR_BYTES as f64 > budget as f64 {
             self.cache.clear();
             self.cache_span.clear();
-            return;
+            return false;
         }
         // Targets in contiguous parts, each part's pairs in its own (reused) vector.
         let per_target = expected / n_targets.max(1) as f64;
@@ -475,9 +495,16 @@ impl RealSpace {
         let mut target_pos = std::mem::take(&mut self.target_pos);
         target_pos.clear();
         target_pos.extend(self.targets.iter().map(|&i| self.wrap(self.built_for[i])));
+        let mut fused_h = std::mem::take(&mut self.fused_h);
+        let mut fused_g = std::mem::take(&mut self.fused_g);
+        fused_h.resize(n_targets, DVec3::ZERO);
+        fused_g.resize(if moments.is_some() { n_targets } else { 0 }, DVec3::ZERO);
+        let target_pos_ref = &target_pos;
         let build = |c: usize,
                      (pairs, b3s): (&mut Vec<CachedPair>, &mut Vec<f64>),
-                     spans: &mut [[usize; 2]]| {
+                     spans: &mut [[usize; 2]],
+                     hs: &mut [DVec3],
+                     gs: &mut [DVec3]| {
             pairs.clear();
             b3s.clear();
             let expect = (1.1 * per_target * spans.len() as f64) as usize + 16;
@@ -485,34 +512,71 @@ impl RealSpace {
             b3s.reserve(expect);
             let mut fits = true;
             for (d, span) in spans.iter_mut().enumerate() {
-                let i = self.targets[c * chunk + d];
+                let k = c * chunk + d;
+                let i = self.targets[k];
                 let before = pairs.len();
                 fits &= self.cache_target(self.built_for[i], i, pairs, b3s);
                 *span = [before, pairs.len()];
+                let (p, b) = (&pairs[before..], &b3s[before..]);
+                let pw = target_pos_ref[k];
+                match moments {
+                    Some(m) => (hs[d], gs[d]) = self.pair_field_and_gradient(pw, p, b, m[i]),
+                    None => hs[d] = self.pair_field(pw, p),
+                }
             }
             fits
         };
+        let grad = moments.is_some();
         #[cfg(feature = "rayon")]
         let fits = if parts > 1 {
             use rayon::prelude::*;
+            let mut g_parts: Vec<&mut [DVec3]> = if grad {
+                fused_g.chunks_mut(chunk).collect()
+            } else {
+                (0..parts).map(|_| Default::default()).collect()
+            };
             cache
                 .par_iter_mut()
                 .zip(cache_b3.par_iter_mut())
                 .zip(spans.par_chunks_mut(chunk))
+                .zip(fused_h.par_chunks_mut(chunk))
+                .zip(g_parts.par_iter_mut())
                 .enumerate()
-                .map(|(c, ((pairs, b3s), sp))| build(c, (pairs, b3s), sp))
+                .map(|(c, ((((pairs, b3s), sp), hs), gs))| build(c, (pairs, b3s), sp, hs, gs))
                 .reduce(|| true, |a, b| a && b)
         } else {
-            build(0, (&mut cache[0], &mut cache_b3[0]), &mut spans)
+            build(
+                0,
+                (&mut cache[0], &mut cache_b3[0]),
+                &mut spans,
+                &mut fused_h,
+                &mut fused_g,
+            )
         };
         #[cfg(not(feature = "rayon"))]
-        let fits = build(0, (&mut cache[0], &mut cache_b3[0]), &mut spans);
+        let fits = build(
+            0,
+            (&mut cache[0], &mut cache_b3[0]),
+            &mut spans,
+            &mut fused_h,
+            &mut fused_g,
+        );
         self.cache = cache;
         self.cache_b3 = cache_b3;
         self.cache_span = spans;
         self.target_pos = target_pos;
+        self.fused_h = fused_h;
+        self.fused_g = fused_g;
         self.cache_chunk = chunk;
         self.cache_valid = fits;
+        fits
+    }
+
+    /// The real-space $\mathbf H$ and $\nabla(\mathbf m_i\cdot\mathbf H)$ per target slot
+    /// of the last [`build_cache`](Self::build_cache) that returned `true` (the gradient
+    /// empty unless it was asked for).
+    pub(crate) fn fused(&self) -> (&[DVec3], &[DVec3]) {
+        (&self.fused_h, &self.fused_g)
     }
 
     /// The cached pairs of target slot `k`, and their $B_3$.
@@ -551,11 +615,23 @@ impl RealSpace {
     /// order, so that neighbours are near in memory).
     #[inline]
     pub(crate) fn cached_field_and_gradient(&self, k: usize, mi: DVec3) -> (DVec3, DVec3) {
+        let (pairs, b3s) = self.cached_pairs(k);
+        self.pair_field_and_gradient(self.target_pos[k], pairs, b3s, mi)
+    }
+
+    /// The sum of [`cached_field_and_gradient`](Self::cached_field_and_gradient) over the
+    /// pairs `pairs` (and their `b3s`) of the target at `pw` with moment `mi`.
+    #[inline(always)]
+    fn pair_field_and_gradient(
+        &self,
+        pw: DVec3,
+        pairs: &[CachedPair],
+        b3s: &[f64],
+        mi: DVec3,
+    ) -> (DVec3, DVec3) {
         let moments = &self.sorted_mom;
-        let pw = self.target_pos[k];
         let mut h = DVec3::ZERO;
         let mut g = DVec3::ZERO;
-        let (pairs, b3s) = self.cached_pairs(k);
         for (c, &b3) in pairs.iter().zip(b3s) {
             let r = self.cached_separation(pw, c);
             let mj = moments[c.source as usize];
@@ -571,10 +647,16 @@ impl RealSpace {
     /// [`cached_field_and_gradient`](Self::cached_field_and_gradient)).
     #[inline]
     pub(crate) fn cached_field(&self, k: usize) -> DVec3 {
+        self.pair_field(self.target_pos[k], self.cached_pairs(k).0)
+    }
+
+    /// The sum of [`cached_field`](Self::cached_field) over the pairs `pairs` of the target
+    /// at `pw`.
+    #[inline(always)]
+    fn pair_field(&self, pw: DVec3, pairs: &[CachedPair]) -> DVec3 {
         let moments = &self.sorted_mom;
-        let pw = self.target_pos[k];
         let mut h = DVec3::ZERO;
-        for c in self.cached_pairs(k).0 {
+        for c in pairs {
             let r = self.cached_separation(pw, c);
             let mj = moments[c.source as usize];
             h += c.b2 * mj.dot(r) * r - c.b1 * mj;
@@ -595,7 +677,7 @@ impl RealSpace {
                 .iter()
                 .map(|c| c.capacity() * 8)
                 .sum::<usize>()
-            + self.target_pos.capacity() * 24
+            + (self.target_pos.capacity() + self.fused_h.capacity() + self.fused_g.capacity()) * 24
             + (self.sorted_pos.capacity() + self.sorted_mom.capacity() + self.built_for.capacity())
                 * 24
     }

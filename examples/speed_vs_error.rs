@@ -806,8 +806,23 @@ fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
             }
             still.sort_by(|a, b| a.0.total_cmp(&b.0));
             let (ws, cs) = still[1];
+            // The same after a move without the pair cache (pair terms computed per call):
+            // what a single evaluation after a move costs if the cache is not built.
+            let mut plain = PeriodicSum::new(geo, eps)?.with_pair_cache(0);
+            plain.fields_and_forces(&pos, &mom, &mut b, &mut f);
+            let mut nc = Vec::new();
+            for rep in 0..3 {
+                for p in moved.iter_mut() {
+                    p.x += 1e-15 * (rep as f64 + 1.0);
+                }
+                let (t, c) = (Instant::now(), cpu_seconds());
+                plain.fields_and_forces(&moved, &mom, &mut b, &mut f);
+                nc.push((t.elapsed().as_secs_f64(), cpu_seconds() - c));
+            }
+            nc.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (wn, cn) = nc[1];
             println!(
-                "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu; positions unchanged {ws:.3} s wall, {cs:.2} s cpu (medians of 3)"
+                "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu; positions unchanged {ws:.3} s wall, {cs:.2} s cpu; after a move without the pair cache {wn:.3} s wall, {cn:.2} s cpu (medians of 3)"
             );
         }
     }

@@ -211,12 +211,25 @@ def worker(spec):
         lmp.command("run 1 pre no post no")  # no integrator fix: atoms stay put
         times.append(time.perf_counter() - t0)
 
+    # After a move: every atom displaced by 1e-6 length units (1e-12 m in units lj), and a
+    # neighbour rebuild forced on every step, as a DEM step pays it (the default `check
+    # yes` would skip the rebuild for so small a move). Only the `run 1` is timed.
+    moved = []
+    if spec.get("moved_reps", 0) > 0:
+        lmp.command("neigh_modify every 1 delay 0 check no")
+        for rep in range(spec["moved_reps"]):
+            lmp.command(f"displace_atoms all move {1e-12 * lu * (rep + 1):.6g} 0 0 units box")
+            t0 = time.perf_counter()
+            lmp.command("run 1 pre no post no")
+            moved.append(time.perf_counter() - t0)
+
     n = lmp.get_natoms()
     ids = np.array(lmp.numpy.extract_atom("id")[:n])
     order = np.argsort(ids)
     f = np.array(lmp.numpy.extract_atom("f")[:n])[order] * fu
     t = np.array(lmp.numpy.extract_atom("torque")[:n])[order] * tu
-    res = {"units": units, "setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n}
+    res = {"units": units, "setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n,
+           "eval_moved": statistics.median(moved) if moved else None, "evals_moved": moved}
     if spec.get("out"):
         header = (f"# LAMMPS pppm/dipole {geom} acc={acc:g} ({spec.get('acc_mode', 'f0')}, units {units}) "
                   f"cutoff={cutoff:g} m; columns fx fy fz [N] tx ty tz [N m]")
@@ -363,6 +376,8 @@ def main():
     ap.add_argument("--cutoff", type=float, default=3e-6, help="real-space cut-off, m")
     ap.add_argument("--timeout", type=float, default=600.0, help="s, per accuracy set-up")
     ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--moved-reps", type=int, default=0,
+                    help="evaluations after moving the atoms (forced neighbour rebuild), timed apart")
     ap.add_argument("--out", help="output prefix (default CONFIG without extension + _GEOMETRY)")
     ap.add_argument("--skip-check", action="store_true")
     ap.add_argument("--units", choices=["lj", "si"], default="lj",
@@ -398,7 +413,7 @@ def main():
         for acc in args.acc:
             out = f"{prefix}_{acc:.0e}.txt"
             spec = {"config": args.config, "acc": acc, "geometry": geom, "cutoff": args.cutoff,
-                    "reps": args.reps, "acc_mode": args.acc_mode, "out": out, "units": args.units,
+                    "reps": args.reps, "moved_reps": args.moved_reps, "acc_mode": args.acc_mode, "out": out, "units": args.units,
                     "log": f"{prefix}_{acc:.0e}.log"}
             t0 = time.time()
             res, status = run_worker(spec, args.timeout)
@@ -406,7 +421,8 @@ def main():
             row = (geom, acc, res, status, info, out, time.time() - t0)
             table.append(row)
             print(f"  {geom} acc {acc:g}: {status}" + (f", set-up {res['setup']:.2f} s, "
-                  f"eval {res['eval']:.3f} s, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
+                  f"eval {res['eval']:.3f} s, after a move "
+                  f"{res['eval_moved'] if res.get('eval_moved') is not None else float('nan'):.3f} s, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
                   if res else ""), flush=True)
     print("\n| geometry | acc | set-up (first run 0) | per evaluation (median) | PPPM grid | "
           "g_ewald (LAMMPS length units^-1) | LAMMPS est. abs. force acc. (LAMMPS force units) | status |")

@@ -701,7 +701,7 @@ fn periodic_cutoff(n: usize, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn
 /// of the fully periodic sum (box height = gap, as LAMMPS's `p p p`) and the slab at several
 /// accuracies, one thread. Force errors: RMS over particles of |F - F_ref| over the RMS
 /// force, against the same sum at 1e-9. Each LAMMPS force file given (columns fx fy fz in N)
-/// is compared with that reference the same way.
+/// is compared with that reference the same way (files with `_slab_` in the name with the slab).
 fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
     use mrfluid::{PeriodicSum, Periodicity};
     let text = std::fs::read_to_string(file)?;
@@ -752,8 +752,14 @@ fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
         let mut f_ref = vec![DVec3::ZERO; n];
         PeriodicSum::new(geo, 1e-9)?.fields_and_forces(&pos, &mom, &mut b, &mut f_ref);
         println!("  {name}: RMS force of the reference {:.3e} N", rms(&f_ref));
-        if name == "fully periodic" {
-            for path in lammps {
+        {
+            // LAMMPS force files of its slab geometry (`_slab_` in the name) against the
+            // slab reference, the others against the fully periodic one.
+            let slab_file = |p: &String| p.contains("_slab_");
+            for path in lammps
+                .iter()
+                .filter(|p| slab_file(p) == (name == "slab"))
+            {
                 let forces: Vec<DVec3> = std::fs::read_to_string(path)?
                     .lines()
                     .filter(|l| !l.starts_with('#'))

@@ -446,7 +446,7 @@ fn ideal_poles_mesh_fills_in_the_images_as_if_they_were_spread() {
     // (docs/boundaries.md: the images make the 2h-periodic system). Same density, so the
     // same splitting parameter, cut-off and mesh; the real-space pairs are the same, and the
     // mesh differs only by the rounding of the images' spline weights (u -> K - u) and the
-    // order of the sums: 1e-13 relative (measured about 1e-15) against an error of eps.
+    // order of the sums: 1e-13 relative (measured 2e-16 to 8e-16) against an error of eps.
     let (l, h) = (12e-6, 5e-6);
     let (pos, mom) = suspension(l, h, 7);
     let n = pos.len();

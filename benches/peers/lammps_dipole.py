@@ -205,23 +205,27 @@ def worker(spec):
     t_setup = time.perf_counter() - t0
     print(f"SETUP {t_setup}", flush=True)
 
-    times = []
+    # wall and CPU time of this (one-thread) process per evaluation: the CPU time stays
+    # meaningful on a machine loaded by other jobs
+    times, cpus = [], []
     for _ in range(spec.get("reps", 5)):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         lmp.command("run 1 pre no post no")  # no integrator fix: atoms stay put
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
 
     # After a move: every atom displaced by 1e-6 length units (1e-12 m in units lj), and a
     # neighbour rebuild forced on every step, as a DEM step pays it (the default `check
     # yes` would skip the rebuild for so small a move). Only the `run 1` is timed.
-    moved = []
+    moved, moved_cpus = [], []
     if spec.get("moved_reps", 0) > 0:
         lmp.command("neigh_modify every 1 delay 0 check no")
         for rep in range(spec["moved_reps"]):
             lmp.command(f"displace_atoms all move {1e-12 * lu * (rep + 1):.6g} 0 0 units box")
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             lmp.command("run 1 pre no post no")
             moved.append(time.perf_counter() - t0)
+            moved_cpus.append(time.process_time() - c0)
 
     n = lmp.get_natoms()
     ids = np.array(lmp.numpy.extract_atom("id")[:n])
@@ -229,7 +233,8 @@ def worker(spec):
     f = np.array(lmp.numpy.extract_atom("f")[:n])[order] * fu
     t = np.array(lmp.numpy.extract_atom("torque")[:n])[order] * tu
     res = {"units": units, "setup": t_setup, "eval": statistics.median(times), "evals": times, "n": n,
-           "eval_moved": statistics.median(moved) if moved else None, "evals_moved": moved}
+           "eval_moved": statistics.median(moved) if moved else None, "evals_moved": moved,
+           "cpu": statistics.median(cpus), "cpu_moved": statistics.median(moved_cpus) if moved else None}
     if spec.get("out"):
         header = (f"# LAMMPS pppm/dipole {geom} acc={acc:g} ({spec.get('acc_mode', 'f0')}, units {units}) "
                   f"cutoff={cutoff:g} m; columns fx fy fz [N] tx ty tz [N m]")
@@ -421,8 +426,9 @@ def main():
             row = (geom, acc, res, status, info, out, time.time() - t0)
             table.append(row)
             print(f"  {geom} acc {acc:g}: {status}" + (f", set-up {res['setup']:.2f} s, "
-                  f"eval {res['eval']:.3f} s, after a move "
-                  f"{res['eval_moved'] if res.get('eval_moved') is not None else float('nan'):.3f} s, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
+                  f"eval {res['eval']:.3f} s wall {res['cpu']:.3f} s cpu, after a move "
+                  f"{res['eval_moved'] if res.get('eval_moved') is not None else float('nan'):.3f} s wall "
+                  f"{res['cpu_moved'] if res.get('cpu_moved') is not None else float('nan'):.3f} s cpu, grid {info.get('grid')}, g_ewald {info.get('g_ewald')}"
                   if res else ""), flush=True)
     print("\n| geometry | acc | set-up (first run 0) | per evaluation (median) | PPPM grid | "
           "g_ewald (LAMMPS length units^-1) | LAMMPS est. abs. force acc. (LAMMPS force units) | status |")

@@ -48,7 +48,10 @@
 //! $\mathbf F_i = \mu_0\nabla(\mathbf m_i\cdot\mathbf H)(\mathbf r_i)$ at fixed moments (Eq. 4).
 //!
 //! - *Poles*: the sum runs over the particles and their mirror images in the lower pole,
-//!   in a box of height $2h$.
+//!   in a box of height $2h$. The mesh spreads the particles alone: the images' source
+//!   density is the particles' one mirrored in the pole planes and negated, exactly (the
+//!   B-spline weights of a mirrored point are the mirrored weights), so it is filled in
+//!   after the transforms along $x$ and $y$ (`pme.rs`, `Pme::set_mirror`).
 //! - *Slab*: the box is padded with vacuum to height $L_z = h + g$; the fully periodic sum
 //!   then holds the layer plus copies at $\pm L_z, \pm 2L_z, \dots$ and, summed with
 //!   metallic boundary, a uniform field $\langle M_z\rangle = \sum_jm_{j,z}/(L_xL_yL_z)$ along

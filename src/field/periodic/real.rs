@@ -526,11 +526,10 @@ impl RealSpace {
             }
             fits
         };
-        let grad = moments.is_some();
         #[cfg(feature = "rayon")]
         let fits = if parts > 1 {
             use rayon::prelude::*;
-            let mut g_parts: Vec<&mut [DVec3]> = if grad {
+            let mut g_parts: Vec<&mut [DVec3]> = if moments.is_some() {
                 fused_g.chunks_mut(chunk).collect()
             } else {
                 (0..parts).map(|_| Default::default()).collect()

@@ -756,10 +756,7 @@ fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
             // LAMMPS force files of its slab geometry (`_slab_` in the name) against the
             // slab reference, the others against the fully periodic one.
             let slab_file = |p: &String| p.contains("_slab_");
-            for path in lammps
-                .iter()
-                .filter(|p| slab_file(p) == (name == "slab"))
-            {
+            for path in lammps.iter().filter(|p| slab_file(p) == (name == "slab")) {
                 let forces: Vec<DVec3> = std::fs::read_to_string(path)?
                     .lines()
                     .filter(|l| !l.starts_with('#'))

@@ -430,6 +430,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                     | "--periodic-cutoff"
                     | "--periodic-scaling"
                     | "--peer-config"
+                    | "--peer-balance"
             )
         })
         .find(|a| !matches!(a.as_str(), "--quick" | "--large"))
@@ -439,6 +440,19 @@ fn main() -> Result<(), Box<dyn Error>> {
              or --periodic-scaling"
         );
         std::process::exit(2);
+    }
+    if let Some(k) = args.iter().position(|a| a == "--peer-balance") {
+        let usage = "--peer-balance FILE EPS NEIGHBOURS... (e.g. n1e5.cfg 3e-4 60 90 120)";
+        let file = args.get(k + 1).ok_or(usage)?;
+        let nums: Vec<f64> = args[k + 2..]
+            .iter()
+            .map(|a| a.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{usage}: {e}"))?;
+        if nums.len() < 2 {
+            return Err(usage.into());
+        }
+        return peer_balance(file, nums[0], &nums[1..]);
     }
     if let Some(k) = args.iter().position(|a| a == "--peer-config") {
         let file = args
@@ -704,25 +718,7 @@ fn periodic_cutoff(n: usize, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn
 /// is compared with that reference the same way (files with `_slab_` in the name with the slab).
 fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
     use mrfluid::{PeriodicSum, Periodicity};
-    let text = std::fs::read_to_string(file)?;
-    let mut lines = text.lines();
-    let head: Vec<f64> = lines
-        .next()
-        .ok_or("empty configuration")?
-        .split_whitespace()
-        .map(str::parse)
-        .collect::<Result<_, _>>()?;
-    let (mut pos, mut mom) = (Vec::new(), Vec::new());
-    for l in lines {
-        let v: Vec<f64> = l
-            .split_whitespace()
-            .map(str::parse)
-            .collect::<Result<_, _>>()?;
-        if v.len() == 6 {
-            pos.push(DVec3::new(v[0], v[1], v[2]));
-            mom.push(DVec3::new(v[3], v[4], v[5]));
-        }
-    }
+    let (head, pos, mom) = read_peer_config(file)?;
     let n = pos.len();
     let (lx, ly, z_lo, z_hi) = (head[0], head[1], head[2], head[3]);
     println!(
@@ -828,6 +824,93 @@ fn peer_config(file: &str, lammps: &[String]) -> Result<(), Box<dyn Error>> {
                 "    eps {eps:.0e}: force error {e:.2e}, first call (set-up) {setup:.3} s, per evaluation after a move {w:.3} s wall, {c:.2} s cpu; positions unchanged {ws:.3} s wall, {cs:.2} s cpu; after a move without the pair cache {wn:.3} s wall, {cn:.2} s cpu (medians of 3)"
             );
         }
+    }
+    Ok(())
+}
+
+/// A configuration of `benches/peers/lammps_dipole.py --generate`: the header numbers
+/// (`lx ly z_lo z_hi` in m), positions [m] and moments [A m²].
+type PeerConfig = (Vec<f64>, Vec<DVec3>, Vec<DVec3>);
+
+/// Reads a [`PeerConfig`] from `file`.
+fn read_peer_config(file: &str) -> Result<PeerConfig, Box<dyn Error>> {
+    let text = std::fs::read_to_string(file)?;
+    let mut lines = text.lines();
+    let head: Vec<f64> = lines
+        .next()
+        .ok_or("empty configuration")?
+        .split_whitespace()
+        .map(str::parse)
+        .collect::<Result<_, _>>()?;
+    if head.len() < 4 {
+        return Err("configuration header: expected lx ly z_lo z_hi".into());
+    }
+    let (mut pos, mut mom) = (Vec::new(), Vec::new());
+    for l in lines {
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .map(str::parse)
+            .collect::<Result<_, _>>()?;
+        if v.len() == 6 {
+            pos.push(DVec3::new(v[0], v[1], v[2]));
+            mom.push(DVec3::new(v[3], v[4], v[5]));
+        }
+    }
+    Ok((head, pos, mom))
+}
+
+/// The real-space/mesh balance after a move: the fully periodic sum of a peer configuration
+/// at accuracy `eps` with cut-offs holding `neighbours` particles on average (the default
+/// is 120), one thread: force error against `PeriodicSum` at 1e-9, CPU time of one
+/// evaluation of fields and forces after a move and at unchanged positions (medians of 3).
+fn peer_balance(file: &str, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn Error>> {
+    use mrfluid::{PeriodicSum, Periodicity};
+    let (head, pos, mom) = read_peer_config(file)?;
+    let n = pos.len();
+    let (lx, ly, z_lo, z_hi) = (head[0], head[1], head[2], head[3]);
+    let geo = Periodicity::Full {
+        lo: DVec3::new(0.0, 0.0, z_lo),
+        lengths: DVec3::new(lx, ly, z_hi - z_lo),
+    };
+    let rms =
+        |f: &[DVec3]| (f.iter().map(|v| v.length_squared()).sum::<f64>() / f.len() as f64).sqrt();
+    let (mut b, mut f_ref) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+    PeriodicSum::new(geo, 1e-9)?.fields_and_forces(&pos, &mom, &mut b, &mut f_ref);
+    let density = n as f64 / (lx * ly * (z_hi - z_lo));
+    println!("{file}: N = {n}, fully periodic, eps {eps:.0e}, one thread");
+    for &k in neighbours {
+        let rc = (3.0 * k / (4.0 * std::f64::consts::PI * density)).cbrt();
+        let mut op = PeriodicSum::new(geo, eps)?.with_cutoff(rc)?;
+        let mut f = vec![DVec3::ZERO; n];
+        op.fields_and_forces(&pos, &mom, &mut b, &mut f);
+        let d: Vec<DVec3> = f.iter().zip(&f_ref).map(|(a, r)| *a - *r).collect();
+        let e = rms(&d) / rms(&f_ref);
+        let mut moved = pos.clone();
+        let mut cpu = |shift: bool, moved: &mut Vec<DVec3>| {
+            let mut t: Vec<f64> = (0..3)
+                .map(|rep| {
+                    if shift {
+                        for p in moved.iter_mut() {
+                            p.x += 1e-15 * (rep as f64 + 1.0);
+                        }
+                    }
+                    let c = cpu_seconds();
+                    op.fields_and_forces(moved, &mom, &mut b, &mut f);
+                    cpu_seconds() - c
+                })
+                .collect();
+            t.sort_by(f64::total_cmp);
+            t[1]
+        };
+        let after_move = cpu(true, &mut moved);
+        let unchanged = cpu(false, &mut moved);
+        let p = op.parameters().expect("evaluated");
+        println!(
+            "  neighbours {k:>5.0}: rc {:.2} um, mesh {:?} p {}, force error {e:.2e}, cpu after a move {after_move:.2} s, unchanged {unchanged:.2} s",
+            rc * 1e6,
+            p.mesh,
+            p.order
+        );
     }
     Ok(())
 }

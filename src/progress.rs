@@ -18,6 +18,7 @@
 //! | `System::magnetization_curve` | `magnetization_curve_until` | fields finished | number of fields | the system at the last finished field, `partial` its rows |
 //! | `System::magnetization_sweep` | `magnetization_sweep_until` | fields finished | number of fields | as the curve |
 //! | `System::differential_permeability` | `differential_permeability_until` | GMRES matrix-vector products | `None` (the solve stops at its tolerance) | unchanged (moments, fields, last report) |
+//! | `System::low_field_susceptibility` | `low_field_susceptibility_until` | GMRES matrix-vector products | `None` | unchanged (a query) |
 //! | [`random_suspension`](crate::scene::random_suspension), `Suspension::in_gap` | `random_suspension_until`, `in_gap_until` | spheres placed, then relaxation sweeps | spheres to place; `None` while relaxing | nothing is returned |
 //!
 //! DEM runs use the same `ControlFlow` convention through `System::run_until` (its observer

@@ -187,11 +187,14 @@ impl TwoSpheres {
     ///
     /// # Errors
     /// [`TwoSphereError::Overlap`] if the spheres overlap; [`TwoSphereError::Parameter`]
-    /// for a non-finite argument or `order` outside `1..=2048`.
+    /// for a non-finite argument or `order` outside `1..=4096`.
     ///
-    /// Cost: two dense LU decompositions of $2L$ unknowns ($\tfrac{16}{3}L^3$ flops each)
-    /// and $32 L^2$ bytes; measured 0.003 s at $L = 128$, 0.19 s at 512 and 2.1 s at 1024
-    /// (one core of the 2-core Xeon of `docs/performance.md`, under load).
+    /// Cost: two dense LU decompositions (one per azimuthal order) of $2L$ unknowns
+    /// ($\tfrac{16}{3}L^3$ flops each) and $32 L^2$ bytes; measured 0.003 s at $L = 128$,
+    /// 0.19 s at 512 and 2.1 s at 1024 (one core of the 2-core Xeon of
+    /// `docs/performance.md`, under load). Two equal spheres (same radius and
+    /// susceptibility) use the mirror symmetry between them: $L$ unknowns, an eighth of the
+    /// work.
     pub fn solve(
         &self,
         separation: DVec3,
@@ -199,11 +202,11 @@ impl TwoSpheres {
         order: usize,
     ) -> Result<TwoSphereSolution, TwoSphereError> {
         let (d, e) = self.check(separation, h)?;
-        if !(1..=2048).contains(&order) {
+        if !(1..=4096).contains(&order) {
             return Err(ParameterError::OutOfRange {
                 name: "two-sphere truncation order",
                 value: order as f64,
-                range: "[1, 2048]",
+                range: "[1, 4096]",
             }
             .into());
         }
@@ -391,6 +394,9 @@ impl TwoSpheres {
             let l = l as f64;
             chi * l / ((chi + 1.0) * l + l + 1.0)
         };
+        if self.radii[0] == self.radii[1] && self.chi[0] == self.chi[1] {
+            return self.mirrored_axis(d, order, m, &lnf, ln1);
+        }
         // unknowns: alpha_1..alpha_L (sphere 1), then beta_1..beta_L (sphere 2), scaled as
         // A_l = H a1^(l+2) alpha_l, B_l = H a2^(l+2) beta_l
         let n = 2 * l_max;
@@ -439,6 +445,50 @@ impl TwoSpheres {
             four_pi * a1.powi(3) * dx[0],
             four_pi * a2.powi(3) * dx[l_max],
         ]
+    }
+
+    /// [`axis`](Self::axis) for two equal spheres: the mirror plane between them maps each
+    /// onto the other, and both the axial potential (odd under the mirror) and the
+    /// transverse one (even) give $B_n = (-1)^{n+1} A_n$, so the $L$ unknowns of sphere 1
+    /// suffice: $\alpha_l + k_l\sum_s (-1)^{s+1} S_{ls}\,\alpha_s = k_l\,\delta_{l1}$, a
+    /// system half the size (an eighth of the work) of the general one.
+    fn mirrored_axis(&self, d: f64, order: usize, m: usize, lnf: &[f64], ln_t: f64) -> Axis {
+        let (a, chi) = (self.radii[0], self.chi[0]);
+        let k = |l: usize| {
+            let l = l as f64;
+            chi * l / ((chi + 1.0) * l + l + 1.0)
+        };
+        let n = order;
+        let mut mat = vec![0.0; n * n];
+        let mut dmat = vec![0.0; n * n];
+        for l in 1..=n {
+            let kl = k(l);
+            mat[(l - 1) * n + l - 1] = 1.0;
+            for s in 1..=n {
+                let ln_c = lnf[s + l] - lnf[s - m] - lnf[l + m];
+                let g = (ln_c + (l + s + 1) as f64 * ln_t).exp();
+                // sign (-1)^(s+m) of the re-expansion times (-1)^(s+1) of the mirror
+                let g = if (m + 1).is_multiple_of(2) { g } else { -g };
+                let power = (s + l + 1) as f64 / d;
+                mat[(l - 1) * n + s - 1] += kl * g;
+                dmat[(l - 1) * n + s - 1] = -power * kl * g;
+            }
+        }
+        let mut rhs = vec![0.0; n];
+        rhs[0] = k(1);
+        let lu = Lu::factor(mat, n);
+        let x = lu.solve(rhs);
+        let mut b = vec![0.0; n];
+        for (i, bi) in b.iter_mut().enumerate() {
+            *bi = -dmat[i * n..(i + 1) * n]
+                .iter()
+                .zip(&x)
+                .map(|(a, b)| a * b)
+                .sum::<f64>();
+        }
+        let dx = lu.solve(b);
+        let p = 4.0 * std::f64::consts::PI * a.powi(3);
+        [p * x[0], p * x[0], p * dx[0], p * dx[0]]
     }
 }
 

@@ -329,3 +329,26 @@ fn very_permeable_touching_spheres_report_their_slow_convergence() {
     let iron_t = iron.touching(DVec3::Z, DVec3::Z, 64).unwrap();
     assert!(r(&pair, s.moments[0].z) > r(&iron, iron_t.moments[0].z));
 }
+
+#[test]
+fn equal_spheres_use_their_mirror_symmetry_and_agree_with_the_general_system() {
+    // equal spheres take the halved system; a radius one part in 1e12 larger forces the
+    // general one on (practically) the same pair: results agree to 1e-10 (the perturbation
+    // itself moves them by about 1e-12)
+    let equal = TwoSpheres::new(A, A, CHI, CHI).unwrap();
+    let general = TwoSpheres::new(A, A * (1.0 + 1e-12), CHI, CHI).unwrap();
+    let h = DVec3::new(2e4, 0.0, 1e4);
+    let sep = DVec3::new(0.3, 0.1, 1.0).normalize() * 2.1 * A;
+    let s1 = equal.solve(sep, h, 64).unwrap();
+    let s2 = general.solve(sep, h, 64).unwrap();
+    for i in 0..2 {
+        let m = s1.moments[i];
+        assert!(
+            (m - s2.moments[i]).length() <= 1e-10 * m.length(),
+            "{m} {}",
+            s2.moments[i]
+        );
+    }
+    assert!((s1.force - s2.force).length() <= 1e-10 * s1.force.length());
+    assert!((s1.energy - s2.energy).abs() <= 1e-10 * s1.energy.abs());
+}

@@ -14,8 +14,9 @@
 //! system (lengths in units of the radius $a$)
 //! $$A_l - \gamma_l\sum_{n\ge1}\binom{l+n}{n}d^{-(l+n+1)}A_n = \gamma_l H_0\,\delta_{l1},\qquad
 //! \gamma_l = \frac{l(\mu-1)}{l(\mu+1)+1},$$
-//! truncated at $l \le L$ and solved densely (this is the classical two-sphere multipole
-//! problem, solved here from scratch). The dipole moment is $4\pi A_1$, so $m/m_0 =
+//! truncated at $l \le L$ and solved densely (the classical two-sphere multipole problem;
+//! the library's `mrfluid::two_sphere` solves it, for unequal spheres and any field
+//! direction too). The dipole moment is $4\pi A_1$, so $m/m_0 =
 //! A_1/(\beta H_0)$ with $\beta = \gamma_1 = (\mu-1)/(\mu+2)$. Keeping only $l = n = 1$ gives
 //! back the point-dipole result exactly. At contact ($d = 2$) the series converges slowly,
 //! the more slowly the larger $\mu$: for $\chi_\mathrm{mat} = 5.7$ 50 multipoles give 7
@@ -30,7 +31,9 @@ use super::fig1::CHI_MAT;
 use super::plot::{Axis, Legend, LineStyle, Plot, Series};
 use super::suspension::beta;
 use super::{Config, Output};
+use mrfluid::glam::DVec3;
 use mrfluid::io::CsvWriter;
+use mrfluid::two_sphere::{TwoSphereError, TwoSpheres};
 
 /// Multipole order of the exact solution on the gap curve (default mode).
 pub const L_CURVE: usize = 400;
@@ -47,62 +50,16 @@ pub fn dipole_pair(beta: f64, d: f64) -> f64 {
 
 /// Exact (multipole) enhancement $m/m_0$ of each sphere of a pair along the field, for a
 /// material susceptibility `chi_mat`, centre distance `d` (in radii, `>= 2`), multipoles up
-/// to `l_max`.
+/// to `l_max`: the library's [`mrfluid::two_sphere`] (equal spheres: the mirror-reduced
+/// system written out above).
 pub fn exact_pair(chi_mat: f64, d: f64, l_max: usize) -> f64 {
-    let mu = 1.0 + chi_mat;
-    let l_max = l_max.max(1);
-    let mut ln_fact = vec![0.0f64; 2 * l_max + 2];
-    for k in 1..ln_fact.len() {
-        ln_fact[k] = ln_fact[k - 1] + (k as f64).ln();
-    }
-    let ln_d = d.ln();
-    let gamma = |l: usize| l as f64 * (mu - 1.0) / (l as f64 * (mu + 1.0) + 1.0);
-    // Row l-1: A_l - gamma_l sum_n K_ln A_n = gamma_l delta_l1 (H0 = 1).
-    let n = l_max;
-    let mut a = vec![0.0f64; n * n];
-    let mut rhs = vec![0.0f64; n];
-    for l in 1..=n {
-        let g = gamma(l);
-        for m in 1..=n {
-            let ln_k = ln_fact[l + m] - ln_fact[l] - ln_fact[m] - (l + m + 1) as f64 * ln_d;
-            a[(l - 1) * n + (m - 1)] = -g * ln_k.exp();
-        }
-        a[(l - 1) * n + (l - 1)] += 1.0;
-    }
-    rhs[0] = gamma(1);
-    let x = solve_dense(&mut a, &mut rhs, n);
-    x[0] / gamma(1)
-}
-
-/// Gaussian elimination with partial pivoting of the `n x n` row-major `a` x = `b`.
-fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> Vec<f64> {
-    for col in 0..n {
-        let piv = (col..n)
-            .max_by(|&i, &j| a[i * n + col].abs().total_cmp(&a[j * n + col].abs()))
-            .unwrap_or(col);
-        if piv != col {
-            for k in 0..n {
-                a.swap(piv * n + k, col * n + k);
-            }
-            b.swap(piv, col);
-        }
-        let d = a[col * n + col];
-        for row in (col + 1)..n {
-            let f = a[row * n + col] / d;
-            if f != 0.0 {
-                for k in col..n {
-                    a[row * n + k] -= f * a[col * n + k];
-                }
-                b[row] -= f * b[col];
-            }
-        }
-    }
-    let mut x = vec![0.0; n];
-    for row in (0..n).rev() {
-        let s: f64 = ((row + 1)..n).map(|k| a[row * n + k] * x[k]).sum();
-        x[row] = (b[row] - s) / a[row * n + row];
-    }
-    x
+    let solve = || -> Result<f64, TwoSphereError> {
+        let pair = TwoSpheres::new(1.0, 1.0, chi_mat, chi_mat)?;
+        let s = pair.solve(DVec3::Z * d, DVec3::Z, l_max.clamp(1, 4096))?;
+        Ok(s.moments[0].z / pair.isolated_moment(0, DVec3::Z).z)
+    };
+    // radii 1, chi_mat >= 0 and d >= 2 are valid by the callers' construction
+    solve().unwrap_or(f64::NAN)
 }
 
 /// The stage.

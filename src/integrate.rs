@@ -64,6 +64,21 @@ pub struct MobileParticles<'a> {
     /// Fluid velocities [m/s] at the particles at the start of the step (empty unless the
     /// integrator is overdamped).
     pub fluid_velocities: &'a [DVec3],
+    /// Angular velocities [rad/s], updated in place (empty when rotation is not
+    /// integrated).
+    pub angular_velocities: &'a mut [DVec3],
+    /// Torques \[N m\] of the last evaluation about each centre (without the drag torque
+    /// when the integrator [is overdamped](Integrator::is_overdamped); empty with
+    /// `angular_velocities`).
+    pub torques: &'a [DVec3],
+    /// Inverse moments of inertia $1/I_i$ [1/(kg m²)], $I = \tfrac25 mR^2$ for a solid
+    /// sphere.
+    pub inv_inertia: &'a [f64],
+    /// Rotational drag coefficients $\gamma_{r,i}$ [N m s] (empty without rotational drag).
+    pub rotational_drag_coefficients: &'a [f64],
+    /// Fluid angular velocities [rad/s] at the particles at the start of the step (empty
+    /// unless the integrator is overdamped and the drag resists rotation).
+    pub fluid_angular_velocities: &'a [DVec3],
 }
 
 impl<'a> MobileParticles<'a> {
@@ -84,7 +99,41 @@ impl<'a> MobileParticles<'a> {
             inv_mass,
             drag_coefficients: &[],
             fluid_velocities: &[],
+            angular_velocities: Default::default(),
+            torques: &[],
+            inv_inertia: &[],
+            rotational_drag_coefficients: &[],
+            fluid_angular_velocities: &[],
         }
+    }
+
+    /// Sets the angular velocities [rad/s] (updated in place), the torques \[N m\] and the
+    /// inverse moments of inertia [1/(kg m²)], all of the particles' length: the scheme
+    /// then integrates rotation.
+    pub fn with_rotation(
+        mut self,
+        angular_velocities: &'a mut [DVec3],
+        torques: &'a [DVec3],
+        inv_inertia: &'a [f64],
+    ) -> Self {
+        debug_assert!(angular_velocities.len() == torques.len());
+        debug_assert!(torques.len() == inv_inertia.len());
+        self.angular_velocities = angular_velocities;
+        self.torques = torques;
+        self.inv_inertia = inv_inertia;
+        self
+    }
+
+    /// Sets the rotational drag coefficients [N m s] and the fluid angular velocities
+    /// [rad/s] at the particles (the overdamped rotational mobility).
+    pub fn with_rotational_drag(
+        mut self,
+        rotational_drag_coefficients: &'a [f64],
+        fluid_angular_velocities: &'a [DVec3],
+    ) -> Self {
+        self.rotational_drag_coefficients = rotational_drag_coefficients;
+        self.fluid_angular_velocities = fluid_angular_velocities;
+        self
     }
 
     /// Sets the drag coefficients [kg/s] and the fluid velocities [m/s] at the particles
@@ -166,7 +215,12 @@ pub trait Integrator: Debug + Send + Sync {
 ///
 /// then $\mathbf F^{n+1} = \mathbf F(\mathbf r^{n+1}, \mathbf v^{n+1/2})$ and
 /// $\mathbf v^{n+1} = \mathbf v^{n+1/2} + \mathbf F^{n+1}\Delta t/(2m)$
-/// ([`drift`](Integrator::drift), [`kick`](Integrator::kick)).
+/// ([`drift`](Integrator::drift), [`kick`](Integrator::kick)). The angular velocities
+/// follow $I\dot{\boldsymbol\omega} = \mathbf T$ in the same two halves,
+/// $\boldsymbol\omega \mathrel{+}= \mathbf T\Delta t/(2I)$ before and after the
+/// evaluation, with $I = \tfrac25 mR^2$ and the torques $\mathbf T$ of the contacts and the
+/// drag. Spheres carry no orientation: their induced moments follow the local field, not
+/// the body (see `System::angular_velocities`).
 ///
 /// ```
 /// use mrfluid::{glam::DVec3, integrate::MobileParticles, Integrator, VelocityVerlet};
@@ -199,10 +253,12 @@ impl Integrator for VelocityVerlet {
 
     fn drift(&self, p: &mut MobileParticles<'_>, dt: f64) {
         verlet_drift(p.positions, p.velocities, p.forces, p.inv_mass, dt);
+        verlet_kick(p.angular_velocities, p.torques, p.inv_inertia, dt);
     }
 
     fn kick(&self, p: &mut MobileParticles<'_>, dt: f64) {
         verlet_kick(p.velocities, p.forces, p.inv_mass, dt);
+        verlet_kick(p.angular_velocities, p.torques, p.inv_inertia, dt);
     }
 
     fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>) {
@@ -239,7 +295,12 @@ impl Integrator for VelocityVerlet {
 ///
 /// with $\gamma_i$ the drag coefficient of the scene's [`crate::Drag`] (Stokes, Eq. 5:
 /// $6\pi\eta R_i$), so the scene needs a drag; valid for $\Delta t \gg \tau$ (see the
-/// [module docs](self)). The velocities are written for output and for the rebuild test of
+/// [module docs](self)). Rotation is overdamped in the same way: with the torques
+/// $\mathbf T_i$ without the drag torque and the drag's rotational coefficient
+/// $\gamma_{r,i}$ (Stokes: $8\pi\eta R_i^3$),
+/// $\boldsymbol\omega_i = \boldsymbol\omega_\mathrm{fluid}(\mathbf r_i) + \mathbf T_i/\gamma_{r,i}$,
+/// where $\boldsymbol\omega_\mathrm{fluid}$ is half the vorticity of the drag's flow; a
+/// drag without rotational resistance leaves the angular velocities at zero. The velocities are written for output and for the rebuild test of
 /// the neighbour list.
 ///
 /// ```
@@ -284,6 +345,17 @@ impl Integrator for Overdamped {
             p.drag_coefficients,
             dt,
         );
+        let (w, torque, wf, g) = (
+            &mut *p.angular_velocities,
+            p.torques,
+            p.fluid_angular_velocities,
+            p.rotational_drag_coefficients,
+        );
+        if !g.is_empty() && g.len() == w.len() && wf.len() == w.len() && torque.len() == w.len() {
+            for (((w, &t), &wf), &g) in w.iter_mut().zip(torque).zip(wf).zip(g) {
+                *w = wf + t / g;
+            }
+        }
     }
 
     fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>) {
@@ -526,15 +598,19 @@ impl TimeStepScales {
             (None, None) => None,
         };
         let law = self.contacts.as_deref();
+        // the tangential mode of a frictional law may be faster than the normal one
+        let factor = law.map_or(1.0, |l| (3.5 * l.tangential_stiffness_ratio()).max(1.0));
         let collision = match (law, self.impact_speed) {
             (Some(law), Some(v)) => law.collision(r, r, m, m, v).map(|c| {
-                let k = law.stiffness(r, r, c.max_overlap);
+                let k = factor * law.stiffness(r, r, c.max_overlap);
                 (c.duration, (k / (0.5 * m)).sqrt())
             }),
             _ => None,
         };
         let stiffness = match (law, self.force) {
-            (Some(law), Some(f)) => Some(law.stiffness(r, r, law.overlap_at_force(r, r, f))),
+            (Some(law), Some(f)) => {
+                Some(factor * law.stiffness(r, r, law.overlap_at_force(r, r, f)))
+            }
             _ => None,
         };
         let contact_period = stiffness.map(|k| 2.0 * std::f64::consts::PI * (0.5 * m / k).sqrt());
@@ -571,7 +647,11 @@ impl TimeStepScales {
 /// | displacement time | $\delta_\mathrm{max}/v$ | $\Delta t \le \delta_\mathrm{max}/v$; limit $10\times$ | same |
 ///
 /// The limits are the stability bounds of the schemes on the linearised problem (explicit
-/// Euler and Verlet are stable for $\lambda\Delta t < 2$, $\omega\Delta t < 2$).
+/// Euler and Verlet are stable for $\lambda\Delta t < 2$, $\omega\Delta t < 2$). For a
+/// law with a tangential spring ([`ContactLaw::tangential_stiffness_ratio`]) the stiffness
+/// $k$ is multiplied by $\max(1, \tfrac72 k_t/k_n)$, the tangential mode of two free solid
+/// spheres (for the overdamped mode the factor is $\tfrac74 k_t/k_n$; the larger one is used
+/// for both).
 ///
 /// ```
 /// use mrfluid::{integrate::{TimeStep, TimeStepScales}, Hertz, Overdamped, VelocityVerlet};

@@ -93,8 +93,8 @@ pub use field::periodic::{MagneticBoundary, PeriodicSum, Periodicity};
 pub use field::tree::{FastMultipole, TreeStats};
 pub use field::{DirectSum, FieldOperator};
 pub use force::{
-    ContactLaw, DipoleForce, Drag, FluidVelocity, ForceContext, ForceField, Hertz, Requirements,
-    Stokes,
+    ContactLaw, DipoleForce, Drag, FluidVelocity, ForceContext, ForceField, Hertz, HertzMindlin,
+    Requirements, Stokes,
 };
 pub use geometry::SimBox;
 pub use integrate::StepError;

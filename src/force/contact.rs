@@ -28,6 +28,36 @@ pub struct ContactPair {
     pub overlap: f64,
     /// Relative velocity $\mathbf v_i - \mathbf v_j$ [m/s] of the centres.
     pub relative_velocity: DVec3,
+    /// Angular velocity $\boldsymbol\omega_i$ [rad/s] of particle `i` (zero when the
+    /// context carries none).
+    pub angular_velocity_i: DVec3,
+    /// Angular velocity $\boldsymbol\omega_j$ [rad/s] of particle `j` (zero for a wall
+    /// particle: wall particles do not rotate).
+    pub angular_velocity_j: DVec3,
+    /// Time \[s\] since the previous evaluation of the contacts with a kept
+    /// [`ContactState`] (what a history law integrates its spring over): 0 on the first
+    /// evaluation, when the same state is evaluated again at the same time, and in
+    /// [`ContactLaw::add_forces`], which keeps no state.
+    pub time_step: f64,
+    /// Reduced mass $m_\mathrm{eff} = 1/(1/m_i + 1/m_j)$ \[kg\] ($m_i$ for a fixed
+    /// partner), when the context carries the masses
+    /// ([`ForceContext::with_inverse_masses`](crate::ForceContext::with_inverse_masses);
+    /// the system always sets them); `None` otherwise.
+    pub reduced_mass: Option<f64>,
+}
+
+impl ContactPair {
+    /// Velocity [m/s] of the contact point of `i` relative to that of `j`, for lever arms
+    /// `arm_i`, `arm_j` \[m\] from each centre to the contact point (with
+    /// $\hat{\mathbf n}$ = [`normal`](Self::normal), pointing from `j` to `i`):
+    ///
+    /// $$ \mathbf v_c = \mathbf v_i - \mathbf v_j
+    ///    - (a_i\,\boldsymbol\omega_i + a_j\,\boldsymbol\omega_j)\times\hat{\mathbf n}. $$
+    #[inline]
+    pub fn contact_velocity(&self, arm_i: f64, arm_j: f64) -> DVec3 {
+        self.relative_velocity
+            - (arm_i * self.angular_velocity_i + arm_j * self.angular_velocity_j).cross(self.normal)
+    }
 }
 
 /// What one pair exerts: the force \[N\] on `i` (minus it on `j`) and the torques \[N m\] on
@@ -103,6 +133,8 @@ pub struct ContactState {
     histories: HashMap<(u32, u32), (ContactHistory, u64)>,
     generation: u64,
     torques: Vec<DVec3>,
+    /// Simulation time \[s\] of the last evaluation with this state.
+    last_time: Option<f64>,
 }
 
 impl ContactState {
@@ -132,6 +164,17 @@ impl ContactState {
         &self.torques
     }
 
+    /// Simulation time \[s\] of the last evaluation with this state (`None` before the
+    /// first).
+    pub fn last_time(&self) -> Option<f64> {
+        self.last_time
+    }
+
+    /// Sets the time \[s\] of the last evaluation (rollback snapshots).
+    pub(crate) fn set_last_time(&mut self, t: Option<f64>) {
+        self.last_time = t;
+    }
+
     /// Every pair's history with its key `(i, j)`, `i < j`, sorted by key (for checkpoints).
     pub(crate) fn entries(&self) -> Vec<((u32, u32), ContactHistory)> {
         let mut v: Vec<_> = self.histories.iter().map(|(k, (h, _))| (*k, *h)).collect();
@@ -139,16 +182,19 @@ impl ContactState {
         v
     }
 
-    /// A state holding `entries` (all of the current generation) and `torques` \[N m\], as
-    /// [`entries`](Self::entries) and [`torques`](Self::torques) gave them.
+    /// A state holding `entries` (all of the current generation), `torques` \[N m\] and the
+    /// time \[s\] of the last evaluation, as [`entries`](Self::entries),
+    /// [`torques`](Self::torques) and [`last_time`](Self::last_time) gave them.
     pub(crate) fn from_entries(
         entries: impl IntoIterator<Item = ((u32, u32), ContactHistory)>,
         torques: Vec<DVec3>,
+        last_time: Option<f64>,
     ) -> Self {
         Self {
             histories: entries.into_iter().map(|(k, h)| (k, (h, 0))).collect(),
             generation: 0,
             torques,
+            last_time,
         }
     }
 }
@@ -175,11 +221,13 @@ impl ContactState {
 ///   ([`ContactState`]);
 /// - [`PairForce`] has a torque on each particle besides the force; the system sums the
 ///   torques per particle;
-/// - [`ContactPair`] is `#[non_exhaustive]`: the angular velocities of the pair join it when
-///   the system integrates rotation.
+/// - [`ContactPair`] carries the angular velocities of the pair, the time since the last
+///   evaluation (what a spring integrates over) and the reduced mass (what a damping set by
+///   a restitution coefficient needs).
 ///
-/// The system does not integrate rotation yet: the torques are summed but move nothing.
-/// Only the normal law [`crate::Hertz`] is shipped.
+/// The system integrates rotation (`System::angular_velocities`): the torques turn the
+/// particles under every shipped integrator. Shipped laws: the normal law [`crate::Hertz`]
+/// and the frictional [`crate::HertzMindlin`].
 ///
 /// # Methods
 /// Only [`name`](Self::name), [`force`](Self::force), [`stiffness`](Self::stiffness) and
@@ -236,6 +284,16 @@ pub trait ContactLaw: Debug + Send + Sync {
     /// pair and sums torques (default `false`).
     fn tangential(&self) -> bool {
         false
+    }
+
+    /// Ratio $k_t/k_n$ of the law's tangential to its normal stiffness (default 0: no
+    /// tangential spring). The time-step estimate stiffens the contact by
+    /// $\max(1, \tfrac72 k_t/k_n)$: a tangential spring between free solid spheres moves
+    /// the contact point through both translation and rotation, $1/m + a^2/I = \tfrac72/m$
+    /// for $I = \tfrac25 mR^2$, so its mode is faster than the normal one by
+    /// $\sqrt{\tfrac72 k_t/k_n}$.
+    fn tangential_stiffness_ratio(&self) -> f64 {
+        0.0
     }
 
     /// Adds the law's forces \[N\] on every particle to `forces` (length = all particles)
@@ -314,17 +372,43 @@ fn make_pair<L: ContactLaw + ?Sized>(
         return None;
     }
     let r = r2.sqrt();
-    let v = ctx.velocities();
-    Some(ContactPair {
+    let normal = if r > 0.0 { d / r } else { DVec3::ZERO };
+    Some(pair_of(ctx, i, j, r, normal, 0.0))
+}
+
+/// The [`ContactPair`] of `(i, j)` at centre distance `r` \[m\] along `normal`, with
+/// `time_step` \[s\] since the last evaluation.
+#[inline]
+fn pair_of(
+    ctx: &ForceContext<'_>,
+    i: usize,
+    j: usize,
+    r: f64,
+    normal: DVec3,
+    time_step: f64,
+) -> ContactPair {
+    let (radii, v, w) = (ctx.radii(), ctx.velocities(), ctx.angular_velocities());
+    let omega = |k: usize| w.get(k).copied().unwrap_or(DVec3::ZERO);
+    let inv_m = ctx.inverse_masses();
+    let reduced_mass = if inv_m.len() == radii.len() {
+        Some(1.0 / (inv_m[i] + inv_m[j]))
+    } else {
+        None
+    };
+    ContactPair {
         i,
         j,
-        r_i,
-        r_j,
+        r_i: radii[i],
+        r_j: radii[j],
         distance: r,
-        normal: if r > 0.0 { d / r } else { DVec3::ZERO },
-        overlap: r_i + r_j - r,
+        normal,
+        overlap: radii[i] + radii[j] - r,
         relative_velocity: v[i] - v[j],
-    })
+        angular_velocity_i: omega(i),
+        angular_velocity_j: omega(j),
+        time_step,
+        reduced_mass,
+    }
 }
 
 fn accumulate<L: ContactLaw + ?Sized>(
@@ -335,7 +419,12 @@ fn accumulate<L: ContactLaw + ?Sized>(
 ) -> ContactStats {
     let (p, radii) = (ctx.positions(), ctx.radii());
     let tangential = law.tangential();
+    let mut time_step = 0.0;
     if let Some(s) = state.as_deref_mut() {
+        if let Some(t0) = s.last_time {
+            time_step = (ctx.time() - t0).max(0.0);
+        }
+        s.last_time = Some(ctx.time());
         s.generation += 1;
         if tangential {
             s.torques.clear();
@@ -363,17 +452,7 @@ fn accumulate<L: ContactLaw + ?Sized>(
             // coincident centres: the direction is undefined
             return;
         }
-        let v = ctx.velocities();
-        let pair = ContactPair {
-            i,
-            j,
-            r_i,
-            r_j,
-            distance: r,
-            normal: d / r,
-            overlap: xi,
-            relative_velocity: v[i] - v[j],
-        };
+        let pair = pair_of(ctx, i, j, r, d / r, time_step);
         let f = match (tangential, state.as_deref_mut()) {
             (true, Some(s)) => {
                 let generation = s.generation;

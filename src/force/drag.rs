@@ -19,6 +19,13 @@ use super::ForceContext;
 /// reads $\gamma$ at the smallest radius. All three come from the two methods of the trait,
 /// so a drag written outside the crate takes part in both integrators and in the time-step
 /// check exactly as [`crate::Stokes`] does.
+///
+/// Rotation is resisted in the same way, $\mathbf T_i = \gamma_{r,i}\\,
+/// (\boldsymbol\omega_\mathrm{fluid} - \boldsymbol\omega_i)$, with the provided
+/// [`rotational_drag_coefficient`](Drag::rotational_drag_coefficient) (Stokes:
+/// $8\pi\eta R^3$) and [`fluid_angular_velocity`](Drag::fluid_angular_velocity) (half the
+/// vorticity): a torque under velocity Verlet, the rotational mobility of
+/// [`crate::Overdamped`].
 pub trait Drag: Debug + Send + Sync {
     /// Short name for reports.
     fn name(&self) -> &'static str;
@@ -32,6 +39,41 @@ pub trait Drag: Debug + Send + Sync {
     /// (default: at rest).
     fn fluid_velocity(&self, _position: DVec3, _time: f64) -> DVec3 {
         DVec3::ZERO
+    }
+
+    /// Rotational drag coefficient $\gamma_r$ [N m s] of a sphere of radius `radius` \[m\]:
+    /// the torque is $\gamma_r(\boldsymbol\omega_\mathrm{fluid} - \boldsymbol\omega)$.
+    /// Default: the Stokes ratio of the rotational to the translational coefficient,
+    /// $\gamma_r = \tfrac43\gamma R^2$ ($8\pi\eta R^3$ for $\gamma = 6\pi\eta R$).
+    /// Return `None` for a drag without rotational resistance: the particles then feel no
+    /// drag torque, and [`crate::Overdamped`] does not rotate them (their angular
+    /// velocities stay zero). Must be positive and finite where it is `Some` (checked when
+    /// the system is built).
+    fn rotational_drag_coefficient(&self, radius: f64) -> Option<f64> {
+        Some(4.0 / 3.0 * self.drag_coefficient(radius) * radius * radius)
+    }
+
+    /// Angular velocity [rad/s] of the fluid at position `position` \[m\] and time `time`
+    /// \[s\], half its vorticity, $\boldsymbol\omega_\mathrm{fluid} = \tfrac12\nabla\times
+    /// \mathbf v_\mathrm{fluid}$, the spin of a free torque-free sphere (default: zero).
+    fn fluid_angular_velocity(&self, _position: DVec3, _time: f64) -> DVec3 {
+        DVec3::ZERO
+    }
+
+    /// Adds the drag torque $\gamma_{r,i}(\boldsymbol\omega_\mathrm{fluid} -
+    /// \boldsymbol\omega_i)$ \[N m\] on every mobile particle of `ctx` to `torques` (angular
+    /// velocities from the context, zero when it has none). The loop the system runs under
+    /// velocity Verlet; not meant to be overridden.
+    fn add_torques(&self, ctx: &ForceContext<'_>, torques: &mut [DVec3]) {
+        let n = ctx.n_mobile();
+        let t = ctx.time();
+        let (p, w, r) = (ctx.positions(), ctx.angular_velocities(), ctx.radii());
+        for i in 0..n {
+            if let Some(g) = self.rotational_drag_coefficient(r[i]) {
+                let omega = w.get(i).copied().unwrap_or(DVec3::ZERO);
+                torques[i] += g * (self.fluid_angular_velocity(p[i], t) - omega);
+            }
+        }
     }
 
     /// Adds the drag force $\gamma_i(\mathbf v_\mathrm{fluid} - \mathbf v_i)$ \[N\] on every

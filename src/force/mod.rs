@@ -6,8 +6,8 @@
 //! | slot | trait | shipped | what the system asks of it |
 //! |---|---|---|---|
 //! | dipole interaction | - | [`DipoleForce`] (Eqs. 3-4) | forces through the field operator |
-//! | contacts | [`ContactLaw`] | [`Hertz`] (Eq. 6) | pair forces, stiffness, collision time, cut-off |
-//! | drag | [`Drag`] | [`Stokes`] (Eq. 5) | drag coefficient (the overdamped mobility), fluid velocity |
+//! | contacts | [`ContactLaw`] | [`Hertz`] (Eq. 6), [`HertzMindlin`] (Eq. 6 with friction) | pair forces and torques, stiffness, collision time, cut-off |
+//! | drag | [`Drag`] | [`Stokes`] (Eq. 5) | drag coefficients (the overdamped mobilities), fluid velocity and vorticity |
 //! | user forces | [`ForceField`] | - | forces, energy |
 //!
 //! Each slot and each [`ForceField`] sees the current state in a [`ForceContext`] and adds
@@ -27,6 +27,7 @@ mod contact;
 mod dipole;
 mod drag;
 mod hertz;
+mod hertz_mindlin;
 mod stokes;
 
 pub use contact::{
@@ -35,6 +36,7 @@ pub use contact::{
 pub use dipole::DipoleForce;
 pub use drag::Drag;
 pub use hertz::{hertz_energy, hertz_force, Hertz};
+pub use hertz_mindlin::HertzMindlin;
 pub use stokes::{FluidVelocity, Stokes};
 
 /// What a force field needs the system to prepare before it runs.
@@ -72,6 +74,8 @@ impl Requirements {
 pub struct ForceContext<'a> {
     positions: &'a [DVec3],
     velocities: &'a [DVec3],
+    angular_velocities: &'a [DVec3],
+    inverse_masses: &'a [f64],
     radii: &'a [f64],
     moments: &'a [DVec3],
     sim_box: &'a SimBox,
@@ -90,6 +94,8 @@ impl<'a> ForceContext<'a> {
         Self {
             positions,
             velocities,
+            angular_velocities: &[],
+            inverse_masses: &[],
             radii,
             moments: &[],
             sim_box: &OPEN,
@@ -105,6 +111,21 @@ impl<'a> ForceContext<'a> {
     pub fn with_moments(mut self, moments: &'a [DVec3], field: &'a mut dyn FieldOperator) -> Self {
         self.moments = moments;
         self.field = Some(field);
+        self
+    }
+
+    /// Sets the angular velocities [rad/s] of all particles (same length as the positions;
+    /// without them every particle counts as not rotating).
+    pub fn with_angular_velocities(mut self, angular_velocities: &'a [DVec3]) -> Self {
+        self.angular_velocities = angular_velocities;
+        self
+    }
+
+    /// Sets the inverse masses $1/m_i$ [1/kg] of all particles (same length as the
+    /// positions, 0 for fixed ones); contact laws with a damping set by a restitution
+    /// coefficient need them ([`ContactPair::reduced_mass`]).
+    pub fn with_inverse_masses(mut self, inverse_masses: &'a [f64]) -> Self {
+        self.inverse_masses = inverse_masses;
         self
     }
 
@@ -139,6 +160,14 @@ impl<'a> ForceContext<'a> {
     /// All particle velocities \[m/s\].
     pub fn velocities(&self) -> &'a [DVec3] {
         self.velocities
+    }
+    /// Angular velocities [rad/s] of all particles (empty when not set).
+    pub fn angular_velocities(&self) -> &'a [DVec3] {
+        self.angular_velocities
+    }
+    /// Inverse masses [1/kg] of all particles, 0 for fixed ones (empty when not set).
+    pub fn inverse_masses(&self) -> &'a [f64] {
+        self.inverse_masses
     }
     /// All particle radii \[m\].
     pub fn radii(&self) -> &'a [f64] {

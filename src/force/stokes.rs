@@ -89,6 +89,42 @@ impl FluidVelocity {
         }
     }
 
+    /// The fluid's angular velocity [rad/s] at `p` \[m\], half its vorticity,
+    /// $\tfrac12\nabla\times\mathbf v_\mathrm{fluid}$: zero for rest and uniform flow; for
+    /// Couette flow, with $\Delta\mathbf v = \mathbf v_\mathrm{hi} - \mathbf v_\mathrm{lo}$
+    /// and gap $h = z_\mathrm{hi} - z_\mathrm{lo}$,
+    ///
+    /// $$ \boldsymbol\omega_\mathrm{fluid} = \frac{1}{2h}\\,(-\Delta v_y,\\, \Delta v_x,\\, 0) $$
+    ///
+    /// between the planes (shear $\dot\gamma$ along x with the gradient along z:
+    /// $(0, \dot\gamma/2, 0)$) and zero beyond them, where the flow is uniform. A
+    /// [`Custom`](Self::Custom) field carries no vorticity here (zero): give it with a
+    /// [`Drag`] of your own.
+    ///
+    /// ```
+    /// use mrfluid::{glam::DVec3, FluidVelocity};
+    /// let flow = FluidVelocity::Couette {
+    ///     z_lo: 0.0, v_lo: DVec3::ZERO, z_hi: 10e-6, v_hi: DVec3::new(1e-3, 0.0, 0.0),
+    /// };
+    /// // shear rate 100 1/s: the fluid turns at 50 rad/s about y
+    /// assert_eq!(flow.angular_velocity_at(DVec3::new(0.0, 0.0, 5e-6), 0.0), DVec3::new(0.0, 50.0, 0.0));
+    /// ```
+    #[inline]
+    pub fn angular_velocity_at(&self, p: DVec3, _t: f64) -> DVec3 {
+        match self {
+            Self::Couette {
+                z_lo,
+                v_lo,
+                z_hi,
+                v_hi,
+            } if p.z >= *z_lo && p.z <= *z_hi => {
+                let g = (*v_hi - *v_lo) / (z_hi - z_lo);
+                DVec3::new(-0.5 * g.y, 0.5 * g.x, 0.0)
+            }
+            _ => DVec3::ZERO,
+        }
+    }
+
     fn validate(&self) -> Result<(), ParameterError> {
         let finite = |name, v: DVec3| match v.to_array().into_iter().find(|c| !c.is_finite()) {
             None => Ok(()),
@@ -130,7 +166,10 @@ impl FluidVelocity {
 ///    \mathbf v_i), \tag{5} $$
 ///
 /// with $\eta$ the viscosity \[Pa s\], $R_i$ the radius \[m\] and $\mathbf v_\mathrm{fluid}$ a
-/// [`FluidVelocity`]. Fixed particles (indices `>= n_mobile`) feel no drag. A scene takes it
+/// [`FluidVelocity`]. Fixed particles (indices `>= n_mobile`) feel no drag. Rotation
+/// meets the Stokes torque $8\pi\eta R_i^3(\boldsymbol\omega_\mathrm{fluid} -
+/// \boldsymbol\omega_i)$ with $\boldsymbol\omega_\mathrm{fluid}$ half the vorticity
+/// ([`FluidVelocity::angular_velocity_at`]). A scene takes it
 /// as its [`Drag`] (`SystemBuilder::drag`).
 ///
 /// With [`crate::integrate::Overdamped`] the drag is not added as a force but used as the
@@ -213,6 +252,22 @@ impl Stokes {
         6.0 * std::f64::consts::PI * self.viscosity * radius
     }
 
+    /// Rotational drag coefficient $\gamma_r = 8\pi\eta R^3$ [N m s] of a sphere of radius
+    /// `radius` \[m\] (the Stokes torque on a sphere turning at $\boldsymbol\omega$
+    /// relative to the fluid is $-8\pi\eta R^3\boldsymbol\omega$).
+    ///
+    /// ```
+    /// let oil = mrfluid::Stokes::new(0.1)?;
+    /// let r = 0.5e-6;
+    /// let g = oil.rotational_drag_coefficient(r);
+    /// assert!((g - 8.0 * std::f64::consts::PI * 0.1 * r * r * r).abs() < 1e-15 * g);
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    #[inline]
+    pub fn rotational_drag_coefficient(&self, radius: f64) -> f64 {
+        8.0 * std::f64::consts::PI * self.viscosity * radius * radius * radius
+    }
+
     /// Writes $6\pi\eta R_i$ [kg/s] for every radius \[m\] into `out` (same length; the
     /// overdamped integrator's inverse mobilities).
     pub fn drag_coefficients(&self, radii: &[f64], out: &mut [f64]) {
@@ -245,5 +300,15 @@ impl Drag for Stokes {
     #[inline]
     fn fluid_velocity(&self, position: DVec3, time: f64) -> DVec3 {
         self.flow.at(position, time)
+    }
+
+    #[inline]
+    fn rotational_drag_coefficient(&self, radius: f64) -> Option<f64> {
+        Some(Stokes::rotational_drag_coefficient(self, radius))
+    }
+
+    #[inline]
+    fn fluid_angular_velocity(&self, position: DVec3, time: f64) -> DVec3 {
+        self.flow.angular_velocity_at(position, time)
     }
 }

@@ -621,6 +621,17 @@ impl SystemBuilder {
             }
             .into());
         }
+        let rotational_drag_coefficient = match &self.drag {
+            Some(d) => super::control::rotational_drag(&**d, &radii[..n_mobile])?,
+            None => Vec::new(),
+        };
+        let inv_inertia: Vec<f64> = inv_mass
+            .iter()
+            .zip(&radii[..n_mobile])
+            .map(|(w, r)| 2.5 * w / (r * r))
+            .collect();
+        let mut inv_mass_all = inv_mass.clone();
+        inv_mass_all.resize(radii.len(), 0.0);
         let n_fixed = positions.len() - n_mobile;
         let mut prescribed = vec![DVec3::ZERO; n_fixed];
         for i in lower_wall.clone() {
@@ -680,6 +691,9 @@ impl SystemBuilder {
             integrator,
             inv_mass,
             drag_coefficient,
+            inv_inertia,
+            inv_mass_all,
+            rotational_drag_coefficient,
             prescribed,
             lower_wall,
             upper_wall,
@@ -693,6 +707,7 @@ impl SystemBuilder {
         };
         let scratch = Scratch {
             fluid_velocity: vec![DVec3::ZERO; n_mobile],
+            fluid_angular_velocity: vec![DVec3::ZERO; n_mobile],
             neighbours,
             time_step,
             time_step_field: b,
@@ -700,7 +715,9 @@ impl SystemBuilder {
         };
         let state = State {
             velocities,
+            angular_velocities: vec![DVec3::ZERO; n],
             forces: vec![DVec3::ZERO; n],
+            torques: vec![DVec3::ZERO; n],
             moments: vec![DVec3::ZERO; n_magnetic],
             dipolar_fields: vec![DVec3::ZERO; n_magnetic],
             positions,

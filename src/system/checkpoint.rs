@@ -36,8 +36,9 @@
 //! # What is saved
 //! The per-particle state (positions \[m\], velocities [m/s], forces \[N\], moments [A m²],
 //! dipolar fields \[T\]), the time \[s\] and step count, the applied field \[T\] and the wall
-//! velocities [m/s] (both can change between steps), the tangential contact histories and
-//! torques \[N m\], and what the integration carries from one step to the next besides the
+//! velocities [m/s] (both can change between steps), the angular velocities [rad/s] and
+//! torques \[N m\], the tangential contact histories with the time of their last update,
+//! and what the integration carries from one step to the next besides the
 //! state:
 //! - the forces, which velocity Verlet's first half kick of the next step uses;
 //! - the moment predictor's last three solutions and the positions \[m\] of the last solve
@@ -57,7 +58,7 @@
 //!
 //! # The file format (feature `serde`)
 //! [`Checkpoint::write_json`] writes one JSON object: `"format": "mrfluid-checkpoint"`,
-//! `"version": 1`, then the fields of [`Checkpoint`] under their Rust names, in the units
+//! `"version": 2`, then the fields of [`Checkpoint`] under their Rust names, in the units
 //! given on each field. A vector is a `[x, y, z]` array, a per-particle quantity an array in
 //! particle order (magnetic first, then non-magnetic mobile, then wall particles), an
 //! absent value `null`. Numbers are written in the shortest form that reads back to the
@@ -67,7 +68,9 @@
 //! Version policy: the version grows when a field is added, removed or changes meaning. A
 //! reader accepts its own version and older ones it knows how to read, and refuses a newer
 //! one ([`CheckpointError::UnsupportedVersion`]) or a document of another format
-//! ([`CheckpointError::WrongFormat`]). Version 1 is the first.
+//! ([`CheckpointError::WrongFormat`]). Version 1 is the first; version 2 adds the
+//! angular velocities, the torques and the time of the last contact evaluation (a version 1
+//! document reads as a state without rotation).
 
 use std::sync::PoisonError;
 
@@ -82,7 +85,7 @@ use crate::solver::SelfConsistentSolver;
 pub const CHECKPOINT_FORMAT: &str = "mrfluid-checkpoint";
 
 /// The version of the checkpoint document this crate writes (and the newest it reads).
-pub const CHECKPOINT_VERSION: u32 = 1;
+pub const CHECKPOINT_VERSION: u32 = 2;
 
 /// The dynamic state of a [`System`] ([`System::checkpoint`]), to restore into a system
 /// built the same way ([`System::restore`]); see the [module docs](self) for what is saved
@@ -119,6 +122,20 @@ pub struct Checkpoint {
     pub contact_histories: Vec<PairHistory>,
     /// Contact torques \[N m\] of the last evaluation (empty for a normal law).
     pub contact_torques: Vec<DVec3>,
+    /// Simulation time \[s\] of the last contact evaluation (the start of the next
+    /// tangential spring increment; `None` before the first). Version 2; absent in version 1
+    /// documents (read as `None`).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub contact_time: Option<f64>,
+    /// Angular velocities [rad/s], all particles. Version 2; empty in version 1 documents
+    /// (read as zero rotation).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub angular_velocities: Vec<DVec3>,
+    /// Torques \[N m\] of the last evaluation, all particles (what velocity Verlet's next
+    /// half kick of the rotation uses). Version 2; empty in version 1 documents (read as
+    /// zero).
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub torques: Vec<DVec3>,
     /// The moment predictor and the moment policy's bookkeeping.
     pub predictor: PredictorState,
     /// Anderson secant history columns of the last solve, as the next solve reuses them.
@@ -306,6 +323,9 @@ impl System {
                 })
                 .collect(),
             contact_torques: st.contacts.torques().to_vec(),
+            contact_time: st.contacts.last_time(),
+            angular_velocities: st.angular_velocities.clone(),
+            torques: st.torques.clone(),
             predictor: PredictorState {
                 m_last: sc.m_last.clone(),
                 m_prev: sc.m_prev.clone(),
@@ -360,7 +380,20 @@ impl System {
                 ((h.i, h.j), history)
             }),
             c.contact_torques.clone(),
+            c.contact_time,
         );
+        let n = st.positions.len();
+        for (dst, src) in [
+            (&mut st.angular_velocities, &c.angular_velocities),
+            (&mut st.torques, &c.torques),
+        ] {
+            if src.is_empty() {
+                dst.clear();
+                dst.resize(n, DVec3::ZERO);
+            } else {
+                dst.clone_from(src);
+            }
+        }
         st.time = c.time;
         st.step = c.step;
         st.solved = c.solved;
@@ -479,12 +512,19 @@ impl System {
                 });
             }
         }
-        if !c.contact_torques.is_empty() && c.contact_torques.len() != n {
-            return Err(RestoreError::Length {
-                field: "contact_torques",
-                found: c.contact_torques.len(),
-                expected: n,
-            });
+        let empty_or_n = [
+            ("contact_torques", c.contact_torques.len()),
+            ("angular_velocities", c.angular_velocities.len()),
+            ("torques", c.torques.len()),
+        ];
+        for (field, found) in empty_or_n {
+            if found != 0 && found != n {
+                return Err(RestoreError::Length {
+                    field,
+                    found,
+                    expected: n,
+                });
+            }
         }
         if let Some(r) = &c.neighbour_reference {
             if r.len() != n {
@@ -523,7 +563,9 @@ impl System {
                 reason: "at most 3 solutions are kept",
             });
         }
-        let vectors: [(&'static str, &[DVec3]); 9] = [
+        let vectors: [(&'static str, &[DVec3]); 11] = [
+            ("angular_velocities", &c.angular_velocities),
+            ("torques", &c.torques),
             ("positions", &c.positions),
             ("velocities", &c.velocities),
             ("forces", &c.forces),
@@ -546,9 +588,12 @@ impl System {
                 });
             }
         }
-        if !(c.time.is_finite() && c.applied_field.is_finite()) {
+        if !(c.time.is_finite()
+            && c.applied_field.is_finite()
+            && c.contact_time.is_none_or(f64::is_finite))
+        {
             return Err(RestoreError::Invalid {
-                field: "time or applied_field",
+                field: "time, applied_field or contact_time",
                 index: 0,
                 reason: "not finite",
             });
@@ -814,7 +859,7 @@ impl Checkpoint {
     /// let sys = System::builder().non_magnetic_particles(&[DVec3::ZERO], 1e-6).build()?;
     /// let mut file = Vec::new();
     /// sys.checkpoint().write_json(&mut file)?;
-    /// assert!(file.starts_with(br#"{"format":"mrfluid-checkpoint","version":1,"#));
+    /// assert!(file.starts_with(br#"{"format":"mrfluid-checkpoint","version":2,"#));
     /// assert_eq!(Checkpoint::read_json(&file[..])?, sys.checkpoint());
     /// let other = br#"{"format":"something-else","version":1}"#;
     /// assert!(matches!(

@@ -73,8 +73,10 @@ impl System {
             }
             .into());
         }
+        let gamma_r = rotational_drag(&drag, &self.models.radii[..self.models.n_mobile])?;
         self.models.drag = Some(Box::new(drag));
         self.models.drag_coefficient = gamma;
+        self.models.rotational_drag_coefficient = gamma_r;
         self.state.forces_current = false;
         self.refresh_time_step();
         Ok(())
@@ -147,4 +149,30 @@ impl System {
         }
         Ok(())
     }
+}
+
+/// The rotational drag coefficients [N m s] of `drag` for `radii` \[m\] (empty when the drag
+/// has no rotational resistance).
+///
+/// # Errors
+/// [`BuildError::Parameter`] for a non-positive or non-finite coefficient.
+pub(super) fn rotational_drag(
+    drag: &(impl Drag + ?Sized),
+    radii: &[f64],
+) -> Result<Vec<f64>, BuildError> {
+    let mut out = Vec::with_capacity(radii.len());
+    for &r in radii {
+        match drag.rotational_drag_coefficient(r) {
+            Some(g) if g > 0.0 && g.is_finite() => out.push(g),
+            Some(g) => {
+                return Err(ParameterError::NotPositive {
+                    name: "rotational drag coefficient [N m s] of the drag law",
+                    value: g,
+                }
+                .into())
+            }
+            None => return Ok(Vec::new()),
+        }
+    }
+    Ok(out)
 }

@@ -203,6 +203,40 @@ impl System {
             .sum()
     }
 
+    /// Rotational kinetic energy $\sum_i \tfrac12 I_i\omega_i^2$ \[J\] of the mobile
+    /// particles, $I_i = \tfrac25 m_iR_i^2$ (solid spheres).
+    pub fn rotational_kinetic_energy(&self) -> f64 {
+        self.state.angular_velocities[..self.models.n_mobile]
+            .iter()
+            .zip(&self.models.inv_inertia)
+            .map(|(w, k)| 0.5 * w.length_squared() / k)
+            .sum()
+    }
+
+    /// Angular velocities $\boldsymbol\omega_i$ [rad/s] of all particles (magnetic first,
+    /// walls last). Integrated by [`step`](Self::step) from the [`torques`](Self::torques):
+    /// $I\dot{\boldsymbol\omega} = \mathbf T$ with $I = \tfrac25 mR^2$ under velocity Verlet,
+    /// $\boldsymbol\omega = \boldsymbol\omega_\mathrm{fluid} + \mathbf T/\gamma_r$ (Stokes:
+    /// $\gamma_r = 8\pi\eta R^3$) when overdamped. Wall particles do not rotate (zero), even
+    /// on a moving wall: the wall slides, its spheres do not roll.
+    ///
+    /// The spheres carry no orientation: their moments are induced, parallel to the local
+    /// field $\mathbf B_\mathrm{loc} = \mathbf B_0 + \sum_j\mathbf B_{ij}$ (Eq. 9, an
+    /// isotropic law $\mathbf M(\mathbf H)$ parallel to $\mathbf H$), so the magnetic torque
+    /// $\mathbf m_i\times\mathbf B_\mathrm{loc}$ vanishes and rotation comes from the
+    /// contacts and the drag alone; turning a sphere changes nothing magnetic.
+    pub fn angular_velocities(&self) -> &[DVec3] {
+        &self.state.angular_velocities
+    }
+
+    /// Torques \[N m\] about each centre of the last force evaluation, all particles: the
+    /// contact law's (tangential laws only) plus, under velocity Verlet, the drag torque
+    /// $\gamma_r(\boldsymbol\omega_\mathrm{fluid} - \boldsymbol\omega)$. There is no
+    /// magnetic torque ([`angular_velocities`](Self::angular_velocities) says why).
+    pub fn torques(&self) -> &[DVec3] {
+        &self.state.torques
+    }
+
     /// The touching or overlapping pairs of the contact neighbour list: their number and
     /// the largest relative overlap (zeros when the scene has no contacts).
     pub fn contacts(&self) -> ContactSummary {
@@ -277,12 +311,15 @@ impl System {
         let s = &mut sc.snapshot;
         copy_into(&mut s.state.positions, &st.positions);
         copy_into(&mut s.state.velocities, &st.velocities);
+        copy_into(&mut s.state.angular_velocities, &st.angular_velocities);
         copy_into(&mut s.state.forces, &st.forces);
+        copy_into(&mut s.state.torques, &st.torques);
         copy_into(&mut s.state.moments, &st.moments);
         copy_into(&mut s.state.dipolar_fields, &st.dipolar_fields);
         if !(st.contacts.is_empty() && s.state.contacts.is_empty()) {
             s.state.contacts.clone_from(&st.contacts);
         }
+        s.state.contacts.set_last_time(st.contacts.last_time());
         copy_into(&mut s.m_last, &sc.m_last);
         copy_into(&mut s.m_prev, &sc.m_prev);
         copy_into(&mut s.m_prev2, &sc.m_prev2);
@@ -300,12 +337,16 @@ impl System {
         let s = &sc.snapshot;
         st.positions.copy_from_slice(&s.state.positions);
         st.velocities.copy_from_slice(&s.state.velocities);
+        st.angular_velocities
+            .copy_from_slice(&s.state.angular_velocities);
         st.forces.copy_from_slice(&s.state.forces);
+        st.torques.copy_from_slice(&s.state.torques);
         st.moments.copy_from_slice(&s.state.moments);
         st.dipolar_fields.copy_from_slice(&s.state.dipolar_fields);
         if !(st.contacts.is_empty() && s.state.contacts.is_empty()) {
             st.contacts.clone_from(&s.state.contacts);
         }
+        st.contacts.set_last_time(s.state.contacts.last_time());
         copy_into(&mut sc.m_last, &s.m_last);
         copy_into(&mut sc.m_prev, &s.m_prev);
         copy_into(&mut sc.m_prev2, &s.m_prev2);
@@ -440,6 +481,11 @@ impl System {
             &mut st.velocities[..nm],
             &st.forces[..nm],
             &m.inv_mass,
+        )
+        .with_rotation(
+            &mut st.angular_velocities[..nm],
+            &st.torques[..nm],
+            &m.inv_inertia,
         );
         if m.integrator.is_overdamped() {
             if let Some(drag) = &m.drag {
@@ -448,6 +494,19 @@ impl System {
                     *v = drag.fluid_velocity(*p, t);
                 }
                 particles = particles.with_drag(&m.drag_coefficient, &sc.fluid_velocity);
+                if !m.rotational_drag_coefficient.is_empty() {
+                    for (w, p) in sc
+                        .fluid_angular_velocity
+                        .iter_mut()
+                        .zip(particles.positions.iter())
+                    {
+                        *w = drag.fluid_angular_velocity(*p, t);
+                    }
+                    particles = particles.with_rotational_drag(
+                        &m.rotational_drag_coefficient,
+                        &sc.fluid_angular_velocity,
+                    );
+                }
             }
         }
         m.integrator.drift(&mut particles, dt);
@@ -496,9 +555,20 @@ impl System {
             &mut st.velocities[..nm],
             &st.forces[..nm],
             &m.inv_mass,
+        )
+        .with_rotation(
+            &mut st.angular_velocities[..nm],
+            &st.torques[..nm],
+            &m.inv_inertia,
         );
         if m.integrator.is_overdamped() && m.drag.is_some() {
             particles = particles.with_drag(&m.drag_coefficient, &self.scratch.fluid_velocity);
+            if !m.rotational_drag_coefficient.is_empty() {
+                particles = particles.with_rotational_drag(
+                    &m.rotational_drag_coefficient,
+                    &self.scratch.fluid_angular_velocity,
+                );
+            }
         }
         m.integrator.kick(&mut particles, dt);
         self.check_state()?;

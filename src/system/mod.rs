@@ -547,6 +547,8 @@ impl System {
         let (st, m) = (&mut self.state, &mut self.models);
         st.forces.fill(DVec3::ZERO);
         let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
+            .with_angular_velocities(&st.angular_velocities)
+            .with_inverse_masses(&m.inv_mass_all)
             .with_moments(&st.moments, parts::Models::field_op_mut(&mut m.field_op))
             .with_box(&m.sim_box)
             .with_mobile(m.n_mobile)
@@ -557,12 +559,21 @@ impl System {
         if let Some(d) = &mut m.dipoles {
             d.add_forces(&mut ctx, &mut st.forces);
         }
+        st.torques.fill(DVec3::ZERO);
         if let Some(law) = &m.contacts {
             law.evaluate(&ctx, &mut st.forces, &mut st.contacts);
+            if law.tangential() {
+                for (t, c) in st.torques.iter_mut().zip(st.contacts.torques()) {
+                    *t += *c;
+                }
+            }
         }
         if let Some(drag) = &m.drag {
             if !m.integrator.is_overdamped() {
                 drag.add_forces(&ctx, &mut st.forces);
+                if !m.rotational_drag_coefficient.is_empty() {
+                    drag.add_torques(&ctx, &mut st.torques);
+                }
             }
         }
         for f in &mut m.user_forces {

@@ -23,7 +23,12 @@ use crate::solver::{GmresWorkspace, SelfConsistentSolver, SolveReport, SolverWor
 pub(crate) struct State {
     pub positions: Vec<DVec3>,
     pub velocities: Vec<DVec3>,
+    /// Angular velocities [rad/s], all particles (wall particles: zero, they do not rotate).
+    pub angular_velocities: Vec<DVec3>,
     pub forces: Vec<DVec3>,
+    /// Torques \[N m\] of the last evaluation, all particles (contacts; under velocity
+    /// Verlet also the drag torque).
+    pub torques: Vec<DVec3>,
     pub moments: Vec<DVec3>,
     /// $\sum_{j\ne i}\mathbf B_{ij}$ at the magnetic particles, consistent with `moments`.
     pub dipolar_fields: Vec<DVec3>,
@@ -71,6 +76,13 @@ pub(crate) struct Models {
     pub inv_mass: Vec<f64>,
     /// $\gamma_i$ of the mobile particles [kg/s] (empty without a drag).
     pub drag_coefficient: Vec<f64>,
+    /// $1/I_i = 5/(2 m_i R_i^2)$ of the mobile particles [1/(kg m²)].
+    pub inv_inertia: Vec<f64>,
+    /// $1/m_i$ of all particles [1/kg], 0 for the fixed ones (for the contact laws).
+    pub inv_mass_all: Vec<f64>,
+    /// $\gamma_{r,i}$ of the mobile particles [N m s] (empty without a drag or when the
+    /// drag has no rotational resistance).
+    pub rotational_drag_coefficient: Vec<f64>,
     /// Prescribed velocities of the fixed particles (indices `n_mobile..`).
     pub prescribed: Vec<DVec3>,
     pub lower_wall: Range<usize>,
@@ -148,6 +160,7 @@ pub(crate) struct Scratch {
     pub ws: SolverWorkspace,
     pub gmres_ws: GmresWorkspace,
     pub fluid_velocity: Vec<DVec3>,
+    pub fluid_angular_velocity: Vec<DVec3>,
     pub neighbours: Option<NeighbourList>,
     pub m_last: Vec<DVec3>,
     pub m_prev: Vec<DVec3>,

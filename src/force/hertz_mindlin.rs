@@ -7,9 +7,69 @@ use super::contact::{Collision, ContactHistory, ContactLaw, ContactPair, PairFor
 use super::hertz::Hertz;
 use crate::error::ParameterError;
 
-/// $2\sqrt{5/6}$, the prefactor of the damping coefficients (Tsuji et al. 1992, in the form
-/// of Antypov and Elliott 2011).
-const DAMPING_PREFACTOR: f64 = 1.825_741_858_350_553_8;
+/// Restitution coefficient of the dimensionless head-on Hertz collision with the damping
+/// coefficient `c`: $\ddot x = -\max(x^{3/2} + c\\,x^{1/4}\dot x,\\, 0)$, $x(0) = 0$,
+/// $\dot x(0) = 1$, integrated with RK4 until $x$ returns to 0; the result is
+/// $-\dot x$ there. (Overlap in units of $X$, time in units of $T$ with
+/// $m_\mathrm{eff}X/T^2 = KX^{3/2}$ and $X/T$ the impact speed, $F = K\xi^{3/2}$: the
+/// collision of any speed and size maps onto this one.)
+fn scaled_restitution(c: f64) -> f64 {
+    let accel = |x: f64, v: f64| {
+        if x <= 0.0 {
+            0.0
+        } else {
+            -(x * x.sqrt() + c * x.sqrt().sqrt() * v).max(0.0)
+        }
+    };
+    let h = 1e-3;
+    let (mut x, mut v) = (0.0f64, 1.0f64);
+    // the undamped collision lasts 2 * 1.4716 time units; damping shortens it
+    for _ in 0..20_000 {
+        let (k1x, k1v) = (v, accel(x, v));
+        let (k2x, k2v) = (
+            v + 0.5 * h * k1v,
+            accel(x + 0.5 * h * k1x, v + 0.5 * h * k1v),
+        );
+        let (k3x, k3v) = (
+            v + 0.5 * h * k2v,
+            accel(x + 0.5 * h * k2x, v + 0.5 * h * k2v),
+        );
+        let (k4x, k4v) = (v + h * k3v, accel(x + h * k3x, v + h * k3v));
+        let x_new = x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+        let v_new = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        if x_new <= 0.0 && v_new < 0.0 {
+            // free flight after the force vanished: the crossing speed is v_new
+            return -v_new;
+        }
+        x = x_new;
+        v = v_new;
+    }
+    0.0
+}
+
+/// The damping prefactor $D$ of $c_n = D\sqrt{k_n m_\mathrm{eff}}$ for which a head-on
+/// collision has restitution `e`: the dimensionless coefficient of
+/// [`scaled_restitution`] is $c = D\sqrt{3/2}$ (from $k_n = \tfrac32 K\xi^{1/2}$), found by
+/// bisection (60 halvings, far below the RK4 error of about 1e-7).
+fn calibrated_prefactor(e: f64) -> f64 {
+    if e >= 1.0 {
+        return 0.0;
+    }
+    // e decreases with c; the Tsuji value brackets from below after halving
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while scaled_restitution(hi) > e {
+        hi *= 2.0;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if scaled_restitution(mid) > e {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi) / 1.5f64.sqrt()
+}
 
 /// Hertz normal contact (paper Eq. 6) with Mindlin's tangential stiffness, Coulomb friction
 /// and optional normal and tangential viscous damping, between spheres and between spheres
@@ -64,17 +124,23 @@ const DAMPING_PREFACTOR: f64 = 1.825_741_858_350_553_8;
 ///
 /// # Damping
 /// Off by default. [`with_restitution`](Self::with_restitution) sets a restitution
-/// coefficient $e$ and with it (Tsuji et al. 1992; the form of Antypov and Elliott 2011)
+/// coefficient $e$ and with it the viscous coefficients of the Tsuji et al. (1992) form
 ///
-/// $$ c_n = 2\sqrt{\tfrac56}\\,\beta\sqrt{k_n m_\mathrm{eff}},\qquad
-///    c_t = 2\sqrt{\tfrac56}\\,\beta\sqrt{k_t m_\mathrm{eff}},\qquad
-///    \beta = \frac{-\ln e}{\sqrt{\ln^2 e + \pi^2}}, $$
+/// $$ c_n = D\sqrt{k_n m_\mathrm{eff}},\qquad c_t = D\sqrt{k_t m_\mathrm{eff}}, $$
 ///
 /// with $m_\mathrm{eff}$ the reduced mass of the pair ([`ContactPair::reduced_mass`]; $m_i$
-/// against a wall sphere). Since $k_n \propto \xi^{1/2}$, $c_n \propto \xi^{1/4}$ and the
-/// restitution does not depend on the impact speed; it equals $e$ only approximately (the
-/// formula is that of a linear spring, carried over to Hertz; the normal force is also
-/// clipped at zero, so that a contact never pulls). A context without masses (a bare
+/// against a wall sphere). Since $k_n \propto \xi^{1/2}$, $c_n \propto \xi^{1/4}$, and the
+/// restitution of a head-on collision does not depend on the impact speed or the sizes:
+/// all collisions map onto one dimensionless one. The closed form often used with Hertz
+/// contacts (Tsuji et al. 1992), $D = 2\sqrt{5/6}\\,\beta$ with
+/// $\beta = -\ln e/\sqrt{\ln^2 e + \pi^2}$, is the linear spring's damping ratio carried
+/// over to Hertz; with the normal force clipped at zero, as here (a contact never pulls),
+/// it gave a restitution of 0.718 for $e = 0.7$ in `tests/friction.rs`, 2.6 % high. This law instead
+/// calibrates $D$ once, at construction: it integrates the dimensionless collision
+/// $\ddot x = -\max(x^{3/2} + D\sqrt{3/2}\\,x^{1/4}\dot x, 0)$ (RK4) and bisects $D$ until
+/// its restitution is $e$ ([`damping_prefactor`](Self::damping_prefactor)), so a head-on
+/// collision rebounds with $e$ up to the time-step error. The tangential damping uses the
+/// same $D$ (it has no restitution of its own to match). A context without masses (a bare
 /// [`crate::ForceContext`] without
 /// [`with_inverse_masses`](crate::ForceContext::with_inverse_masses)) gets no damping; the
 /// system always gives the masses.
@@ -118,7 +184,7 @@ pub struct HertzMindlin {
     shear: f64,
     friction: f64,
     restitution: f64,
-    beta: f64,
+    prefactor: f64,
 }
 
 impl HertzMindlin {
@@ -142,12 +208,23 @@ impl HertzMindlin {
             shear: young / (4.0 * (1.0 + poisson) * (2.0 - poisson)),
             friction,
             restitution: 1.0,
-            beta: 0.0,
+            prefactor: 0.0,
         })
     }
 
     /// Sets normal and tangential damping by the restitution coefficient `restitution`
-    /// $e$ (1: none; see the type docs for the coefficients).
+    /// $e$ (1: none; see the type docs for the coefficients and their calibration, which
+    /// takes about a millisecond).
+    ///
+    /// ```
+    /// let law = mrfluid::HertzMindlin::new(1e8, 0.3, 0.5)?.with_restitution(0.7)?;
+    /// // the calibrated prefactor is above the linear-spring closed form 2 sqrt(5/6) beta
+    /// let ln_e = 0.7f64.ln();
+    /// let beta = -ln_e / (ln_e * ln_e + std::f64::consts::PI.powi(2)).sqrt();
+    /// let tsuji = 2.0 * (5.0f64 / 6.0).sqrt() * beta;
+    /// assert!(law.damping_prefactor() > 1.0 * tsuji && law.damping_prefactor() < 1.3 * tsuji);
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
     ///
     /// # Errors
     /// [`ParameterError::OutOfRange`] unless $0 < e \le 1$.
@@ -159,9 +236,8 @@ impl HertzMindlin {
                 range: "(0, 1]",
             });
         }
-        let ln_e = restitution.ln();
         self.restitution = restitution;
-        self.beta = -ln_e / (ln_e * ln_e + std::f64::consts::PI * std::f64::consts::PI).sqrt();
+        self.prefactor = calibrated_prefactor(restitution);
         Ok(self)
     }
 
@@ -180,9 +256,10 @@ impl HertzMindlin {
         self.restitution
     }
 
-    /// The damping ratio $\beta = -\ln e/\sqrt{\ln^2 e + \pi^2}$ (0 without damping).
-    pub fn damping_ratio(&self) -> f64 {
-        self.beta
+    /// The damping prefactor $D$ of $c = D\sqrt{k m_\mathrm{eff}}$, calibrated to the
+    /// restitution coefficient (0 without damping).
+    pub fn damping_prefactor(&self) -> f64 {
+        self.prefactor
     }
 
     /// The effective shear modulus $G^\ast = Y/(4(1+\nu)(2-\nu))$ \[Pa\].
@@ -212,9 +289,9 @@ impl ContactLaw for HertzMindlin {
         let k_n = self.normal.stiffness(pair.r_i, pair.r_j, xi);
         let k_t = self.tangential_stiffness(pair.r_i, pair.r_j, xi);
         let (c_n, c_t) = match pair.reduced_mass {
-            Some(m) if self.beta > 0.0 && m.is_finite() => (
-                DAMPING_PREFACTOR * self.beta * (k_n * m).sqrt(),
-                DAMPING_PREFACTOR * self.beta * (k_t * m).sqrt(),
+            Some(m) if self.prefactor > 0.0 && m.is_finite() => (
+                self.prefactor * (k_n * m).sqrt(),
+                self.prefactor * (k_t * m).sqrt(),
             ),
             _ => (0.0, 0.0),
         };

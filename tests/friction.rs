@@ -1,0 +1,457 @@
+//! Tangential contacts and rotation (issue 11, item 1): the magnetic torque of induced
+//! moments vanishes (Eq. 9); the Hertz-Mindlin law sticks with $F_t = k_t s$ below the
+//! Coulomb bound and slides at exactly $\mu F_n$; frictional collisions conserve the total
+//! angular momentum; damping gives the requested restitution; a free sphere in Couette flow
+//! spins at half the shear rate; a sphere rolling on a wall sphere rolls without slip,
+//! $v = \omega a$.
+
+mod dem_common;
+
+use std::f64::consts::PI;
+
+use dem_common::{ETA, MS, NU, R, Y_SOFT};
+use mrfluid::force::{ContactState, FluidVelocity};
+use mrfluid::glam::DVec3;
+use mrfluid::integrate::{TimeStep, TimeStepScales};
+use mrfluid::{
+    Anderson, ContactLaw, FieldMethod, ForceContext, FrohlichKennelly, Hertz, HertzMindlin,
+    Langevin, MagnetizationModel, Material, Overdamped, SimBox, Stokes, System, Tanh,
+    VelocityVerlet, MU0,
+};
+
+const DENSITY: f64 = 7874.0;
+
+/// Induced moments are parallel to their local field (Eq. 9 with an isotropic law: the
+/// internal field $\mathbf B_\mathrm{ext}/\mu_0 + \alpha\mathbf M$ and $\mathbf M(H_\mathrm{in})$
+/// along it), so $\mathbf m\times\mathbf B_\mathrm{loc} = 0$ for every particle of a
+/// solved cluster, for each of the three magnetization laws. Exactly parallel at the
+/// self-consistent solution; the solver stops at a relative step of 1e-12, and the
+/// moments are the law at the fields of the previous iterate, so the angle is bounded by
+/// that step: asserted below 1e-10 rad (with the default tolerance 1e-2 the angle was
+/// 4e-9, so the bound does depend on the convergence, as the argument says).
+#[test]
+fn magnetic_torque_vanishes_for_induced_moments() {
+    fn check(model: impl MagnetizationModel + 'static, name: &str) {
+        let mat = Material::new(model, -1.0 / 3.0).unwrap();
+        // a bent, irregular cluster: local fields point in different directions
+        let pos: Vec<DVec3> = (0..6)
+            .map(|k| {
+                let k = k as f64;
+                DVec3::new(
+                    1.1 * R * (1.3 * k).sin(),
+                    2.2 * R * k,
+                    0.9 * R * (0.7 * k).cos(),
+                )
+            })
+            .collect();
+        let mut sys = System::builder()
+            .magnetic_particles(&pos, R, mat)
+            .applied_field(DVec3::new(0.02, 0.01, 0.1))
+            .fluid_volume(1e-15)
+            .field_method(FieldMethod::Direct)
+            .solver(Anderson::new(1e-12, 5, 500).unwrap())
+            .build()
+            .unwrap();
+        sys.solve_moments().unwrap();
+        for i in 0..sys.n_magnetic() {
+            let (m, b) = (sys.moments()[i], sys.local_field(i));
+            let sin = m.cross(b).length() / (m.length() * b.length());
+            assert!(sin < 1e-10, "{name}: particle {i}: sin(m, B_loc) = {sin:e}");
+            // the field of the neighbours matters here: B_loc is not along B_0
+            let tilt = b.cross(sys.applied_field()).length() / (b.length() * 0.1);
+            assert!(
+                tilt > 1e-3,
+                "{name}: particle {i}: field not tilted ({tilt:e})"
+            );
+        }
+    }
+    check(Tanh::new(MS, 5.7).unwrap(), "tanh");
+    check(Langevin::new(MS, 5.7).unwrap(), "langevin");
+    check(FrohlichKennelly::new(MS, 5.7).unwrap(), "frohlich-kennelly");
+}
+
+/// A sphere pressed onto a fixed wall sphere (overlap held) and moved tangentially at a
+/// constant velocity: the spring grows as $v t$ and the force is $-k_t v t$ (Mindlin
+/// $k_t = 8G^\ast\sqrt{R_\mathrm{eff}\xi}$, computed here from $Y$, $\nu$) while that is
+/// below $\mu F_n$; above, the contact slides with $|F_t| = \mu F_n$ exactly and the spring
+/// stays at $\mu F_n/k_t$. The torques are $-a\\,\hat n\times F_t$ with $a = R - \xi/2$. When
+/// the pair separates its history is dropped and a new contact starts from zero. Tolerance
+/// 1e-12 relative: a few roundings of the same closed forms.
+#[test]
+fn sphere_on_a_wall_sphere_sticks_below_coulomb_and_slides_at_it() {
+    let (mu, rw) = (0.4, 2.0 * R);
+    let law = HertzMindlin::new(Y_SOFT, NU, mu).unwrap();
+    let xi = 2e-9;
+    let n = DVec3::Z;
+    let pos = [n * (R + rw - xi), DVec3::ZERO];
+    let radii = [R, rw];
+    let v = DVec3::new(1e-3, 0.0, 0.0);
+    let vel = [v, DVec3::ZERO];
+    // independent closed forms
+    let r_eff = R * rw / (R + rw);
+    let g_star = Y_SOFT / (4.0 * (1.0 + NU) * (2.0 - NU));
+    let k_t = 8.0 * g_star * (r_eff * xi).sqrt();
+    let f_n = 2.0 / 3.0 * Y_SOFT / (1.0 - NU * NU) * r_eff.sqrt() * xi.powf(1.5);
+    let slide_at = mu * f_n / (k_t * v.x); // time at which the spring reaches the bound
+    let dt = slide_at / 40.3;
+    let mut state = ContactState::new();
+    let mut stuck = 0;
+    let mut slid = 0;
+    for k in 0..100 {
+        let t = k as f64 * dt;
+        let ctx = ForceContext::new(&pos, &vel, &radii)
+            .with_mobile(1)
+            .with_time(t);
+        let mut f = [DVec3::ZERO; 2];
+        law.evaluate(&ctx, &mut f, &mut state);
+        let f_t = f[0] - f[0].dot(n) * n;
+        assert!((f[0].dot(n) - f_n).abs() < 1e-12 * f_n, "normal force");
+        assert_eq!(f[0] + f[1], DVec3::ZERO);
+        let spring = state.history(0, 1).unwrap().tangential_displacement;
+        if k_t * v.x * t < mu * f_n {
+            let expect = -k_t * v.x * t;
+            assert!(
+                (f_t.x - expect).abs() <= 1e-12 * mu * f_n,
+                "step {k}: stick"
+            );
+            assert!((spring.x - v.x * t).abs() <= 1e-12 * v.x * slide_at);
+            stuck += 1;
+        } else {
+            assert!(
+                (f_t.length() - mu * f_n).abs() <= 1e-12 * mu * f_n,
+                "step {k}"
+            );
+            assert!(f_t.x < 0.0 && f_t.y == 0.0);
+            assert!((spring.x - mu * f_n / k_t).abs() <= 1e-12 * mu * f_n / k_t);
+            slid += 1;
+        }
+        assert!(f_t.y == 0.0 && f_t.z.abs() <= 1e-12 * f_n);
+        let torques = state.torques();
+        let lever = n.cross(f_t);
+        assert!((torques[0] + (R - 0.5 * xi) * lever).length() <= 1e-12 * R * mu * f_n);
+        assert!((torques[1] + (rw - 0.5 * xi) * lever).length() <= 1e-12 * R * mu * f_n);
+    }
+    assert!(stuck > 30 && slid > 30, "stuck {stuck}, slid {slid}");
+    // separation drops the history; a new contact starts with a zero spring
+    let apart = [n * (R + rw + 1e-9), DVec3::ZERO];
+    let ctx = ForceContext::new(&apart, &vel, &radii)
+        .with_mobile(1)
+        .with_time(100.0 * dt);
+    law.evaluate(&ctx, &mut [DVec3::ZERO; 2], &mut state);
+    assert!(state.history(0, 1).is_none());
+    let ctx = ForceContext::new(&pos, &vel, &radii)
+        .with_mobile(1)
+        .with_time(101.0 * dt);
+    let mut f = [DVec3::ZERO; 2];
+    law.evaluate(&ctx, &mut f, &mut state);
+    let spring = state.history(0, 1).unwrap().tangential_displacement;
+    assert!((spring.x - v.x * dt).abs() <= 1e-12 * v.x * dt, "{spring}");
+}
+
+/// Total angular moment about the centre of mass, orbital plus spin, of the mobile spheres.
+fn angular_momentum(sys: &System) -> DVec3 {
+    let m: Vec<f64> = sys.radii()[..sys.n_mobile()]
+        .iter()
+        .map(|r| DENSITY * 4.0 / 3.0 * PI * r.powi(3))
+        .collect();
+    let mass: f64 = m.iter().sum();
+    let com = (0..m.len())
+        .map(|i| m[i] * sys.positions()[i])
+        .sum::<DVec3>()
+        / mass;
+    (0..m.len())
+        .map(|i| {
+            let r = sys.radii()[i];
+            let spin = 0.4 * m[i] * r * r * sys.angular_velocities()[i];
+            m[i] * (sys.positions()[i] - com).cross(sys.velocities()[i]) + spin
+        })
+        .sum()
+}
+
+/// Two spheres of different radii colliding obliquely, with spin, friction (they slide and
+/// stick during the contact) and damping, velocity Verlet, no drag: the total angular
+/// momentum (orbital about the centre of mass plus $\tfrac25 mR^2\omega$) is conserved to
+/// 1e-10 relative. The contact force acts at one point for both spheres, so its torques
+/// cancel the change of orbital momentum exactly in each half kick and the drifts keep
+/// it; the tolerance is the rounding of some thousand steps. The collision must exchange
+/// spin and orbital momentum (asserted), or the test would prove nothing.
+#[test]
+fn oblique_frictional_collision_conserves_angular_momentum() {
+    let (r1, r2) = (R, 0.7 * R);
+    let pos = [
+        DVec3::ZERO,
+        DVec3::new(0.3 * R, 0.2 * R, r1 + r2 + 0.02 * R),
+    ];
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.3)
+        .unwrap()
+        .with_restitution(0.7)
+        .unwrap();
+    let mut sys = System::builder()
+        .non_magnetic_particles(&pos[..1], r1)
+        .non_magnetic_particles(&pos[1..], r2)
+        .density(DENSITY)
+        .contacts(law)
+        .integrator(VelocityVerlet::new())
+        .initial_velocities(&[DVec3::new(0.0, 0.0, 0.05), DVec3::new(-0.02, 0.01, -0.05)])
+        .build()
+        .unwrap();
+    let l0 = angular_momentum(&sys);
+    let spin0 = sys.angular_velocities()[0];
+    // the time-step estimate at the impact speed (0.1 m/s), as a user would ask for it
+    let scales = TimeStepScales::new(r2, DENSITY)
+        .unwrap()
+        .with_contacts(HertzMindlin::new(Y_SOFT, NU, 0.3).unwrap())
+        .with_impact_speed(0.1)
+        .unwrap();
+    let dt = TimeStep::estimate(&scales, &VelocityVerlet::new())
+        .unwrap()
+        .recommended();
+    let mut touched = 0;
+    for _ in 0..3000 {
+        sys.step(dt).unwrap();
+        touched += usize::from(sys.contacts().count > 0);
+        let l = angular_momentum(&sys);
+        assert!(
+            (l - l0).length() <= 1e-10 * l0.length(),
+            "step {}: L = {l}, L0 = {l0}",
+            sys.step_count()
+        );
+    }
+    assert!(
+        touched > 20 && sys.contacts().count == 0,
+        "the collision ended"
+    );
+    assert_eq!(spin0, DVec3::ZERO);
+    let spin = sys.angular_velocities()[0].length() * 0.4 * r1 * r1;
+    // the spin angular momentum is a sizeable part of the total
+    let m1 = DENSITY * 4.0 / 3.0 * PI * r1.powi(3);
+    assert!(m1 * spin > 1e-3 * l0.length(), "no spin was exchanged");
+}
+
+/// Normal restitution of a head-on collision of two equal spheres with the damping set by
+/// $e$: the rebound speed over the impact speed equals $e$. The issue allows 2 % because
+/// Hertz damping formulas are approximate (the linear-spring closed form misses by 2.6 % at
+/// $e = 0.7$); the law calibrates its coefficient on the dimensionless collision, so what
+/// remains is the velocity Verlet error of a collision resolved in 200 steps and the RK4
+/// error of the calibration: asserted to 0.2 %, at two speeds a factor 10 apart (the
+/// restitution of $c_n \propto \xi^{1/4}$ does not depend on the speed).
+#[test]
+fn damping_gives_the_requested_normal_restitution() {
+    for e in [0.9, 0.7, 0.5] {
+        let mut measured = Vec::new();
+        for speed in [0.01, 0.1] {
+            let law = HertzMindlin::new(Y_SOFT, NU, 0.5)
+                .unwrap()
+                .with_restitution(e)
+                .unwrap();
+            let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * R + 1e-3 * R)];
+            let mut sys = System::builder()
+                .non_magnetic_particles(&pos, R)
+                .density(DENSITY)
+                .contacts(law)
+                .integrator(VelocityVerlet::new())
+                .initial_velocities(&[DVec3::Z * 0.5 * speed, -DVec3::Z * 0.5 * speed])
+                .build()
+                .unwrap();
+            let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+            let t_c = Hertz::new(Y_SOFT, NU)
+                .unwrap()
+                .collision_time(R, R, m, m, speed);
+            let dt = t_c / 200.0;
+            let mut touched = false;
+            for _ in 0..100_000 {
+                sys.step(dt).unwrap();
+                let c = sys.contacts().count;
+                touched |= c > 0;
+                if touched && c == 0 {
+                    break;
+                }
+            }
+            let v_rel = sys.velocities()[1].z - sys.velocities()[0].z;
+            measured.push(v_rel / speed);
+        }
+        for got in &measured {
+            assert!((got - e).abs() < 0.002 * e, "e = {e}: measured {got}");
+        }
+    }
+}
+
+/// Overdamped rotation: a free sphere in Couette flow (shear rate $\dot\gamma$ along x,
+/// gradient along z) feels no torque but the drag's, so it turns with the fluid,
+/// $\boldsymbol\omega = \tfrac12\nabla\times\mathbf v = (0, \dot\gamma/2, 0)$, to 1e-12
+/// (rounding of the shear rate); a sphere outside the gap (uniform flow) does not turn.
+#[test]
+fn free_sphere_in_couette_flow_spins_at_half_the_shear_rate() {
+    let (h, v_top) = (10e-6, 1e-3);
+    let gamma_dot = v_top / h;
+    let flow = FluidVelocity::Couette {
+        z_lo: 0.0,
+        v_lo: DVec3::ZERO,
+        z_hi: h,
+        v_hi: DVec3::new(v_top, 0.0, 0.0),
+    };
+    let pos = [DVec3::new(0.0, 0.0, 3e-6), DVec3::new(0.0, 5e-6, 12e-6)];
+    let mut sys = System::builder()
+        .non_magnetic_particles(&pos, R)
+        .contacts(HertzMindlin::new(Y_SOFT, NU, 0.5).unwrap())
+        .drag(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
+        .integrator(Overdamped::new())
+        .build()
+        .unwrap();
+    sys.run(20, 1e-6, |_| {}).unwrap();
+    let w = sys.angular_velocities()[0];
+    assert!(
+        (w - DVec3::new(0.0, 0.5 * gamma_dot, 0.0)).length() <= 1e-12 * gamma_dot,
+        "{w}"
+    );
+    assert_eq!(sys.angular_velocities()[1], DVec3::ZERO);
+    assert!(sys.rotational_kinetic_energy() > 0.0);
+}
+
+/// The same sphere under velocity Verlet relaxes its spin to the fluid's at the rate
+/// $\gamma_r/I = 8\pi\eta R^3/(\tfrac25 mR^2) = 20\pi\eta R/m$: after 10 relaxation times
+/// it turns at $\dot\gamma/2$ within $e^{-10} = 4.5\times10^{-5}$ (asserted 1e-4, with the
+/// first-order drag integration of the scheme well inside at 1/100 of the time).
+#[test]
+fn verlet_spin_relaxes_to_half_the_shear_rate() {
+    let (h, v_top) = (10e-6, 1e-3);
+    let gamma_dot = v_top / h;
+    let flow = FluidVelocity::Couette {
+        z_lo: 0.0,
+        v_lo: DVec3::ZERO,
+        z_hi: h,
+        v_hi: DVec3::new(v_top, 0.0, 0.0),
+    };
+    let mut sys = System::builder()
+        .non_magnetic_particles(&[DVec3::new(0.0, 0.0, 5e-6)], R)
+        .density(DENSITY)
+        .drag(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
+        .integrator(VelocityVerlet::new())
+        .build()
+        .unwrap();
+    let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+    let tau_r = m / (20.0 * PI * ETA * R);
+    let dt = tau_r / 100.0;
+    sys.run(1000, dt, |_| {}).unwrap();
+    let w = sys.angular_velocities()[0].y;
+    assert!((w - 0.5 * gamma_dot).abs() < 1e-4 * 0.5 * gamma_dot, "{w}");
+    // the drag torque is what turns it: T = gamma_r (omega_fluid - omega) at the half-step
+    // spin, omega^(n+1/2) = omega^(n+1) - T dt / 2I, so
+    // T = gamma_r (omega_fluid - omega^(n+1)) / (1 - dt / (2 tau_r)) (1e-9: the cancellation in
+    // omega_fluid - omega, 5e-5 of omega, costs 4 digits of 1e-16)
+    let t = sys.torques()[0].y;
+    let gamma_r = 8.0 * PI * ETA * R.powi(3);
+    let expect = gamma_r * (0.5 * gamma_dot - w) / (1.0 - dt / (2.0 * tau_r));
+    assert!((t - expect).abs() <= 1e-9 * expect.abs(), "{t} vs {expect}");
+}
+
+/// A sphere pressed onto a large wall sphere (radius 100 R) by a downward flow and pushed
+/// along x by the flow's tangential part, overdamped with translational and rotational
+/// Stokes drag, below the Coulomb bound: it rolls without slip. In the frame of the contact
+/// (normal $\hat n$, tangent $\hat t = \hat y\times\hat n$) with the lever arm
+/// $a = R - \xi/2$, the contact point is at rest, $\mathbf v\cdot\hat t = \omega_y a$,
+/// hence $v = \omega R$ to $\xi/R$; and the speed is the balance of the two drags,
+/// $v_t = u_t\\,(a^2/\gamma_r)/(1/\gamma + a^2/\gamma_r)$, about $\tfrac37 u_t$. After 60
+/// relaxation times the transient is gone; what remains is quasi-static: as the sphere
+/// rolls over the wall sphere the normal turns at $\Omega = v/d$ ($d$ the centre
+/// distance), the tangential load grows with the tilt, and the spring $s = F_t/k_t$
+/// stretches at about $s\Omega$, which is the slip. Both are asserted to
+/// $3 s\Omega/v = 3F_t/(k_t d)$ relative (about 4e-6 here).
+#[test]
+fn sphere_rolls_without_slip_on_a_wall_sphere() {
+    let rw = 100.0 * R;
+    let (lx, gap) = (4.0 * rw, 2.5 * rw);
+    let u = 1e-4;
+    let flow = DVec3::new(u, 0.0, -u);
+    let build = |p: DVec3| {
+        System::builder()
+            .non_magnetic_particles(&[p], R)
+            .sim_box(SimBox::slab(lx, lx, 0.0, gap).unwrap())
+            .walls(2.0 * rw, rw)
+            .contacts(HertzMindlin::new(Y_SOFT, NU, 0.8).unwrap())
+            .drag(
+                Stokes::new(ETA)
+                    .unwrap()
+                    .with_flow(FluidVelocity::Uniform(flow))
+                    .unwrap(),
+            )
+            .integrator(Overdamped::new())
+            .build()
+            .unwrap()
+    };
+    let probe = build(DVec3::new(lx / 2.0, lx / 2.0, gap / 2.0));
+    let lower = probe.walls().particles.lower;
+    let top = probe.positions()[lower.start];
+    let mut sys = build(top + DVec3::Z * (rw + R));
+    // the contact at the load F_n = gamma u: relaxation gamma / k_n (normal), about
+    // gamma / (1.75 k_t) (tangential, translation and rotation together)
+    let gamma = 6.0 * PI * ETA * R;
+    let gamma_r = 8.0 * PI * ETA * R.powi(3);
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.8).unwrap();
+    let r_eff = R * rw / (R + rw);
+    let xi0 = law.normal().overlap_at_force(R, rw, gamma * u);
+    let k_n = law.normal().stiffness(R, rw, xi0);
+    let k_t = law.tangential_stiffness(R, rw, xi0);
+    let tau = (gamma / k_n).min(gamma / (1.75 * k_t));
+    let dt = tau / 10.0;
+    sys.run(600, dt, |_| {}).unwrap();
+    assert_eq!(sys.contacts().count, 1);
+    let (p, v, w) = (
+        sys.positions()[0],
+        sys.velocities()[0],
+        sys.angular_velocities()[0],
+    );
+    let n = (p - top).normalize();
+    let t_hat = DVec3::Y.cross(n);
+    let xi = R + rw - (p - top).length();
+    let a = R - 0.5 * xi;
+    assert!(xi > 0.0 && xi < 1e-3 * R && r_eff > 0.0);
+    let v_t = v.dot(t_hat);
+    let u_t = flow.dot(t_hat);
+    let f_t = gamma * (u_t - v_t);
+    let tol = 3.0 * f_t / (k_t * (p - top).length());
+    assert!(tol < 1e-5, "{tol}");
+    assert!(w.x.abs() <= 1e-12 * w.y.abs() && w.z.abs() <= 1e-12 * w.y.abs());
+    assert!(
+        (v_t - w.y * a).abs() < tol * v_t,
+        "v_t = {v_t}, omega a = {}",
+        w.y * a
+    );
+    assert!(
+        (v_t - w.y * R).abs() < xi / R * v_t,
+        "v = omega R to xi / R"
+    );
+    let expect = u_t * (a * a / gamma_r) / (1.0 / gamma + a * a / gamma_r);
+    assert!(
+        (v_t - expect).abs() < tol * expect,
+        "v_t = {v_t}, expected {expect}"
+    );
+    // it sticks: the tangential force is below mu F_n
+    assert!(f_t < 0.8 * gamma * u);
+}
+
+/// The time-step estimate accounts for the tangential mode: with Hertz-Mindlin the
+/// contact stiffness is multiplied by $\tfrac72 k_t/k_n = 7(1-\nu)/(2-\nu)$, so the
+/// loaded-contact limit of velocity Verlet shrinks by its square root (to 1e-12, the
+/// rounding of the estimate's closed forms).
+#[test]
+fn time_step_estimate_covers_the_tangential_mode() {
+    let scales = |law: &dyn Fn(TimeStepScales) -> TimeStepScales| {
+        law(TimeStepScales::new(R, DENSITY).unwrap())
+            .with_force(3e-7)
+            .unwrap()
+    };
+    let hertz = scales(&|s| s.with_contacts(Hertz::new(Y_SOFT, NU).unwrap()));
+    let mindlin = scales(&|s| s.with_contacts(HertzMindlin::new(Y_SOFT, NU, 0.5).unwrap()));
+    let vv = VelocityVerlet::new();
+    let (a, b) = (
+        TimeStep::estimate(&hertz, &vv).unwrap(),
+        TimeStep::estimate(&mindlin, &vv).unwrap(),
+    );
+    let factor = 7.0 * (1.0 - NU) / (2.0 - NU);
+    let ratio = a.limit() / b.limit();
+    assert!((ratio - factor.sqrt()).abs() < 1e-12 * ratio, "{ratio}");
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.5).unwrap();
+    assert!((law.tangential_stiffness_ratio() * 3.5 - factor).abs() < 1e-15);
+    let _ = MU0;
+}

@@ -30,6 +30,8 @@ fn state_bits(sys: &System) -> Vec<u64> {
         sys.velocities(),
         sys.moments(),
         sys.forces(),
+        sys.angular_velocities(),
+        sys.torques(),
     ] {
         bits.extend(v.iter().flat_map(|x| x.to_array().map(f64::to_bits)));
     }
@@ -305,6 +307,63 @@ fn tangential_histories_restart_bit_for_bit() {
         .any(|t| *t != DVec3::ZERO));
 }
 
+/// Rotation restarts bit for bit: the shipped Hertz-Mindlin law with friction and damping
+/// between magnetic spheres that collide obliquely with spin (velocity Verlet, drag torque
+/// in a Couette flow), and the same scene overdamped. At the checkpoint the spheres turn,
+/// carry torques and nonzero springs, so the angular velocities, the torques (Verlet's
+/// next half kick of the spin) and the time of the last spring update must all be saved.
+#[test]
+fn rotating_frictional_contacts_restart_bit_for_bit() {
+    use mrfluid::HertzMindlin;
+    for overdamped in [false, true] {
+        let build = || {
+            let pos = line_of_spheres(4, 0.2 * R);
+            let vel: Vec<DVec3> = (0..4)
+                .map(|k| DVec3::new(if k % 2 == 0 { 1e-3 } else { -1e-3 }, 2e-4, 0.0))
+                .collect();
+            let flow = FluidVelocity::Couette {
+                z_lo: -2.0 * R,
+                v_lo: DVec3::ZERO,
+                z_hi: 10.0 * R,
+                v_hi: DVec3::new(2e-3, 0.0, 0.0),
+            };
+            let b = System::builder()
+                .magnetic_particles(&pos, R, iron())
+                .fluid_volume(1e-15)
+                .applied_field(DVec3::new(0.0, 0.0, 0.2))
+                .field_method(FieldMethod::Direct)
+                .dipoles(DipoleForce::new())
+                .contacts(
+                    HertzMindlin::new(Y_SOFT, NU, 0.3)
+                        .unwrap()
+                        .with_restitution(0.6)
+                        .unwrap(),
+                )
+                .drag(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
+                .run_parameters(fine_skin());
+            if overdamped {
+                b.integrator(Overdamped::new()).build().expect("valid scene")
+            } else {
+                b.integrator(VelocityVerlet::new())
+                    .initial_velocities(&vel)
+                    .build()
+                    .expect("valid scene")
+            }
+        };
+        let dt = build().time_step().expect("bounded").recommended();
+        let c = restart_matches(build, |_| {}, 200, dt, 3);
+        let cp = &c.checkpoint;
+        assert!(c.contacts_at_save > 0, "no contact at the checkpoint");
+        assert!(cp
+            .contact_histories
+            .iter()
+            .any(|p| p.tangential_displacement != DVec3::ZERO));
+        assert!(cp.angular_velocities.iter().any(|w| w.length() > 0.0));
+        assert!(cp.torques.iter().any(|t| t.length() > 0.0));
+        assert!(cp.contact_time.is_some());
+    }
+}
+
 /// `n` spheres of `radius` \[m\] on the z axis, 3 R apart.
 fn spaced(n: usize) -> Vec<DVec3> {
     (0..n)
@@ -463,26 +522,26 @@ mod json {
     fn other_formats_and_newer_versions_are_rejected() {
         let sys = small_scene(R, 3);
         let text = document(&sys);
-        assert!(text.starts_with(r#"{"format":"mrfluid-checkpoint","version":1,"#));
+        assert!(text.starts_with(r#"{"format":"mrfluid-checkpoint","version":2,"#));
         let wrong = text.replacen("mrfluid-checkpoint", "mrfluid-frame", 1);
         match Checkpoint::read_json(wrong.as_bytes()) {
             Err(CheckpointError::WrongFormat { found }) => assert_eq!(found, "mrfluid-frame"),
             other => panic!("{other:?}"),
         }
-        let newer = text.replacen(r#""version":1"#, r#""version":2"#, 1);
+        let newer = text.replacen(r#""version":2"#, r#""version":3"#, 1);
         let err = Checkpoint::read_json(newer.as_bytes()).unwrap_err();
         assert!(
             matches!(
                 err,
                 CheckpointError::UnsupportedVersion {
-                    found: 2,
-                    supported: 1
+                    found: 3,
+                    supported: 2
                 }
             ),
             "{err:?}"
         );
         assert!(err.to_string().contains("newer mrfluid"), "{err}");
-        let missing = text.replacen(r#""version":1,"#, "", 1);
+        let missing = text.replacen(r#""version":2,"#, "", 1);
         assert!(matches!(
             Checkpoint::read_json(missing.as_bytes()),
             Err(CheckpointError::UnsupportedVersion { found: 0, .. })

@@ -455,3 +455,124 @@ fn time_step_estimate_covers_the_tangential_mode() {
     assert!((law.tangential_stiffness_ratio() * 3.5 - factor).abs() < 1e-15);
     let _ = MU0;
 }
+
+/// Equal and opposite constant loads $\pm P\hat z$ pressing two spheres together (a user
+/// force with its potential $P(z_0 - z_1)$).
+#[derive(Debug)]
+struct Press(f64);
+
+impl mrfluid::ForceField for Press {
+    fn name(&self) -> &'static str {
+        "press"
+    }
+    fn add_forces(&mut self, _ctx: &mut ForceContext<'_>, forces: &mut [DVec3]) {
+        forces[0].z -= self.0;
+        forces[1].z += self.0;
+    }
+}
+
+/// Energy of the pressed pair, written from the closed forms: kinetic (translation and
+/// spin, $I = \tfrac25 mR^2$), Hertz $\tfrac25 F\xi$, the tangential spring
+/// $\tfrac12 k_t s^2$ from the pair's history, and the load's potential.
+fn pressed_pair_energy(sys: &System, law: &HertzMindlin, load: f64, spring: DVec3) -> f64 {
+    let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+    let kinetic: f64 = (0..2)
+        .map(|i| {
+            0.5 * m * sys.velocities()[i].length_squared()
+                + 0.5 * 0.4 * m * R * R * sys.angular_velocities()[i].length_squared()
+        })
+        .sum();
+    let p = sys.positions();
+    let xi = 2.0 * R - (p[0] - p[1]).length();
+    let hertz = 0.4 * law.normal().force_magnitude(R, R, xi) * xi;
+    kinetic + hertz + law.tangential_energy(R, R, xi, spring) + load * (p[0].z - p[1].z)
+}
+
+/// A sticking tangential oscillation without damping: two spheres pressed together by a
+/// constant load and set sliding past each other below the Coulomb bound oscillate on the
+/// tangential spring (translation and spin together). Velocity Verlet conserves the
+/// energy to $O(\Delta t^2)$: the largest energy error over four periods drops by
+/// $4 \pm 1$ when the step is halved (the spring's $\tfrac12 k_t s^2$ is exact at constant
+/// overlap; the small tilt of the line of centres changes the overlap only at second order
+/// in the amplitude, which would show as an error that does not shrink with the step).
+#[test]
+fn sticking_oscillation_conserves_energy_to_second_order() {
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.5).unwrap();
+    let load = 1e-9;
+    let xi0 = law.normal().overlap_at_force(R, R, load);
+    let k_t = law.tangential_stiffness(R, R, xi0);
+    let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+    // tangential mode of the pair: k_t (1/m_eff)(7/2), m_eff = m/2
+    let omega_t = (3.5 * k_t / (0.5 * m)).sqrt();
+    // spring amplitude a third of the Coulomb bound: s = v_rel / omega_t
+    let v_rel = 0.3 * 0.5 * load / k_t * omega_t;
+    let period = 2.0 * PI / omega_t;
+    let run = |dt: f64| {
+        let pos = [DVec3::new(0.0, 0.0, 2.0 * R - xi0), DVec3::ZERO];
+        let mut sys = System::builder()
+            .non_magnetic_particles(&pos, R)
+            .density(DENSITY)
+            .contacts(law)
+            .force(Press(load))
+            .integrator(VelocityVerlet::new())
+            .initial_velocities(&[DVec3::X * 0.5 * v_rel, -DVec3::X * 0.5 * v_rel])
+            .build()
+            .unwrap();
+        let spring = |sys: &System| {
+            let cp = sys.checkpoint();
+            cp.contact_histories[0].tangential_displacement
+        };
+        sys.step(dt).unwrap();
+        let e0 = pressed_pair_energy(&sys, &law, load, spring(&sys));
+        let mut worst = 0.0f64;
+        let mut s_max = 0.0f64;
+        for _ in 0..(4.0 * period / dt) as usize {
+            sys.step(dt).unwrap();
+            let s = spring(&sys);
+            s_max = s_max.max(s.length());
+            worst = worst.max((pressed_pair_energy(&sys, &law, load, s) - e0).abs());
+        }
+        // the oscillation stuck: the spring stayed below the Coulomb bound
+        assert!(s_max < 0.5 * load / k_t && s_max > 0.1 * 0.5 * load / k_t);
+        // relative to the oscillation's energy, 1/2 m_eff v_rel^2
+        worst / (0.25 * m * v_rel * v_rel)
+    };
+    let (coarse, fine) = (run(period / 50.0), run(period / 100.0));
+    let ratio = coarse / fine;
+    assert!(
+        (3.0..=5.0).contains(&ratio),
+        "errors {coarse:e}, {fine:e}: ratio {ratio}"
+    );
+    assert!(coarse < 1e-2, "{coarse:e}");
+}
+
+/// The frictionless, undamped law is the Hertz law: an oblique collision under Hertz and
+/// under Hertz-Mindlin with $\mu = 0$ gives the same trajectory bit for bit (compared with
+/// `==`, so a zero's sign may differ), the spins stay exactly zero and the torques too: the
+/// rotation added to the state feeds nothing back into a frictionless scene.
+#[test]
+fn frictionless_mindlin_is_bitwise_hertz() {
+    let pos = [DVec3::ZERO, DVec3::new(0.4 * R, 0.0, 1.97 * R)];
+    let run = |law: &dyn Fn(mrfluid::SystemBuilder) -> mrfluid::SystemBuilder| {
+        let mut sys = law(System::builder())
+            .non_magnetic_particles(&pos, R)
+            .density(DENSITY)
+            .integrator(VelocityVerlet::new())
+            .initial_velocities(&[DVec3::ZERO, DVec3::new(0.0, 0.0, -0.05)])
+            .build()
+            .unwrap();
+        let mut trajectory = Vec::new();
+        for _ in 0..2000 {
+            sys.step(2e-10).unwrap();
+            trajectory.push((sys.positions().to_vec(), sys.velocities().to_vec()));
+            assert!(sys.angular_velocities().iter().all(|w| *w == DVec3::ZERO));
+            assert!(sys.torques().iter().all(|t| *t == DVec3::ZERO));
+        }
+        trajectory
+    };
+    let hertz = run(&|b| b.contacts(Hertz::new(Y_SOFT, NU).unwrap()));
+    let mindlin = run(&|b| b.contacts(HertzMindlin::new(Y_SOFT, NU, 0.0).unwrap()));
+    assert!(hertz == mindlin);
+    // the collision happened: the upper sphere was deflected sideways
+    assert!(hertz.last().unwrap().1[1].x > 0.0);
+}

@@ -342,7 +342,9 @@ fn rotating_frictional_contacts_restart_bit_for_bit() {
                 .drag(Stokes::new(ETA).unwrap().with_flow(flow).unwrap())
                 .run_parameters(fine_skin());
             if overdamped {
-                b.integrator(Overdamped::new()).build().expect("valid scene")
+                b.integrator(Overdamped::new())
+                    .build()
+                    .expect("valid scene")
             } else {
                 b.integrator(VelocityVerlet::new())
                     .initial_velocities(&vel)

@@ -51,8 +51,8 @@ impl ContactPair {
     /// `arm_i`, `arm_j` \[m\] from each centre to the contact point (with
     /// $\hat{\mathbf n}$ = [`normal`](Self::normal), pointing from `j` to `i`):
     ///
-    /// $$ \mathbf v_c = \mathbf v_i - \mathbf v_j
-    ///    - (a_i\,\boldsymbol\omega_i + a_j\,\boldsymbol\omega_j)\times\hat{\mathbf n}. $$
+    /// $$ \mathbf v_c = \mathbf v_i - \mathbf v_j -
+    ///    (a_i\\,\boldsymbol\omega_i + a_j\\,\boldsymbol\omega_j)\times\hat{\mathbf n}. $$
     #[inline]
     pub fn contact_velocity(&self, arm_i: f64, arm_j: f64) -> DVec3 {
         self.relative_velocity

@@ -81,8 +81,8 @@ fn calibrated_prefactor(e: f64) -> f64 {
 /// $a = \sqrt{R_\mathrm{eff}\\,\xi}$ and the contact modulus $E^\prime = Y/(1-\nu^2)$ of
 /// [`Hertz`]:
 ///
-/// $$ F_n = \max\left(\tfrac23 E^\prime\sqrt{R_\mathrm{eff}}\\,\xi^{3/2}
-///    + c_n\dot\xi,\\; 0\right),\qquad k_n = E^\prime a, $$
+/// $$ F_n = \max\left(\tfrac23 E^\prime\sqrt{R_\mathrm{eff}}\\,\xi^{3/2} +
+///    c_n\dot\xi,\\; 0\right),\qquad k_n = E^\prime a, $$
 ///
 /// $$ \mathbf F_t = -k_t\\,\mathbf s - c_t\\,\mathbf v_t,\qquad
 ///    |\mathbf F_t| \le \mu F_n,\qquad k_t = 8G^\ast a,\qquad
@@ -165,13 +165,13 @@ fn calibrated_prefactor(e: f64) -> f64 {
 /// // a sphere pressed 1 nm onto another, sliding past it along x at 1 mm/s
 /// let r = 0.5e-6;
 /// let pos = [DVec3::new(0.0, 0.0, 2.0 * r - 1e-9), DVec3::ZERO];
-/// let vel = [DVec3::new(1e-3, 0.0, 0.0), DVec3::ZERO];
+/// let (vel, radii) = ([DVec3::new(1e-3, 0.0, 0.0), DVec3::ZERO], [r, r]);
 /// let mut f = [DVec3::ZERO; 2];
 /// let mut state = mrfluid::force::ContactState::new();
-/// let ctx = ForceContext::new(&pos, &vel, &[r, r]).with_time(0.0);
+/// let ctx = ForceContext::new(&pos, &vel, &radii).with_time(0.0);
 /// law.evaluate(&ctx, &mut f, &mut state);
 /// // one nanosecond later the spring is 1 pm long and pulls i back along x
-/// let ctx = ForceContext::new(&pos, &vel, &[r, r]).with_time(1e-9);
+/// let ctx = ForceContext::new(&pos, &vel, &radii).with_time(1e-9);
 /// f = [DVec3::ZERO; 2];
 /// law.evaluate(&ctx, &mut f, &mut state);
 /// let k_t = law.tangential_stiffness(r, r, 1e-9);

@@ -168,8 +168,8 @@ fn angular_momentum(sys: &System) -> DVec3 {
         .sum()
 }
 
-/// Two spheres of different radii colliding obliquely, with spin, friction (they slide and
-/// stick during the contact) and damping, velocity Verlet, no drag: the total angular
+/// Two spheres of different radii colliding obliquely, with friction (they slide and
+/// stick during the contact), rolling resistance and damping, velocity Verlet, no drag: the total angular
 /// momentum (orbital about the centre of mass plus $\tfrac25 mR^2\omega$) is conserved to
 /// 1e-10 relative. The contact force acts at one point for both spheres, so its torques
 /// cancel the change of orbital momentum exactly in each half kick and the drifts keep
@@ -185,6 +185,8 @@ fn oblique_frictional_collision_conserves_angular_momentum() {
     let law = HertzMindlin::new(Y_SOFT, NU, 0.3)
         .unwrap()
         .with_restitution(0.7)
+        .unwrap()
+        .with_rolling_friction(0.05)
         .unwrap();
     let mut sys = System::builder()
         .non_magnetic_particles(&pos[..1], r1)
@@ -575,4 +577,50 @@ fn frictionless_mindlin_is_bitwise_hertz() {
     assert!(hertz == mindlin);
     // the collision happened: the upper sphere was deflected sideways
     assert!(hertz.last().unwrap().1[1].x > 0.0);
+}
+
+/// Rolling resistance: a sphere pressed on a wall sphere and turning relative to it feels
+/// $-\mu_r R_\mathrm{eff}F_n\hat{\boldsymbol\omega}_\mathrm{rel}$ (its partner the
+/// opposite), whatever the axis: about the normal (twist, where the contact point does not
+/// move and the spring stays zero, so the torque is that alone) and about a tangent axis
+/// (rolling, where the spring adds its own torque, $-a\hat n\times F_t$, checked
+/// separately). No force comes from it. Tolerance 1e-12: the same closed forms.
+#[test]
+fn rolling_resistance_opposes_the_relative_rotation() {
+    let (mu_r, rw, xi) = (0.05, 2.0 * R, 2e-9);
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.4)
+        .unwrap()
+        .with_rolling_friction(mu_r)
+        .unwrap();
+    let n = DVec3::Z;
+    let pos = [n * (R + rw - xi), DVec3::ZERO];
+    let (vel, radii) = ([DVec3::ZERO; 2], [R, rw]);
+    let r_eff = R * rw / (R + rw);
+    let f_n = law.normal().force_magnitude(R, rw, xi);
+    let t_r = mu_r * r_eff * f_n;
+    for (axis, spring_free) in [(DVec3::Z, true), (DVec3::new(0.6, 0.8, 0.0), false)] {
+        let w = [axis * 300.0, DVec3::ZERO];
+        let mut state = ContactState::new();
+        let mut f = [DVec3::ZERO; 2];
+        for t in [0.0, 1e-9] {
+            let ctx = ForceContext::new(&pos, &vel, &radii)
+                .with_angular_velocities(&w)
+                .with_mobile(1)
+                .with_time(t);
+            f = [DVec3::ZERO; 2];
+            law.evaluate(&ctx, &mut f, &mut state);
+        }
+        let torques = state.torques();
+        let f_t = f[0] - f[0].dot(n) * n;
+        let spring_torque_i = -(R - 0.5 * xi) * n.cross(f_t);
+        let spring_torque_j = -(rw - 0.5 * xi) * n.cross(f_t);
+        assert!((torques[0] - spring_torque_i + t_r * axis).length() <= 1e-12 * t_r);
+        assert!((torques[1] - spring_torque_j - t_r * axis).length() <= 1e-12 * t_r);
+        assert!((f[0].dot(n) - f_n).abs() <= 1e-12 * f_n);
+        if spring_free {
+            assert_eq!(f_t, DVec3::ZERO);
+        } else {
+            assert!(f_t.length() > 0.0, "rolling stretches the spring");
+        }
+    }
 }

@@ -67,8 +67,8 @@ pub fn hertz_energy(modulus: f64, r_i: f64, r_j: f64, overlap: f64) -> f64 {
 ///
 /// The damping term (Brilliantov et al., viscoelastic spheres) uses the closing speed
 /// $\dot\xi = -(\mathbf v_i - \mathbf v_j)\cdot\mathbf r_{ij}/r_{ij}$; the total is clipped
-/// at zero so that a contact never pulls. Tangential forces are not modelled (as in the
-/// paper).
+/// at zero so that a contact never pulls. Tangential forces are not modelled here (as in the
+/// paper); [`crate::HertzMindlin`] adds friction, rotation and restitution damping.
 ///
 /// The law is the same for every pair of radii, including contacts with wall particles.
 /// A scene takes it as its [`ContactLaw`] (`SystemBuilder::contacts`); on its own,

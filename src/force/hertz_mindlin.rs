@@ -157,7 +157,20 @@ fn calibrated_prefactor(e: f64) -> f64 {
 /// $\mathbf m\times\mathbf B_\mathrm{loc} = 0$ and the torques are those of the contacts
 /// (and of the drag).
 ///
-/// Rolling resistance is not modelled.
+/// # Rolling resistance
+/// Off by default; [`with_rolling_friction`](Self::with_rolling_friction) adds a torque of
+/// constant magnitude against the relative rotation $\boldsymbol\omega_\mathrm{rel} =
+/// \boldsymbol\omega_i - \boldsymbol\omega_j$ (the constant directional torque model),
+///
+/// $$ \mathbf T_i^r = -\mu_r R_\mathrm{eff} F_n\\,
+///    \frac{\boldsymbol\omega_\mathrm{rel}}{|\boldsymbol\omega_\mathrm{rel}|},\qquad
+///    \mathbf T_j^r = -\mathbf T_i^r, $$
+///
+/// zero when the pair does not turn relative to itself. It resists rolling and twisting
+/// alike and exerts no force, so angular momentum stays conserved. Near
+/// $\boldsymbol\omega_\mathrm{rel} = 0$ an explicit scheme makes it flip sign from step
+/// to step: the relative spin then dithers at about $\Delta t\\,|\mathbf T^r|/I$
+/// instead of stopping exactly.
 ///
 /// ```
 /// use mrfluid::{glam::DVec3, ContactLaw, ForceContext, HertzMindlin};
@@ -185,6 +198,7 @@ pub struct HertzMindlin {
     friction: f64,
     restitution: f64,
     prefactor: f64,
+    rolling: f64,
 }
 
 impl HertzMindlin {
@@ -209,6 +223,7 @@ impl HertzMindlin {
             friction,
             restitution: 1.0,
             prefactor: 0.0,
+            rolling: 0.0,
         })
     }
 
@@ -239,6 +254,27 @@ impl HertzMindlin {
         self.restitution = restitution;
         self.prefactor = calibrated_prefactor(restitution);
         Ok(self)
+    }
+
+    /// Adds rolling resistance with the dimensionless coefficient `mu_r` $\mu_r$ (0 switches
+    /// it off; see the type docs).
+    ///
+    /// # Errors
+    /// [`ParameterError::Negative`] for a negative or non-finite `mu_r`.
+    pub fn with_rolling_friction(mut self, mu_r: f64) -> Result<Self, ParameterError> {
+        if !(mu_r >= 0.0 && mu_r.is_finite()) {
+            return Err(ParameterError::Negative {
+                name: "rolling friction coefficient mu_r",
+                value: mu_r,
+            });
+        }
+        self.rolling = mu_r;
+        Ok(self)
+    }
+
+    /// The rolling friction coefficient $\mu_r$ (0: none).
+    pub fn rolling_friction(&self) -> f64 {
+        self.rolling
     }
 
     /// The normal Hertz law (elastic part).
@@ -317,10 +353,21 @@ impl ContactLaw for HertzMindlin {
         }
         history.tangential_displacement = s;
         let lever = n.cross(f_t);
+        let (mut torque_i, mut torque_j) = (-arm_i * lever, -arm_j * lever);
+        if self.rolling > 0.0 {
+            let w_rel = pair.angular_velocity_i - pair.angular_velocity_j;
+            let len = w_rel.length();
+            if len > 0.0 {
+                let r_eff = 1.0 / (1.0 / pair.r_i + 1.0 / pair.r_j);
+                let t_r = (-self.rolling * r_eff * f_n / len) * w_rel;
+                torque_i += t_r;
+                torque_j -= t_r;
+            }
+        }
         PairForce {
             force: f_n * n + f_t,
-            torque_i: -arm_i * lever,
-            torque_j: -arm_j * lever,
+            torque_i,
+            torque_j,
         }
     }
 

@@ -182,6 +182,10 @@ pub struct StepBound {
 ///
 /// A step of the system is [`drift`](Self::drift), then the walls move, the moments are
 /// re-solved and the forces evaluated at the new positions, then [`kick`](Self::kick).
+///
+/// The [`MobileParticles`] carry the rotation too (angular velocities, torques, inverse
+/// moments of inertia and, when overdamped, the rotational drag): a scheme written outside
+/// the crate that ignores them leaves the spins unchanged.
 pub trait Integrator: Debug + Send + Sync {
     /// Short name for reports.
     fn name(&self) -> &'static str;

@@ -624,3 +624,52 @@ fn rolling_resistance_opposes_the_relative_rotation() {
         }
     }
 }
+
+/// A drag written here that says it has no rotational resistance (`None`): overdamped
+/// spheres in its shear flow do not turn (their angular velocities stay exactly zero). One
+/// that returns a negative rotational coefficient is refused at build and by `set_drag`
+/// with a typed error naming the value, and `set_drag` then keeps the old law.
+#[test]
+fn a_drag_can_have_no_rotational_resistance_and_bad_ones_are_refused() {
+    #[derive(Debug)]
+    struct Plain(Option<f64>);
+    impl mrfluid::Drag for Plain {
+        fn name(&self) -> &'static str {
+            "plain"
+        }
+        fn drag_coefficient(&self, radius: f64) -> f64 {
+            6.0 * PI * ETA * radius
+        }
+        fn fluid_velocity(&self, p: DVec3, _t: f64) -> DVec3 {
+            DVec3::new(100.0 * p.z, 0.0, 0.0)
+        }
+        fn fluid_angular_velocity(&self, _p: DVec3, _t: f64) -> DVec3 {
+            DVec3::new(0.0, 50.0, 0.0)
+        }
+        fn rotational_drag_coefficient(&self, _radius: f64) -> Option<f64> {
+            self.0
+        }
+    }
+    let build = |d: Plain| {
+        System::builder()
+            .non_magnetic_particles(&[DVec3::new(0.0, 0.0, 1e-6)], R)
+            .drag(d)
+            .integrator(Overdamped::new())
+            .build()
+    };
+    let mut sys = build(Plain(None)).unwrap();
+    sys.run(5, 1e-6, |_| {}).unwrap();
+    assert_eq!(sys.angular_velocities()[0], DVec3::ZERO);
+    // with a coefficient it turns with the fluid
+    let mut turning = build(Plain(Some(1e-20))).unwrap();
+    turning.run(5, 1e-6, |_| {}).unwrap();
+    assert_eq!(turning.angular_velocities()[0], DVec3::new(0.0, 50.0, 0.0));
+    let err = build(Plain(Some(-1.0))).unwrap_err();
+    assert!(
+        err.to_string().contains("rotational drag coefficient"),
+        "{err}"
+    );
+    assert!(turning.set_drag(Plain(Some(f64::NAN))).is_err());
+    turning.run(1, 1e-6, |_| {}).unwrap();
+    assert_eq!(turning.angular_velocities()[0], DVec3::new(0.0, 50.0, 0.0));
+}

@@ -122,10 +122,14 @@ impl System {
     /// The total energy \[J\] that velocity Verlet with moments re-solved every step
     /// conserves (to $O(\Delta t^2)$ and the solver tolerance):
     /// [`kinetic_energy`](Self::kinetic_energy) $+$
+    /// [`rotational_kinetic_energy`](Self::rotational_kinetic_energy) $+$
     /// [`magnetic_free_energy`](Self::magnetic_free_energy) (when the scene has a dipole
     /// slot; without one the moments exert no force and do not enter) $+$ the elastic
     /// energy of the contact law $+$ the energies of the user's force fields that have one.
-    /// Conserved only without drag, moving walls or time-dependent user forces, and with
+    /// The energy stored in the tangential springs of a frictional law is not included
+    /// (`HertzMindlin::tangential_energy` gives it per contact), nor is what friction
+    /// dissipates. Conserved only without drag, friction or damping, moving walls or
+    /// time-dependent user forces, and with
     /// self-consistent moments; with moments held fixed between solves use
     /// `kinetic_energy() + potential_energy()` instead ([`magnetic_free_energy`](Self::magnetic_free_energy) explains why).
     ///
@@ -152,7 +156,10 @@ impl System {
         } else {
             0.0
         };
-        self.kinetic_energy() + magnetic + self.non_magnetic_energy()
+        self.kinetic_energy()
+            + self.rotational_kinetic_energy()
+            + magnetic
+            + self.non_magnetic_energy()
     }
 
     /// The elastic energy of the contact law plus the energies of the user's force fields

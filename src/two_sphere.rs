@@ -450,7 +450,7 @@ impl TwoSpheres {
     /// [`axis`](Self::axis) for two equal spheres: the mirror plane between them maps each
     /// onto the other, and both the axial potential (odd under the mirror) and the
     /// transverse one (even) give $B_n = (-1)^{n+1} A_n$, so the $L$ unknowns of sphere 1
-    /// suffice: $\alpha_l + k_l\sum_s (-1)^{s+1} S_{ls}\,\alpha_s = k_l\,\delta_{l1}$, a
+    /// suffice: $\alpha_l + k_l\sum_s (-1)^{s+1} S_{ls}\\,\alpha_s = k_l\\,\delta_{l1}$, a
     /// system half the size (an eighth of the work) of the general one.
     fn mirrored_axis(&self, d: f64, order: usize, m: usize, lnf: &[f64], ln_t: f64) -> Axis {
         let (a, chi) = (self.radii[0], self.chi[0]);

@@ -154,6 +154,16 @@ impl<T, B, P> Outcome<T, B, P> {
     }
 }
 
+impl<T, P> Outcome<T, std::convert::Infallible, P> {
+    /// The result of work whose observer cannot stop it (break type `Infallible`).
+    pub(crate) fn into_finished(self) -> T {
+        match self {
+            Outcome::Finished(t) => t,
+            Outcome::Stopped { value, .. } => match value {},
+        }
+    }
+}
+
 /// An observer that never stops: the functions without an observer call their `_until`
 /// variant with it.
 pub(crate) fn never<B>(_: &Progress) -> ControlFlow<B> {

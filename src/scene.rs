@@ -112,10 +112,7 @@ pub fn random_suspension(
         seed,
         progress::never::<Infallible>,
     )?;
-    match out {
-        Outcome::Finished(positions) => Ok(positions),
-        Outcome::Stopped { value, .. } => match value {},
-    }
+    Ok(out.into_finished())
 }
 
 /// As [`random_suspension`], calling `observer` as the work goes on (the convention of
@@ -614,10 +611,9 @@ impl Suspension {
     /// negative or not finite, or the volume fraction in the region between the walls'
     /// spheres exceeds [`MAX_RANDOM_PHI`]; otherwise as [`random_suspension`].
     pub fn in_gap(&self, sim_box: &SimBox, wall_radius: f64) -> Result<Vec<DVec3>, SceneError> {
-        match self.in_gap_until(sim_box, wall_radius, progress::never::<Infallible>)? {
-            Outcome::Finished(positions) => Ok(positions),
-            Outcome::Stopped { value, .. } => match value {},
-        }
+        Ok(self
+            .in_gap_until(sim_box, wall_radius, progress::never::<Infallible>)?
+            .into_finished())
     }
 
     /// As [`in_gap`](Self::in_gap), reporting the placement to `observer` as

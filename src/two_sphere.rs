@@ -426,18 +426,7 @@ impl TwoSpheres {
         let mut rhs = vec![0.0; n];
         rhs[0] = k(self.chi[0], 1);
         rhs[l_max] = k(self.chi[1], 1);
-        let lu = Lu::factor(mat, n);
-        let x = lu.solve(rhs);
-        // M x' = -M' x
-        let mut b = vec![0.0; n];
-        for (i, bi) in b.iter_mut().enumerate() {
-            *bi = -dmat[i * n..(i + 1) * n]
-                .iter()
-                .zip(&x)
-                .map(|(a, b)| a * b)
-                .sum::<f64>();
-        }
-        let dx = lu.solve(b);
+        let (x, dx) = solve_with_derivative(mat, &dmat, rhs, n);
         let four_pi = 4.0 * std::f64::consts::PI;
         [
             four_pi * a1.powi(3) * x[0],
@@ -476,20 +465,28 @@ impl TwoSpheres {
         }
         let mut rhs = vec![0.0; n];
         rhs[0] = k(1);
-        let lu = Lu::factor(mat, n);
-        let x = lu.solve(rhs);
-        let mut b = vec![0.0; n];
-        for (i, bi) in b.iter_mut().enumerate() {
-            *bi = -dmat[i * n..(i + 1) * n]
-                .iter()
-                .zip(&x)
-                .map(|(a, b)| a * b)
-                .sum::<f64>();
-        }
-        let dx = lu.solve(b);
+        let (x, dx) = solve_with_derivative(mat, &dmat, rhs, n);
         let p = 4.0 * std::f64::consts::PI * a.powi(3);
         [p * x[0], p * x[0], p * dx[0], p * dx[0]]
     }
+}
+
+/// Solves $M x = b$ and the derivative $M x^\prime = -M^\prime x$ of the same system with
+/// one LU decomposition of the `n x n` row-major `mat` ($M$; `dmat` is $M^\prime$).
+fn solve_with_derivative(
+    mat: Vec<f64>,
+    dmat: &[f64],
+    rhs: Vec<f64>,
+    n: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let lu = Lu::factor(mat, n);
+    let x = lu.solve(rhs);
+    let b = dmat
+        .chunks_exact(n)
+        .map(|row| -row.iter().zip(&x).map(|(a, b)| a * b).sum::<f64>())
+        .collect();
+    let dx = lu.solve(b);
+    (x, dx)
 }
 
 /// Largest relative change between two solutions: moments against the largest moment,

@@ -700,10 +700,9 @@ impl System {
     /// # Errors
     /// [`SolveError::NotConverged`] if the moment solve or the tangent solve fails.
     pub fn differential_permeability(&mut self) -> Result<f64, SolveError> {
-        match self.differential_permeability_until(progress::never::<Infallible>)? {
-            Outcome::Finished(mu) => Ok(mu),
-            Outcome::Stopped { value, .. } => match value {},
-        }
+        Ok(self
+            .differential_permeability_until(progress::never::<Infallible>)?
+            .into_finished())
     }
 
     /// As [`differential_permeability`](Self::differential_permeability), calling
@@ -763,10 +762,9 @@ impl System {
     /// # Errors
     /// [`SolveError::NotConverged`] if the tangent solve fails.
     pub fn low_field_susceptibility(&self) -> Result<f64, SolveError> {
-        match self.low_field_susceptibility_until(progress::never::<Infallible>)? {
-            Outcome::Finished(chi) => Ok(chi),
-            Outcome::Stopped { value, .. } => match value {},
-        }
+        Ok(self
+            .low_field_susceptibility_until(progress::never::<Infallible>)?
+            .into_finished())
     }
 
     /// As [`low_field_susceptibility`](Self::low_field_susceptibility), calling `observer`
@@ -801,12 +799,11 @@ impl System {
         direction: DVec3,
         magnitudes: &[f64],
     ) -> Result<Vec<CurveRow>, SweepError> {
-        match self.magnetization_curve_until(direction, magnitudes, |_, _| {
-            ControlFlow::<Infallible>::Continue(())
-        })? {
-            Outcome::Finished(rows) => Ok(rows),
-            Outcome::Stopped { value, .. } => match value {},
-        }
+        Ok(self
+            .magnetization_curve_until(direction, magnitudes, |_, _| {
+                ControlFlow::<Infallible>::Continue(())
+            })?
+            .into_finished())
     }
 
     /// As [`magnetization_curve`](Self::magnetization_curve), calling `observer` after
@@ -857,11 +854,9 @@ impl System {
             } else {
                 sys.applied_direction()
             };
-            let (d, evals) =
-                match sys.tangent_response(dir, false, &mut progress::never::<Infallible>)? {
-                    Outcome::Finished(t) => t,
-                    Outcome::Stopped { value, .. } => match value {},
-                };
+            let (d, evals) = sys
+                .tangent_response(dir, false, &mut progress::never::<Infallible>)?
+                .into_finished();
             let row = CurveRow {
                 b_applied: row.b_applied,
                 magnetization: row.magnetization,
@@ -895,12 +890,11 @@ impl System {
         direction: DVec3,
         magnitudes: &[f64],
     ) -> Result<Vec<MagnetizationRow>, SweepError> {
-        match self.magnetization_sweep_until(direction, magnitudes, |_, _| {
-            ControlFlow::<Infallible>::Continue(())
-        })? {
-            Outcome::Finished(rows) => Ok(rows),
-            Outcome::Stopped { value, .. } => match value {},
-        }
+        Ok(self
+            .magnetization_sweep_until(direction, magnitudes, |_, _| {
+                ControlFlow::<Infallible>::Continue(())
+            })?
+            .into_finished())
     }
 
     /// As [`magnetization_sweep`](Self::magnetization_sweep) with an observer, as

@@ -290,8 +290,9 @@ fn run_solvers(n: usize, rows: &mut Vec<SolverRow>) -> Result<(), Box<dyn Error>
     Ok(())
 }
 
-/// Mean field evaluations of the moment solve per DEM step (the dipole-force evaluation not
-/// counted) in the chain-formation scene at phi = 0.3 (overdamped, dipole + Hertz + Stokes,
+/// Mean field evaluations per DEM step (every call of the field operator: the moment solve,
+/// and the dipole forces unless the solve's last evaluation delivered them) in the
+/// chain-formation scene at phi = 0.3 (overdamped, dipole + Hertz + Stokes,
 /// walls, 0.42 T), Anderson at relative residual `tol`, with and without the predictor.
 fn dem_moment_cost(
     n: usize,
@@ -299,7 +300,7 @@ fn dem_moment_cost(
     tol: f64,
     predictor: bool,
 ) -> Result<(f64, f64), Box<dyn Error>> {
-    dem_cost(
+    let (evals, wall, _) = dem_cost(
         n,
         steps,
         tol,
@@ -307,11 +308,12 @@ fn dem_moment_cost(
         mrfluid::FieldMethod::Direct,
         1,
         mrfluid::MagneticBoundary::Open,
-    )
+    )?;
+    Ok((evals, wall))
 }
 
-/// As [`dem_moment_cost`] with a chosen field method; returns (mean moment-solve field
-/// evaluations per step, seconds per step).
+/// As [`dem_moment_cost`] with a chosen field method; returns (mean field evaluations per
+/// step, wall seconds per step, CPU seconds of the process per step).
 fn dem_cost(
     n: usize,
     steps: u64,
@@ -320,7 +322,7 @@ fn dem_cost(
     method: mrfluid::FieldMethod,
     threads: usize,
     boundary: mrfluid::MagneticBoundary,
-) -> Result<(f64, f64), Box<dyn Error>> {
+) -> Result<(f64, f64, f64), Box<dyn Error>> {
     use mrfluid::{DipoleForce, Hertz, Overdamped, SimBox, Stokes};
     let (r_wall, gap) = (0.5e-6, 10e-6);
     let v = mrfluid::consts::sphere_volume(RADIUS);
@@ -352,13 +354,14 @@ fn dem_cost(
     let dt = 2e-8;
     sys.step(dt)?;
     let mut evals = 0;
-    let t = Instant::now();
+    let (t, cpu) = (Instant::now(), cpu_seconds());
     for _ in 0..steps {
-        evals += sys.step(dt)?.field_evaluations - 1;
+        evals += sys.step(dt)?.field_evaluations;
     }
     Ok((
         evals as f64 / steps as f64,
         t.elapsed().as_secs_f64() / steps as f64,
+        (cpu_seconds() - cpu) / steps as f64,
     ))
 }
 
@@ -370,7 +373,7 @@ fn dem_small(steps: u64) -> Result<(), Box<dyn Error>> {
         for predictor in [false, true] {
             let (mean, sec) = dem_moment_cost(1000, steps, tol, predictor)?;
             println!(
-                "  anderson tol={tol:.0e} predictor {:<3}: {mean:.2} field evaluations per step (moment solve), {:.1} ms per step",
+                "  anderson tol={tol:.0e} predictor {:<3}: {mean:.2} field evaluations per step (moment solve and forces), {:.1} ms per step",
                 if predictor { "on" } else { "off" },
                 1e3 * sec
             );
@@ -399,7 +402,7 @@ fn dem_large(
     for round in 0..rounds {
         for &threads in settings {
             let t = Instant::now();
-            let (mean, sec) = dem_cost(
+            let (mean, sec, cpu) = dem_cost(
                 100_000,
                 steps,
                 tol,
@@ -409,7 +412,7 @@ fn dem_large(
                 boundary,
             )?;
             println!(
-                "  round {round}, threads {threads}: {mean:.2} evaluations (moment solve) + 1 (forces), {sec:.2} s per step over {steps} steps ({:.0} s with set-up and the cold first step)",
+                "  round {round}, threads {threads}: {mean:.2} field evaluations per step (moment solve and forces), {sec:.2} s wall, {cpu:.2} s CPU per step over {steps} steps ({:.0} s with set-up and the cold first step)",
                 t.elapsed().as_secs_f64()
             );
         }
@@ -542,7 +545,7 @@ fn main() -> Result<(), Box<dyn Error>> {
     if large {
         for acc in [1e-5, 1e-7] {
             let t = Instant::now();
-            let (mean, sec) = dem_cost(
+            let (mean, sec, _) = dem_cost(
                 100_000,
                 3,
                 1e-6,
@@ -552,7 +555,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                 mrfluid::MagneticBoundary::Open,
             )?;
             println!(
-                "  DEM step N = 1e5, phi = 0.3, fmm accuracy {acc:.0e}, anderson 1e-6, predictor: {mean:.2} evaluations (moment solve) + 1 (forces), {sec:.2} s per step ({:.0} s in all)",
+                "  DEM step N = 1e5, phi = 0.3, fmm accuracy {acc:.0e}, anderson 1e-6, predictor: {mean:.2} field evaluations per step (moment solve and forces), {sec:.2} s per step ({:.0} s in all)",
                 t.elapsed().as_secs_f64()
             );
         }

@@ -249,7 +249,11 @@ const CHI_BITS: u64 = 0x3fd9_2c99_ab28_0c9c;
 
 /// The functions without an observer are thin wrappers: these fingerprints were printed by
 /// the same calls on the code before the observers existed (commit 49a9f06), so any change
-/// of any bit of a row, a moment or a position fails here.
+/// of any bit of a row, a moment or a position fails here. The placements' fingerprints
+/// hold on every CPU; the magnetic ones were printed on an AVX-512 CPU and hold where the
+/// direct sums run the same (AVX-512) kernel: elsewhere the kernel's rounding differs (to
+/// about 1e-15), so there the wrappers are compared bit for bit with their `_until`
+/// variants instead (also done on AVX-512 CPUs).
 #[test]
 fn wrappers_equal_the_functions_before_observers_bit_for_bit() {
     let p = suspension();
@@ -264,8 +268,15 @@ fn wrappers_equal_the_functions_before_observers_bit_for_bit() {
         .unwrap();
     assert_eq!(fnv(xyz(&gap)), FP_GAP);
 
+    let same_kernel = mrfluid::field::Kernel::best() == mrfluid::field::Kernel::Avx512;
     let mut sys = system(&p);
     let rows = sys.magnetization_curve(DVec3::Z, &FIELDS).unwrap();
+    let mut twin = system(&p);
+    let rows_until = twin
+        .magnetization_curve_until(DVec3::Z, &FIELDS, |_, _| ControlFlow::<()>::Continue(()))
+        .unwrap()
+        .finished()
+        .unwrap();
     let row_values = |r: &CurveRow| {
         [
             r.b_applied,
@@ -276,9 +287,21 @@ fn wrappers_equal_the_functions_before_observers_bit_for_bit() {
             r.residual,
         ]
     };
-    assert_eq!(fnv(rows.iter().flat_map(row_values)), FP_CURVE);
-    assert_eq!(fnv(xyz(sys.moments())), FP_CURVE_MOMENTS);
+    assert_eq!(
+        fnv(rows.iter().flat_map(row_values)),
+        fnv(rows_until.iter().flat_map(row_values))
+    );
+    assert_eq!(bits(sys.moments()), bits(twin.moments()));
+    if same_kernel {
+        assert_eq!(fnv(rows.iter().flat_map(row_values)), FP_CURVE);
+        assert_eq!(fnv(xyz(sys.moments())), FP_CURVE_MOMENTS);
+    }
     let rows = system(&p).magnetization_sweep(DVec3::Z, &FIELDS).unwrap();
+    let rows_until = system(&p)
+        .magnetization_sweep_until(DVec3::Z, &FIELDS, |_, _| ControlFlow::<()>::Continue(()))
+        .unwrap()
+        .finished()
+        .unwrap();
     let row_values = |r: &MagnetizationRow| {
         [
             r.b_applied,
@@ -288,11 +311,34 @@ fn wrappers_equal_the_functions_before_observers_bit_for_bit() {
             r.residual,
         ]
     };
-    assert_eq!(fnv(rows.iter().flat_map(row_values)), FP_SWEEP);
+    assert_eq!(
+        fnv(rows.iter().flat_map(row_values)),
+        fnv(rows_until.iter().flat_map(row_values))
+    );
     let mut sys = system(&p);
     sys.set_applied_field(DVec3::new(0.0, 0.0, 0.3)).unwrap();
-    assert_eq!(sys.differential_permeability().unwrap().to_bits(), MU_BITS);
-    assert_eq!(sys.low_field_susceptibility().unwrap().to_bits(), CHI_BITS);
+    let mu = sys.differential_permeability().unwrap();
+    let chi = sys.low_field_susceptibility().unwrap();
+    let mut twin = system(&p);
+    twin.set_applied_field(DVec3::new(0.0, 0.0, 0.3)).unwrap();
+    let go = |_: &Progress| ControlFlow::<()>::Continue(());
+    let mu_until = twin
+        .differential_permeability_until(go)
+        .unwrap()
+        .finished()
+        .unwrap();
+    let chi_until = twin
+        .low_field_susceptibility_until(go)
+        .unwrap()
+        .finished()
+        .unwrap();
+    assert_eq!(mu.to_bits(), mu_until.to_bits());
+    assert_eq!(chi.to_bits(), chi_until.to_bits());
+    if same_kernel {
+        assert_eq!(fnv(rows.iter().flat_map(row_values)), FP_SWEEP);
+        assert_eq!(mu.to_bits(), MU_BITS);
+        assert_eq!(chi.to_bits(), CHI_BITS);
+    }
 
     // and the `_until` variants with an observer that never stops give the same
     let out = random_suspension_until(0.4, R, 6e-6, 6e-6, 0.0, 6e-6, 5, |_| {

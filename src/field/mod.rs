@@ -36,6 +36,11 @@ pub trait FieldOperator: Debug + Send + Sync {
     fn fields(&mut self, positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]);
 
     /// Fields \[T\] as [`fields`](Self::fields) and dipole forces $\mathbf F_i$ \[N\] (Eq. 4).
+    ///
+    /// The fields should be the same, bit for bit, as those of [`fields`](Self::fields)
+    /// for the same input (every method of the crate keeps this, `tests/field_consistency.rs`):
+    /// a DEM step takes the dipole forces from the moment solve's last evaluation, and this
+    /// property makes that saving invisible in the trajectory.
     fn fields_and_forces(
         &mut self,
         positions: &[DVec3],

@@ -384,6 +384,13 @@ pub(crate) struct SolverWorkspace {
     pub keep_history: bool,
     hist_len: usize,
     hist_next: usize,
+    /// Also evaluate the dipole forces in the evaluation that is expected to be the last
+    /// one (set by the dynamics, which needs the forces of the solved moments next).
+    pub speculate_forces: bool,
+    /// Dipole forces \[N\] (Eq. 4) of the returned moments, valid when `forces_ready`.
+    pub forces: Vec<DVec3>,
+    /// Whether `forces` belongs to the moments and fields the last solve returned.
+    pub forces_ready: bool,
 }
 
 impl SolverWorkspace {
@@ -450,6 +457,44 @@ fn eval_fields(
     }
 }
 
+/// [`eval_fields`], with the dipole forces of `x` into `forces` too.
+fn eval_fields_and_forces(
+    op: &mut dyn FieldOperator,
+    p: &MagneticProblem<'_>,
+    x: &[DVec3],
+    fields: &mut [DVec3],
+    forces: &mut Vec<DVec3>,
+    count: &mut usize,
+) {
+    forces.clear();
+    forces.resize(x.len(), DVec3::ZERO);
+    if !all_zero(x) {
+        op.fields_and_forces(p.positions, x, fields, forces);
+        *count += 1;
+    } else {
+        fields.fill(DVec3::ZERO);
+    }
+}
+
+/// Contraction of the Anderson residual per iteration assumed before two residuals of the
+/// solve are known (measured in dynamics solves with the secant history kept: 0.2-0.35 per
+/// iteration near the tolerance, N = 1e5, slab, `docs/performance.md`).
+const ASSUMED_CONTRACTION: f64 = 0.3;
+
+/// Whether the next Anderson evaluation is expected to meet `tolerance`, from the last
+/// two residuals (`prev` the latest): $r_k \approx r_{k-1}^2 / r_{k-2}$, or
+/// $r_{k-1}$ times [`ASSUMED_CONTRACTION`] with one residual. Only the residuals of the
+/// current solve enter, so the decision is a function of the solve's inputs (a restarted
+/// run decides as the original one).
+fn expect_convergence(prev: f64, before: f64, tolerance: f64) -> bool {
+    let rate = if before.is_finite() && before > 0.0 {
+        (prev / before).min(1.0)
+    } else {
+        ASSUMED_CONTRACTION
+    };
+    prev.is_finite() && prev * rate <= tolerance
+}
+
 fn not_converged(report: SolveReport) -> SolveError {
     SolveError::NotConverged {
         report: Box::new(report),
@@ -470,6 +515,7 @@ pub(crate) fn solve(
 ) -> Result<SolveReport, SolveError> {
     let n = problem.len();
     let method = solver.name();
+    ws.forces_ready = false;
     if n == 0 {
         return Ok(SolveReport {
             method,
@@ -509,12 +555,15 @@ pub(crate) fn solve(
     // Keep the caller's state for restoration on failure.
     ws.entry.copy_from_slice(moments);
     ws.entry_fields.copy_from_slice(fields);
-    match solver {
+    let result = match solver {
         SelfConsistentSolver::Picard(p) => picard(p, problem, op, moments, fields, ws, observer),
         SelfConsistentSolver::Anderson(a) => {
             anderson(a, problem, op, moments, fields, ws, observer)
         }
-    }
+    };
+    // A failed solve restores the caller's moments: no forces belong to them.
+    ws.forces_ready &= result.is_ok();
+    result
 }
 
 /// Picard gives up when the Eq. 11 step has not reached a new minimum for this many
@@ -558,8 +607,15 @@ fn picard(
         let gn = norm(&ws.g);
         residual = if gn > 0.0 { norm(&ws.f) / gn } else { 0.0 };
         moments.copy_from_slice(&ws.g);
-        // Step 3: update the local fields.
-        eval_fields(op, p, moments, fields, &mut evals);
+        // Step 3: update the local fields (with the forces when this is the last
+        // evaluation: the Eq. 11 test below passes exactly when `step` is small).
+        let last = step < settings.tolerance;
+        if ws.speculate_forces && last {
+            eval_fields_and_forces(op, p, moments, fields, &mut ws.forces, &mut evals);
+        } else {
+            eval_fields(op, p, moments, fields, &mut evals);
+        }
+        ws.forces_ready = ws.speculate_forces && last;
         observer(&Iterate {
             iteration: it,
             field_evaluations: evals,
@@ -657,6 +713,8 @@ fn anderson(
     let mut best_it = 0;
     let mut restarts = 0;
     let mut last_step = f64::NAN;
+    // The last two residuals, for the guess whether an evaluation will be the last.
+    let (mut res_prev, mut res_before) = (f64::INFINITY, f64::INFINITY);
     // Small least-squares buffers, reused between solves.
     ws.gamma.resize(depth, 0.0);
     ws.gram.resize(depth * depth, 0.0);
@@ -676,8 +734,16 @@ fn anderson(
         }))
     };
     for it in 1..=settings.max_iterations {
-        // G(x) and the residual f = G(x) - x.
-        eval_fields(op, p, moments, fields, &mut evals);
+        // G(x) and the residual f = G(x) - x; with the dipole forces of x when this
+        // evaluation is expected to meet the tolerance (a wrong guess costs the forces'
+        // share of one evaluation, a right one saves the separate force evaluation).
+        let speculate =
+            ws.speculate_forces && expect_convergence(res_prev, res_before, settings.tolerance);
+        if speculate {
+            eval_fields_and_forces(op, p, moments, fields, &mut ws.forces, &mut evals);
+        } else {
+            eval_fields(op, p, moments, fields, &mut evals);
+        }
         p.apply_law(moments, fields, &mut ws.g);
         for i in 0..n {
             ws.f[i] = ws.g[i] - moments[i];
@@ -712,6 +778,7 @@ fn anderson(
         if res <= settings.tolerance {
             ws.hist_len = hist_len;
             ws.hist_next = hist_next;
+            ws.forces_ready = speculate;
             return Ok(SolveReport {
                 method: "anderson",
                 iterations: it,
@@ -721,6 +788,7 @@ fn anderson(
                 stop: StopReason::Converged,
             });
         }
+        (res_before, res_prev) = (res_prev, res);
         if res < 0.9 * best_res {
             best_res = res;
             best_it = it;

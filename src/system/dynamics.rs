@@ -522,13 +522,17 @@ impl System {
         self.state.forces_current = false;
         // Moments by policy.
         let mut moments_solved = false;
+        let mut solved_forces = false;
         if self.models.needs_moments && self.models.n_magnetic > 0 {
             if self.moments_due() {
                 self.predict_moments();
                 self.scratch.ws.keep_history = self.params.moment_predictor;
+                self.scratch.ws.speculate_forces = self.dipole_force_evals() > 0;
                 let result = self.solve_magnetic(&mut |_| {});
                 self.scratch.ws.keep_history = false;
+                self.scratch.ws.speculate_forces = false;
                 let report = result?;
+                solved_forces = std::mem::take(&mut self.scratch.ws.forces_ready);
                 evals += report.field_evaluations;
                 self.after_solve();
                 moments_solved = true;
@@ -547,8 +551,10 @@ impl System {
             ),
             None => false,
         };
-        self.compute_forces();
-        evals += self.dipole_force_evals();
+        self.compute_forces_after_solve(solved_forces);
+        if !solved_forces {
+            evals += self.dipole_force_evals();
+        }
         let (st, m) = (&mut self.state, &self.models);
         let mut particles = MobileParticles::new(
             &mut st.positions[..nm],

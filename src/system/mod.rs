@@ -544,6 +544,14 @@ impl System {
     /// contact law, the drag (not under an overdamped integrator, where it is the
     /// mobility), then the user's force fields, in that order.
     pub(crate) fn compute_forces(&mut self) {
+        self.compute_forces_after_solve(false);
+    }
+
+    /// [`compute_forces`](Self::compute_forces); with `solved_forces` the dipole forces are
+    /// those the moment solve just computed with its last field evaluation (the solver's
+    /// `forces_ready`: bitwise the forces a new evaluation would give, since every field
+    /// method returns the same fields with and without forces, `tests/field_consistency.rs`).
+    pub(crate) fn compute_forces_after_solve(&mut self, solved_forces: bool) {
         let (st, m) = (&mut self.state, &mut self.models);
         st.forces.fill(DVec3::ZERO);
         let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
@@ -557,7 +565,14 @@ impl System {
             ctx = ctx.with_neighbours(list);
         }
         if let Some(d) = &mut m.dipoles {
-            d.add_forces(&mut ctx, &mut st.forces);
+            let solved = &self.scratch.ws.forces;
+            if solved_forces && solved.len() == m.n_magnetic {
+                for (f, df) in st.forces.iter_mut().zip(solved) {
+                    *f += *df;
+                }
+            } else {
+                d.add_forces(&mut ctx, &mut st.forces);
+            }
         }
         st.torques.fill(DVec3::ZERO);
         if let Some(law) = &m.contacts {

@@ -45,6 +45,10 @@ use crate::force::ContactLaw;
 use crate::solver::SolveError;
 use crate::validate::positive;
 
+pub mod rigid;
+pub(crate) use rigid::ProjectionInput;
+pub use rigid::{ProjectionReport, RigidContacts, DEFAULT_MAX_ITERATIONS};
+
 /// The mobile particles as an integrator sees them (indices `0..n_mobile` of the system),
 /// all slices of one length. Built by the system for each half step.
 #[derive(Debug)]
@@ -165,6 +169,10 @@ pub struct CharacteristicTimes {
     pub contact_relaxation: Option<f64>,
     /// Relaxation time $\tau = m/\gamma$ \[s\] of a particle's velocity in the fluid.
     pub stokes_relaxation: Option<f64>,
+    /// Drift time $t_d = \gamma R/F$ \[s\]: the time the force scale $F$ takes to drag a
+    /// particle of radius $R$ one radius through the fluid (overdamped); bounds the rigid
+    /// scheme's step ([`RigidContacts`]).
+    pub drift_time: Option<f64>,
 }
 
 /// One bound on the time step: a recommended step, a stability limit, and why.
@@ -208,6 +216,13 @@ pub trait Integrator: Debug + Send + Sync {
     /// The scheme's bounds on the step for the scene's times, pushed to `bounds`.
     /// [`TimeStep::estimate`] adds the displacement bound, which holds for every scheme.
     fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>);
+
+    /// The rigid-contact projection the system applies after [`drift`](Self::drift) (only
+    /// for an [overdamped](Self::is_overdamped) scheme; default `None`: contacts are the
+    /// soft contact law's forces). See [`RigidContacts`].
+    fn rigid_contacts(&self) -> Option<RigidContacts> {
+        None
+    }
 }
 
 /// Velocity Verlet (kick-drift-kick) for Newton's equation (Eq. 1); see the
@@ -318,20 +333,69 @@ impl Integrator for VelocityVerlet {
 /// assert_eq!(x[0], DVec3::new(0.25, 0.5, 0.0));
 /// assert!(Overdamped::new().is_overdamped());
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+///
+/// With [`Overdamped::rigid`] the contacts are constraints instead of the contact law's
+/// forces: after the drift, overlapping pairs are projected apart in the mobility metric
+/// ([`RigidContacts`]); the step is then bounded by the drift time, not by a contact
+/// stiffness.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[non_exhaustive]
-pub struct Overdamped;
+pub struct Overdamped {
+    rigid: Option<RigidContacts>,
+}
 
 impl Overdamped {
-    /// The overdamped scheme (no parameters).
+    /// The overdamped scheme with the soft contacts of the scene's contact law.
     pub fn new() -> Self {
-        Self
+        Self { rigid: None }
+    }
+
+    /// The overdamped scheme with rigid contacts: after every drift, overlaps are projected
+    /// away until none exceeds `tolerance` times the smaller radius of its pair
+    /// (dimensionless, e.g. `1e-3`); see [`RigidContacts`] for the scheme, the constraint
+    /// force and the time step. Name `"overdamped-rigid"`.
+    ///
+    /// ```
+    /// use mrfluid::{integrate::{TimeStep, TimeStepScales}, Hertz, Integrator, Overdamped};
+    /// let rigid = Overdamped::rigid(1e-3)?;
+    /// assert_eq!(rigid.rigid_contacts().unwrap().tolerance(), 1e-3);
+    /// // iron's real modulus: the soft scheme's step is set by the contact, the rigid one's
+    /// // by the drift time gamma R / F, here over a thousand times longer
+    /// let iron = TimeStepScales::new(0.5e-6, 7874.0)?
+    ///     .with_contacts(Hertz::new(2.1e11, 0.29)?)
+    ///     .with_viscosity(0.1)?
+    ///     .with_force(3e-7)?;
+    /// let soft = TimeStep::estimate(&iron, &Overdamped::new())?;
+    /// let hard = TimeStep::estimate(&iron, &rigid)?;
+    /// assert!(hard.limit() > 1000.0 * soft.limit());
+    /// assert!(Overdamped::rigid(-1.0).is_err() && Overdamped::rigid(f64::INFINITY).is_err());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    ///
+    /// # Errors
+    /// As [`RigidContacts::new`]: a non-positive, non-finite or too large tolerance.
+    pub fn rigid(tolerance: f64) -> Result<Self, ParameterError> {
+        Ok(Self::with_rigid_contacts(RigidContacts::new(tolerance)?))
+    }
+
+    /// The overdamped scheme with the given rigid-contact projection (tolerance and
+    /// iteration cap).
+    pub fn with_rigid_contacts(rigid: RigidContacts) -> Self {
+        Self { rigid: Some(rigid) }
     }
 }
 
 impl Integrator for Overdamped {
     fn name(&self) -> &'static str {
-        "overdamped"
+        if self.rigid.is_some() {
+            "overdamped-rigid"
+        } else {
+            "overdamped"
+        }
+    }
+
+    fn rigid_contacts(&self) -> Option<RigidContacts> {
+        self.rigid
     }
 
     fn is_overdamped(&self) -> bool {
@@ -363,6 +427,19 @@ impl Integrator for Overdamped {
     }
 
     fn step_bounds(&self, times: &CharacteristicTimes, bounds: &mut Vec<StepBound>) {
+        if self.rigid.is_some() {
+            // Rigid contacts: no stiffness; a particle must not move more than a fraction
+            // of a radius per step (RigidContacts, "Time step").
+            if let Some(t) = times.drift_time {
+                bounds.push(StepBound {
+                    recommended: t / 20.0,
+                    limit: t / 2.0,
+                    reason: "with rigid contacts a particle must move less than half a \
+                             radius per step (limit: half the drift time gamma R / F)",
+                });
+            }
+            return;
+        }
         if let Some(t) = times.contact_relaxation {
             // Explicit Euler on one linearised contact is stable below 2 tau_c, but a
             // particle with z contacts relaxes z times faster: chains (z = 2) fail near
@@ -627,12 +704,17 @@ impl TimeStepScales {
             (None, Some(g)) => Some(m / g),
             (None, None) => None,
         };
+        let drift_time = match (self.force, gamma) {
+            (Some(f), Some(g)) => Some(g * r / f),
+            _ => None,
+        };
         CharacteristicTimes {
             collision_time: collision.map(|c| c.0),
             collision_frequency: collision.map(|c| c.1),
             contact_period,
             contact_relaxation,
             stokes_relaxation,
+            drift_time,
         }
     }
 }
@@ -646,7 +728,8 @@ impl TimeStepScales {
 /// |---|---|---|---|
 /// | collision duration $t_c$ | [`ContactLaw::collision`], e.g. [`crate::Hertz::collision_time`] | $\Delta t \le t_c/50$; limit $2/\omega_\mathrm{max}$ | - |
 /// | linearised contact period $T$ | $2\pi\sqrt{m_\mathrm{eff}/k}$, $k = \mathrm dF/\mathrm d\xi$ at the force scale ([`ContactLaw::stiffness`]) | $\Delta t \le T/50$; limit $T/\pi$ | - |
-/// | overdamped contact relaxation $\tau_c$ | $\gamma/(2k)$, $\gamma = 6\pi\eta R$ or the drag coefficient | - | $\Delta t \le \tau_c/5$; limit $\tau_c$ (contacts in series relax faster) |
+/// | overdamped contact relaxation $\tau_c$ | $\gamma/(2k)$, $\gamma = 6\pi\eta R$ or the drag coefficient | - | $\Delta t \le \tau_c/5$; limit $\tau_c$ (contacts in series relax faster); not with [rigid contacts](Overdamped::rigid) |
+/// | drift time $t_d$ | $\gamma R/F$ at the force scale $F$ | - | only with [rigid contacts](Overdamped::rigid): $\Delta t \le t_d/20$; limit $t_d/2$ |
 /// | Stokes relaxation $\tau$ | [`stokes_relaxation_time`], or $m/\gamma$ | $\Delta t \le \tau/10$; limit $2\tau$ | validity needs $\Delta t \gg \tau$ |
 /// | displacement time | $\delta_\mathrm{max}/v$ | $\Delta t \le \delta_\mathrm{max}/v$; limit $10\times$ | same |
 ///
@@ -850,6 +933,25 @@ pub enum StepError {
         particle: usize,
         /// What went wrong and how to fix it (usually: reduce dt).
         reason: &'static str,
+    },
+    /// The rigid-contact projection ([`RigidContacts`]) did not bring every overlap below
+    /// its tolerance within the iteration cap.
+    #[error(
+        "rigid contacts not resolved at step {step}: largest overlap {} of the radius after \
+         {iterations} iterations, tolerance {}; lower dt (less overlap per drift), raise the \
+         iteration cap (RigidContacts::with_max_iterations) or the tolerance",
+        crate::error::sci(.residual),
+        crate::error::sci(.tolerance)
+    )]
+    ContactsNotConverged {
+        /// Step number at which the projection failed.
+        step: u64,
+        /// Iterations taken (the cap).
+        iterations: u32,
+        /// Largest overlap left, relative to the smaller radius of its pair.
+        residual: f64,
+        /// The tolerance it had to reach.
+        tolerance: f64,
     },
     /// The self-consistent moments did not converge during the step.
     #[error(transparent)]

@@ -582,8 +582,23 @@ impl SystemBuilder {
                 reason: "the overdamped integrator needs a drag: add .drag(Stokes::new(eta)?)",
             });
         }
-        let needs_contacts =
-            self.contacts.is_some() || self.forces.iter().any(|f| f.requirements().contacts);
+        let rigid = integrator.rigid_contacts().is_some();
+        if rigid && !integrator.is_overdamped() {
+            return Err(BuildError::Inconsistent {
+                reason: "rigid contacts are a projection of the overdamped scheme: the \
+                         integrator must be overdamped",
+            });
+        }
+        if rigid && self.contacts.as_ref().is_some_and(|law| law.tangential()) {
+            return Err(BuildError::Inconsistent {
+                reason: "rigid contacts have no tangential force (no friction, no rolling \
+                         resistance): drop the tangential contact law, or use the soft \
+                         Overdamped::new() with it",
+            });
+        }
+        let needs_contacts = rigid
+            || self.contacts.is_some()
+            || self.forces.iter().any(|f| f.requirements().contacts);
         let needs_moments =
             self.dipoles.is_some() || self.forces.iter().any(|f| f.requirements().moments);
         let r_max = radii.iter().cloned().fold(0.0, f64::max);
@@ -706,6 +721,21 @@ impl SystemBuilder {
             None
         };
         let scratch = Scratch {
+            constraint_forces: if rigid {
+                vec![DVec3::ZERO; n]
+            } else {
+                Vec::new()
+            },
+            drift_forces: if rigid {
+                vec![DVec3::ZERO; n_mobile]
+            } else {
+                Vec::new()
+            },
+            mobility: if rigid {
+                models.drag_coefficient.iter().map(|g| 1.0 / g).collect()
+            } else {
+                Vec::new()
+            },
             fluid_velocity: vec![DVec3::ZERO; n_mobile],
             fluid_angular_velocity: vec![DVec3::ZERO; n_mobile],
             neighbours,

@@ -398,6 +398,12 @@ impl System {
         st.step = c.step;
         st.solved = c.solved;
         st.forces_current = c.forces_current;
+        if m.integrator.rigid_contacts().is_some() {
+            // the saved forces hold the constraint forces, which the next drift must not
+            // use: re-evaluate (the constraint part returns with the next projection)
+            st.forces_current = false;
+            sc.constraint_forces.fill(DVec3::ZERO);
+        }
         st.last_report = None;
         m.b_applied = c.applied_field;
         m.prescribed.clone_from(&c.wall_velocities);

@@ -8,7 +8,10 @@ use glam::DVec3;
 
 use super::params::MomentPolicy;
 use super::System;
-use crate::integrate::{check_finite, Integrator, MobileParticles, StepError, TimeStep};
+use crate::integrate::{
+    check_finite, Integrator, MobileParticles, ProjectionInput, ProjectionReport, RigidContacts,
+    StepError, TimeStep,
+};
 use crate::io::Frame;
 
 /// What one step did.
@@ -24,6 +27,9 @@ pub struct StepReport {
     pub moments_solved: bool,
     /// Whether the contact neighbour list was rebuilt.
     pub neighbours_rebuilt: bool,
+    /// What the rigid-contact projection did ([`crate::Overdamped::rigid`]; `None` with
+    /// soft contacts).
+    pub projection: Option<ProjectionReport>,
 }
 
 /// The contacts of the current state ([`System::contacts`]).
@@ -324,6 +330,7 @@ impl System {
         copy_into(&mut s.m_prev, &sc.m_prev);
         copy_into(&mut s.m_prev2, &sc.m_prev2);
         copy_into(&mut s.at_solve, &sc.at_solve);
+        copy_into(&mut s.constraint_forces, &sc.constraint_forces);
         s.state.time = st.time;
         s.state.step = st.step;
         s.state.solved = st.solved;
@@ -351,6 +358,7 @@ impl System {
         copy_into(&mut sc.m_prev, &s.m_prev);
         copy_into(&mut sc.m_prev2, &s.m_prev2);
         copy_into(&mut sc.at_solve, &s.at_solve);
+        copy_into(&mut sc.constraint_forces, &s.constraint_forces);
         st.time = s.state.time;
         st.step = s.state.step;
         st.solved = s.state.solved;
@@ -475,11 +483,26 @@ impl System {
             evals += self.prepare_forces()?;
         }
         let nm = self.models.n_mobile;
+        let rigid = self.models.integrator.rigid_contacts();
         let (st, m, sc) = (&mut self.state, &self.models, &mut self.scratch);
+        let drift_forces: &[DVec3] = if rigid.is_some() {
+            // the drift sees every force but the constraint (RigidContacts)
+            for ((d, f), c) in sc
+                .drift_forces
+                .iter_mut()
+                .zip(&st.forces)
+                .zip(&sc.constraint_forces)
+            {
+                *d = *f - *c;
+            }
+            &sc.drift_forces
+        } else {
+            &st.forces[..nm]
+        };
         let mut particles = MobileParticles::new(
             &mut st.positions[..nm],
             &mut st.velocities[..nm],
-            &st.forces[..nm],
+            drift_forces,
             &m.inv_mass,
         )
         .with_rotation(
@@ -520,6 +543,13 @@ impl System {
         self.state.step += 1;
         self.state.solved = false;
         self.state.forces_current = false;
+        let (projection, projection_rebuilt) = match rigid {
+            Some(rigid) => {
+                let (report, rebuilt) = self.project_contacts(rigid, dt)?;
+                (Some(report), rebuilt)
+            }
+            None => (None, false),
+        };
         // Moments by policy.
         let mut moments_solved = false;
         if self.models.needs_moments && self.models.n_magnetic > 0 {
@@ -577,8 +607,66 @@ impl System {
             time: self.state.time,
             field_evaluations: evals,
             moments_solved,
-            neighbours_rebuilt: rebuilt,
+            neighbours_rebuilt: rebuilt || projection_rebuilt,
+            projection,
         })
+    }
+
+    /// The rigid-contact step after the drift ([`RigidContacts`]): brings the contact
+    /// neighbour list up to date, projects the overlaps away, stores the constraint forces
+    /// $\gamma_i\delta\mathbf r_i/\Delta t$ and adds $\delta\mathbf r_i/\Delta t$ to the
+    /// velocities. Returns the projection's report and whether the list was rebuilt.
+    fn project_contacts(
+        &mut self,
+        rigid: RigidContacts,
+        dt: f64,
+    ) -> Result<(ProjectionReport, bool), StepError> {
+        let (st, m, sc) = (&mut self.state, &self.models, &mut self.scratch);
+        sc.constraint_forces.fill(DVec3::ZERO);
+        let Some(list) = &mut sc.neighbours else {
+            return Ok((ProjectionReport::default(), false));
+        };
+        let rebuilt = list.update(&st.positions, &m.radii, m.n_mobile, &m.sim_box);
+        let input = ProjectionInput {
+            radii: &m.radii,
+            mobility: &sc.mobility,
+            pairs: list.pairs(),
+            sim_box: &m.sim_box,
+        };
+        let report = rigid.project(
+            input,
+            &mut st.positions,
+            &mut sc.constraint_forces,
+            &mut sc.impulses,
+            dt,
+        );
+        if !report.converged {
+            return Err(StepError::ContactsNotConverged {
+                step: st.step,
+                iterations: report.iterations,
+                residual: report.residual,
+                tolerance: rigid.tolerance(),
+            });
+        }
+        m.sim_box.wrap_all(&mut st.positions);
+        for ((v, f), w) in st
+            .velocities
+            .iter_mut()
+            .zip(&sc.constraint_forces)
+            .zip(&sc.mobility)
+        {
+            *v += *w * *f;
+        }
+        Ok((report, rebuilt))
+    }
+
+    /// The constraint forces \[N\] of the last rigid-contact projection, all particles
+    /// (empty with soft contacts): $\mathbf F^\mathrm c_i = \gamma_i\delta\mathbf r_i/\Delta t$
+    /// with $\delta\mathbf r_i$ the displacement of particle $i$ in the constraint step (wall
+    /// particles receive the reactions). They are part of [`forces`](Self::forces), hence of
+    /// the wall forces, and not of the next drift ([`RigidContacts`]).
+    pub fn constraint_forces(&self) -> &[DVec3] {
+        &self.scratch.constraint_forces
     }
 
     /// Overlap $\xi_{ij}/\min(R_i, R_j)$ (negative for a gap) of every candidate pair of the

@@ -188,7 +188,12 @@ impl System {
         } else {
             None
         };
-        let elastic = m.contacts.as_ref().map(|law| law.energy(&ctx));
+        // rigid contacts: the constraint has no elastic energy (zero on the non-overlap set)
+        let elastic = if m.integrator.rigid_contacts().is_some() {
+            None
+        } else {
+            m.contacts.as_ref().map(|law| law.energy(&ctx))
+        };
         let user: Vec<Option<f64>> = m.user_forces.iter().map(|f| f.energy(&mut ctx)).collect();
         [dipolar, elastic].into_iter().chain(user).flatten().sum()
     }

@@ -560,7 +560,13 @@ impl System {
             d.add_forces(&mut ctx, &mut st.forces);
         }
         st.torques.fill(DVec3::ZERO);
-        if let Some(law) = &m.contacts {
+        let rigid = m.integrator.rigid_contacts().is_some();
+        if rigid {
+            // the contacts are constraints: their force is the last projection's
+            for (f, c) in st.forces.iter_mut().zip(&self.scratch.constraint_forces) {
+                *f += *c;
+            }
+        } else if let Some(law) = &m.contacts {
             law.evaluate(&ctx, &mut st.forces, &mut st.contacts);
             if law.tangential() {
                 for (t, c) in st.torques.iter_mut().zip(st.contacts.torques()) {

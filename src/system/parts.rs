@@ -172,6 +172,17 @@ pub(crate) struct Scratch {
     /// The applied field \[T\] that `time_step` was estimated for.
     pub time_step_field: DVec3,
     pub snapshot: Snapshot,
+    /// Rigid contacts only: the constraint forces \[N\] of the last projection (all
+    /// particles), part of `state.forces` but not of the next drift.
+    pub constraint_forces: Vec<DVec3>,
+    /// Rigid contacts only: the forces the drift uses, `state.forces` less the constraint
+    /// forces (mobile particles).
+    pub drift_forces: Vec<DVec3>,
+    /// Rigid contacts only: mobilities $1/\gamma_i$ [s/kg] of the mobile particles.
+    pub mobility: Vec<f64>,
+    /// Rigid contacts only: the accumulated impulse of each candidate pair in the last
+    /// projection [N s] (scratch).
+    pub impulses: Vec<f64>,
 }
 
 /// Saved state for rollback.
@@ -184,4 +195,5 @@ pub(crate) struct Snapshot {
     pub at_solve: Vec<DVec3>,
     pub since_solve: u32,
     pub history: u8,
+    pub constraint_forces: Vec<DVec3>,
 }

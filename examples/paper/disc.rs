@@ -122,7 +122,8 @@ pub fn compute(params: &DiscParams, fields: &[f64]) -> Result<DiscRun, Box<dyn E
     let sample = match params.structure {
         Structure::Random => random,
         Structure::Relaxed { steps } => {
-            relaxed_sample(&random, RELAX_FIELD, steps, MagneticBoundary::Open)?
+            let scheme = super::suspension::contacts();
+            relaxed_sample(&random, RELAX_FIELD, steps, MagneticBoundary::Open, scheme)?
         }
     };
     let l = params.extent();

@@ -209,6 +209,8 @@ pub struct Config {
     pub out_dir: PathBuf,
     /// Magnetic boundary of the suspension stages (Figs. 4-8, inverse fit, Carlson).
     pub boundary: MagneticBoundary,
+    /// Contacts of the DEM relaxations (`--contacts soft|rigid`, default soft).
+    pub contacts: structure::Contacts,
 }
 
 impl Config {
@@ -335,6 +337,9 @@ pub fn usage() -> String {
            inverse fit, Carlson): open (default, the paper's finite cube),\n                             \
            slab (the cube as a cell of a periodic layer, non-magnetic walls)\n                             \
            or poles (the same between ideal iron poles, the clutch)\n  \
+           --contacts soft|rigid      contacts of the DEM relaxations: soft (default, Hertz\n                             \
+           softened to Y = 30 MPa, overlaps of 0.2-0.3 R) or rigid\n                             \
+           (overlaps projected below 1e-3 R, same physical time)\n  \
            --out DIR                  output directory (default: out)\n  \
            --only NAME[,NAME...]      run only these stages\n  \
            -h, --help                 this text\n\nStages:\n"
@@ -358,6 +363,7 @@ where
     let mut mode = None;
     let mut relaxed = true;
     let mut boundary = MagneticBoundary::Open;
+    let mut contact_scheme = structure::Contacts::Soft;
     let mut out_dir = PathBuf::from("out");
     let mut only = None;
     let mut args = args.into_iter().map(Into::into);
@@ -420,6 +426,18 @@ where
                     }
                 };
             }
+            "--contacts" => {
+                let v = value("--contacts")?;
+                contact_scheme = match v.to_str() {
+                    Some("soft") => structure::Contacts::Soft,
+                    Some("rigid") => structure::Contacts::Rigid,
+                    _ => {
+                        return Err(UsageError(format!(
+                            "--contacts must be 'soft' or 'rigid', got {v:?}"
+                        )))
+                    }
+                };
+            }
             "--out" => {
                 let v = value("--out")?;
                 if v.is_empty() {
@@ -466,6 +484,7 @@ where
             },
             out_dir,
             boundary,
+            contacts: contact_scheme,
         },
         only,
     }))
@@ -489,9 +508,11 @@ pub struct Summary {
 pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     let cfg = &opts.config;
     suspension::set_boundary(cfg.boundary);
+    suspension::set_contacts(cfg.contacts);
     println!(
-        "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open)",
-        cfg.boundary
+        "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open); DEM \
+         relaxations with {}",
+        cfg.boundary, cfg.contacts
     );
     std::fs::create_dir_all(&cfg.out_dir).map_err(|e| {
         format!(

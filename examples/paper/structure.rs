@@ -200,6 +200,34 @@ impl Sample {
         (2.0 * self.radius - self.min_distance(period)) / self.radius
     }
 
+    /// The mean contact overlap $(2a - d)/a$ over the pairs that overlap ($d < 2a$), as a
+    /// fraction of the radius $a$, with the separations of [`min_distance`](Self::min_distance)
+    /// for `period` (0 when no pair overlaps). $O(N^2)$, a diagnostic.
+    pub fn mean_overlap(&self, period: Option<f64>) -> f64 {
+        let image = |mut d: DVec3| {
+            if let Some(l) = period {
+                d.x -= l * (d.x / l).round();
+                d.y -= l * (d.y / l).round();
+            }
+            d
+        };
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (i, &p) in self.positions.iter().enumerate() {
+            for &q in &self.positions[i + 1..] {
+                let d = image(p - q).length();
+                if d < 2.0 * self.radius {
+                    sum += (2.0 * self.radius - d) / self.radius;
+                    count += 1;
+                }
+            }
+        }
+        if count == 0 {
+            0.0
+        } else {
+            sum / count as f64
+        }
+    }
+
     /// The largest overlap of a sphere with the walls $z = \pm L/2$ of the periodic cell of
     /// its cube ($L = V^{1/3}$), $(a - \text{distance to the wall})/a$ (0 when none touches).
     pub fn largest_wall_overlap(&self) -> f64 {
@@ -431,6 +459,32 @@ pub const MAX_OVERLAP: f64 = 0.4;
 /// 0.42 T chain contacts overlap by about a tenth of the radius.
 pub const YOUNG_RELAX: f64 = 3e7;
 
+/// How the relaxation treats the contacts between spheres (`--contacts`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Contacts {
+    /// Hertz contacts softened to [`YOUNG_RELAX`] (the default, the numbers of
+    /// `docs/validation.md`): overlaps of 0.2-0.3 R in the chains.
+    #[default]
+    Soft,
+    /// Rigid contacts (`mrfluid::Overdamped::rigid`, overlaps projected below
+    /// [`RIGID_TOLERANCE`] R), over the same physical time as the soft run at the rigid
+    /// scheme's recommended step. Flat walls of the periodic cell stay soft Hertz
+    /// ([`FlatWalls`]).
+    Rigid,
+}
+
+impl fmt::Display for Contacts {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Contacts::Soft => "soft Hertz contacts",
+            Contacts::Rigid => "rigid contacts",
+        })
+    }
+}
+
+/// Overlap tolerance of [`Contacts::Rigid`], a fraction of the radius.
+pub const RIGID_TOLERANCE: f64 = 1e-3;
+
 /// Requested relative field error of the periodic sums ([`mrfluid::PeriodicSum`]) during a
 /// relaxation in the periodic cell ([`relaxed_sample`]): 1e-3, a compromise for speed (about
 /// four times faster per step than the library default 1e-7 at $N = 800$); the
@@ -445,7 +499,9 @@ pub const RELAX_ACCURACY: f64 = 1e-3;
 /// The run: overdamped dynamics (`mrfluid::Overdamped`) with dipole forces (Eqs. 3-4),
 /// Hertz contacts (Eq. 6, Young's modulus softened to [`YOUNG_RELAX`]) and Stokes drag (Eq. 5,
 /// eta = 0.1 Pa s), moments re-solved every step; `steps` steps ([`RELAX_STEPS`] per mode)
-/// of the recommended `mrfluid::integrate::TimeStep`. The returned sample keeps `random`'s
+/// of the recommended `mrfluid::integrate::TimeStep`. With `scheme` [`Contacts::Rigid`]
+/// the sphere contacts are rigid instead (`Overdamped::rigid`), over the same physical time
+/// in the steps of the rigid scheme's recommended step (at least the soft one). The returned sample keeps `random`'s
 /// fluid volume. Contact overlaps of the relaxed state are allowed by the stages' systems
 /// through `allow_overlap`.
 ///
@@ -469,6 +525,7 @@ pub fn relaxed_sample(
     b_applied: f64,
     steps: usize,
     boundary: MagneticBoundary,
+    scheme: Contacts,
 ) -> Result<Sample, StructureError> {
     use mrfluid::integrate::{TimeStep, TimeStepScales};
     use mrfluid::{DipoleForce, FieldMethod, Hertz, Overdamped, Stokes, System, MU0};
@@ -485,7 +542,10 @@ pub fn relaxed_sample(
         .dipoles(DipoleForce::new())
         .contacts(hertz)
         .drag(Stokes::new(eta).map_err(|e| dem(&e))?)
-        .integrator(Overdamped::new())
+        .integrator(match scheme {
+            Contacts::Soft => Overdamped::new(),
+            Contacts::Rigid => Overdamped::rigid(RIGID_TOLERANCE).map_err(|e| dem(&e))?,
+        })
         .solver(mrfluid::Anderson::new(1e-6, 20, 200).map_err(|e| dem(&e))?)
         // Between ideal poles, gap-spanning chains carry about 1.3 times the contact load of
         // the open cube's chains (no demagnetizing field, infinite-chain moments): their
@@ -532,9 +592,17 @@ pub fn relaxed_sample(
         .map_err(|e| dem(&e))?
         .with_force(load)
         .map_err(|e| dem(&e))?;
-    let dt = TimeStep::estimate(&scales, &Overdamped::new())
+    let mut dt = TimeStep::estimate(&scales, &Overdamped::new())
         .map_err(|e| dem(&e))?
         .recommended();
+    let mut steps = steps;
+    if scheme == Contacts::Rigid {
+        // the same physical time as the soft run, at the rigid scheme's own step
+        let t = steps as f64 * dt;
+        let rigid_dt = sys.time_step().map_or(dt, |ts| ts.recommended()).max(dt);
+        steps = (t / rigid_dt).ceil().max(1.0) as usize;
+        dt = t / steps as f64;
+    }
     let mut bar = super::progress::Bar::new("      structure");
     let start = sys.step_count();
     sys.run(steps as u64, dt, |s| {

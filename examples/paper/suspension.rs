@@ -30,7 +30,7 @@ use mrfluid::{MagneticBoundary, SimBox};
 
 use super::progress::Bar;
 use super::structure::{
-    random_cube, random_cube_walls, relaxed_sample, Sample, StructureError, MAX_OVERLAP,
+    random_cube, random_cube_walls, relaxed_sample, Contacts, Sample, StructureError, MAX_OVERLAP,
     RELAX_FIELD,
 };
 use super::{Config, Structure};
@@ -63,7 +63,28 @@ pub fn set_boundary(b: MagneticBoundary) {
 
 /// The magnetic boundary of the suspension stages.
 pub fn boundary() -> MagneticBoundary {
-    match BOUNDARY.load(Ordering::Relaxed) {
+    boundary_from(BOUNDARY.load(Ordering::Relaxed))
+}
+
+/// The contact scheme of the relaxations ([`set_contacts`]; default soft).
+static CONTACTS: AtomicU8 = AtomicU8::new(0);
+
+/// Sets the contact scheme of the DEM relaxations (`--contacts`).
+pub fn set_contacts(c: Contacts) {
+    CONTACTS.store(u8::from(c == Contacts::Rigid), Ordering::Relaxed);
+}
+
+/// The contact scheme of the DEM relaxations ([`set_contacts`]).
+pub fn contacts() -> Contacts {
+    if CONTACTS.load(Ordering::Relaxed) == 1 {
+        Contacts::Rigid
+    } else {
+        Contacts::Soft
+    }
+}
+
+fn boundary_from(v: u8) -> MagneticBoundary {
+    match v {
         1 => MagneticBoundary::Slab,
         2 => MagneticBoundary::Poles,
         _ => MagneticBoundary::Open,
@@ -167,7 +188,8 @@ pub fn sample(
         MagneticBoundary::Open => random_cube(n, phi, RADIUS, seed)?,
         _ => random_cube_walls(n, phi, RADIUS, seed)?,
     };
-    let relaxed = relaxed_sample(&random, RELAX_FIELD, steps, boundary)?;
+    let scheme = contacts();
+    let relaxed = relaxed_sample(&random, RELAX_FIELD, steps, boundary, scheme)?;
     let seconds = t.elapsed().as_secs_f64();
     // The overlaps as the stage's system sees them: minimum images across the lateral faces
     // in the periodic cell; for an open-box sample also as wrapped into the cube's cell (the
@@ -176,25 +198,29 @@ pub fn sample(
     let period = (boundary != MagneticBoundary::Open).then_some(l);
     let overlaps = match boundary {
         MagneticBoundary::Open => format!(
-            "largest overlap {:.3} R (wrapped into the periodic cell of the cube: {:.3} R, {} \
-             centres outside the cube)",
+            "{scheme}: largest overlap {:.3} R, mean {:.3} R (wrapped into the periodic cell of \
+             the cube: {:.3} R, {} centres outside the cube)",
             relaxed.largest_overlap(None),
+            relaxed.mean_overlap(None),
             relaxed.largest_overlap(Some(l)),
             relaxed.outside_cube()
         ),
         _ => format!(
-            "largest overlap {:.3} R (minimum images), with the walls {:.3} R",
+            "{scheme}: largest overlap {:.3} R, mean {:.3} R (minimum images), with the walls \
+             {:.3} R",
             relaxed.largest_overlap(Some(l)),
+            relaxed.mean_overlap(Some(l)),
             relaxed.largest_wall_overlap()
         ),
     };
     println!(
-        "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {steps} DEM steps in {RELAX_FIELD} T \
+        "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {} DEM steps in {RELAX_FIELD} T \
          ({}), aligned-contact fraction {:.3} -> {:.3}, {overlaps}, {seconds:.1} s",
         match boundary {
             MagneticBoundary::Open => "open box".to_string(),
             b => format!("periodic cell, {b}"),
         },
+        relaxed.relax_steps - random.relax_steps,
         random.aligned_fraction_in(period),
         relaxed.aligned_fraction_in(period),
     );

@@ -3,18 +3,20 @@
 //!
 //! Scene: the `dem` benchmark's, a random suspension of about N iron spheres at phi = 0.3
 //! between two walls of spheres (1 um spheres, tanh law chi_mat = 5.7, 0.42 T along z,
-//! dipole forces with self-consistent moments, Stokes drag in 0.1 Pa s oil, open magnetic
-//! boundary in z, laterally periodic contacts). Soft: Hertz with the softened Y = 30 MPa
+//! dipole forces with self-consistent moments, Stokes drag in 0.1 Pa s oil, laterally
+//! periodic; the magnetic boundary is the builder's default for this box, printed: `Slab`). Soft: Hertz with the softened Y = 30 MPa
 //! of the paper's relaxations; rigid: the same scene with contacts projected to TOL R.
-//! Both run at the soft scheme's recommended step. After `WARM` warm-up steps each, blocks of
-//! `STEPS` steps alternate (soft, rigid, soft, ...) for `ROUNDS` rounds; reported: the
+//! Three runs: soft and rigid at the soft scheme's recommended step, and rigid at its own
+//! (larger) recommended step. After `WARM` warm-up steps each, blocks of
+//! `STEPS` steps alternate (the three in turn) for `ROUNDS` rounds; reported: the
 //! median CPU time per step of each (process user + system time from `/proc/self/stat`,
 //! so other engineers' load does not count), the wall time, the ratio, the projection's
 //! iterations and the largest overlaps.
 //!
 //! `cargo run --release --example rigid_cost -- [N] [STEPS] [ROUNDS] [WARM] [TOL]` (default
 //! 10000 3 3 2 1e-3; TOL the rigid overlap tolerance; a sixth argument `off` turns the
-//! moment predictor off in both). Each block's field evaluations per step are printed as it ends.
+//! moment predictor off in all three). Each block's CPU time per step and largest overlap are
+//! printed to stderr as it ends.
 
 use std::time::Instant;
 
@@ -81,78 +83,81 @@ fn main() {
             .build()
             .expect("valid system")
     };
-    let mut soft = build(Overdamped::new());
-    let mut rigid = build(Overdamped::rigid(tol).unwrap());
+    let soft = build(Overdamped::new());
     let dt = soft.time_step().unwrap().recommended();
+    let rigid = build(Overdamped::rigid(tol).unwrap());
+    let dt_rigid = rigid.time_step().unwrap().recommended();
     println!(
         "N = {} magnetic + {} wall spheres, phi = {PHI}, B = {B} T, magnetic boundary {:?}, \
-         field method {}; dt = {dt:.3e} s (soft recommended; rigid recommended {:.3e} s)",
+         field method {}; dt = {dt:.3e} s (soft recommended), rigid recommended \
+         {dt_rigid:.3e} s",
         soft.n_magnetic(),
         soft.len() - soft.n_mobile(),
         soft.magnetic_boundary(),
         soft.field_method_name(),
-        rigid.time_step().unwrap().recommended()
     );
-    for sys in [&mut soft, &mut rigid] {
+    // (label, system, step)
+    let mut runs = [
+        (format!("soft Hertz, Y = {YOUNG:.0e} Pa, dt"), soft, dt),
+        (format!("rigid, tolerance {tol:.0e} R, same dt"), rigid, dt),
+        (
+            format!(
+                "rigid, tolerance {tol:.0e} R, its own dt ({:.1}x)",
+                dt_rigid / dt
+            ),
+            build(Overdamped::rigid(tol).unwrap()),
+            dt_rigid,
+        ),
+    ];
+    for (_, sys, dt) in &mut runs {
         for _ in 0..warm {
-            sys.step(dt).expect("warm-up step");
+            sys.step(*dt).expect("warm-up step");
         }
     }
-    let (mut cpu_soft, mut cpu_rigid, mut wall_soft, mut wall_rigid) =
-        (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    let (mut evals_soft, mut evals_rigid, mut iterations) = (0usize, 0usize, Vec::new());
-    let (mut overlap_soft, mut overlap_rigid) = (0.0f64, 0.0f64);
+    let mut cpu = vec![Vec::new(); runs.len()];
+    let mut wall = vec![Vec::new(); runs.len()];
+    let mut evals = vec![0usize; runs.len()];
+    let mut overlap = vec![0.0f64; runs.len()];
+    let mut iterations = Vec::new();
     for _ in 0..rounds {
-        for (which, sys) in [(0, &mut soft), (1, &mut rigid)] {
+        for (k, (label, sys, dt)) in runs.iter_mut().enumerate() {
             let (c0, w0) = (cpu_time(), Instant::now());
             for _ in 0..steps {
-                let r = sys.step(dt).expect("step");
-                if which == 0 {
-                    evals_soft += r.field_evaluations;
-                } else {
-                    evals_rigid += r.field_evaluations;
-                    iterations.push(r.projection.map_or(0, |p| p.iterations) as f64);
+                let r = sys.step(*dt).expect("step");
+                evals[k] += r.field_evaluations;
+                if let Some(p) = r.projection {
+                    iterations.push(p.iterations as f64);
                 }
             }
-            let (c, w) = (
-                (cpu_time() - c0) / steps as f64,
-                w0.elapsed().as_secs_f64() / steps as f64,
-            );
+            let c = (cpu_time() - c0) / steps as f64;
+            cpu[k].push(c);
+            wall[k].push(w0.elapsed().as_secs_f64() / steps as f64);
             let o = sys.contacts().max_relative_overlap;
-            eprintln!(
-                "  {} block: {c:.3} s CPU per step, overlap {o:.2e} R",
-                ["soft", "rigid"][which]
-            );
-            if which == 0 {
-                cpu_soft.push(c);
-                wall_soft.push(w);
-                overlap_soft = overlap_soft.max(o);
-            } else {
-                cpu_rigid.push(c);
-                wall_rigid.push(w);
-                overlap_rigid = overlap_rigid.max(o);
-            }
+            overlap[k] = overlap[k].max(o);
+            eprintln!("  {label}: block of {steps}: {c:.3} s CPU per step, overlap {o:.2e} R");
         }
     }
     let total = (rounds * steps) as f64;
-    let (cs, cr) = (median(cpu_soft), median(cpu_rigid));
-    println!("| contacts | CPU per step (median of {rounds} blocks of {steps}) | wall per step | field evaluations per step | largest overlap |");
+    println!(
+        "| contacts | CPU per step (median of {rounds} blocks of {steps}) | wall per step | \
+         field evaluations per step | largest overlap |"
+    );
     println!("|---|---|---|---|---|");
+    let medians: Vec<f64> = cpu.iter().map(|c| median(c.clone())).collect();
+    for (k, (label, _, _)) in runs.iter().enumerate() {
+        println!(
+            "| {label} | {:.3} s | {:.3} s | {:.2} | {:.2e} R |",
+            medians[k],
+            median(wall[k].clone()),
+            evals[k] as f64 / total,
+            overlap[k]
+        );
+    }
     println!(
-        "| soft Hertz, Y = {YOUNG:.0e} Pa | {:.3} s | {:.3} s | {:.2} | {overlap_soft:.3} R |",
-        cs,
-        median(wall_soft),
-        evals_soft as f64 / total
-    );
-    println!(
-        "| rigid, tolerance {tol:.0e} R | {:.3} s | {:.3} s | {:.2} | {overlap_rigid:.2e} R |",
-        cr,
-        median(wall_rigid),
-        evals_rigid as f64 / total
-    );
-    println!(
-        "rigid / soft CPU per step: {:.3}; projection iterations per step: median {}, max {}",
-        cr / cs,
+        "rigid / soft CPU per step at the same dt: {:.3}; per simulated time at the rigid \
+         step: {:.3}; projection iterations per step: median {}, max {}",
+        medians[1] / medians[0],
+        medians[2] / medians[0] * dt / dt_rigid,
         median(iterations.clone()),
         iterations.iter().cloned().fold(0.0, f64::max)
     );

@@ -193,7 +193,13 @@ impl fmt::Display for Structure {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Structure::Random => f.write_str("random"),
-            Structure::Relaxed { steps } => write!(f, "relaxed ({steps} DEM steps)"),
+            Structure::Relaxed { steps } => match suspension::contacts() {
+                structure::Contacts::Soft => write!(f, "relaxed ({steps} DEM steps)"),
+                structure::Contacts::Rigid => write!(
+                    f,
+                    "relaxed (rigid contacts, the time of {steps} soft DEM steps)"
+                ),
+            },
         }
     }
 }

@@ -66,6 +66,16 @@ pub fn boundary() -> MagneticBoundary {
     boundary_from(BOUNDARY.load(Ordering::Relaxed))
 }
 
+/// An overlap (fraction of the radius) for a report line: three decimals from 0.01 up, two
+/// significant digits below (rigid contacts' overlaps are about 1e-4).
+fn overlap_text(x: f64) -> String {
+    if x.abs() >= 0.01 {
+        format!("{x:.3}")
+    } else {
+        format!("{x:.1e}")
+    }
+}
+
 /// The contact scheme of the relaxations ([`set_contacts`]; default soft).
 static CONTACTS: AtomicU8 = AtomicU8::new(0);
 
@@ -198,29 +208,28 @@ pub fn sample(
     let period = (boundary != MagneticBoundary::Open).then_some(l);
     let overlaps = match boundary {
         MagneticBoundary::Open => format!(
-            "{scheme}: largest overlap {:.3} R, mean {:.3} R (wrapped into the periodic cell of \
-             the cube: {:.3} R, {} centres outside the cube)",
-            relaxed.largest_overlap(None),
-            relaxed.mean_overlap(None),
+            "{scheme}: largest overlap {} R, mean {} R (wrapped into the periodic cell of the \
+             cube: {:.3} R, {} centres outside the cube)",
+            overlap_text(relaxed.largest_overlap(None)),
+            overlap_text(relaxed.mean_overlap(None)),
             relaxed.largest_overlap(Some(l)),
             relaxed.outside_cube()
         ),
         _ => format!(
-            "{scheme}: largest overlap {:.3} R, mean {:.3} R (minimum images), with the walls \
-             {:.3} R",
-            relaxed.largest_overlap(Some(l)),
-            relaxed.mean_overlap(Some(l)),
+            "{scheme}: largest overlap {} R, mean {} R (minimum images), with the walls {:.3} R",
+            overlap_text(relaxed.largest_overlap(Some(l))),
+            overlap_text(relaxed.mean_overlap(Some(l))),
             relaxed.largest_wall_overlap()
         ),
     };
     println!(
         "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {} DEM steps in {RELAX_FIELD} T \
          ({}), aligned-contact fraction {:.3} -> {:.3}, {overlaps}, {seconds:.1} s",
+        relaxed.relax_steps - random.relax_steps,
         match boundary {
             MagneticBoundary::Open => "open box".to_string(),
             b => format!("periodic cell, {b}"),
         },
-        relaxed.relax_steps - random.relax_steps,
         random.aligned_fraction_in(period),
         relaxed.aligned_fraction_in(period),
     );

@@ -505,7 +505,9 @@ impl System {
     /// Forces \[N\] on all particles from the system's force fields, for the current state.
     /// Updated by [`solve_moments`](Self::solve_moments), [`update_forces`](Self::update_forces)
     /// and every step. With the overdamped integrator the Stokes drag is not included (it
-    /// is the mobility: the drag equals minus these forces).
+    /// is the mobility: the drag equals minus these forces). With rigid contacts
+    /// ([`crate::Overdamped::rigid`]) the contact part is the constraint force of the last
+    /// step's projection ([`constraint_forces`](Self::constraint_forces)).
     pub fn forces(&self) -> &[DVec3] {
         &self.state.forces
     }

@@ -328,6 +328,68 @@ fn constraint_step_adds_no_energy() {
     assert!(fine < coarse / 1.5, "{fine} vs {coarse}");
 }
 
+/// One overlapping pair and nothing else (no forces, so the drift is zero): a single step
+/// projects it exactly to touching in the mobility metric, each sphere moving in proportion
+/// to its mobility 1/gamma = 1/(6 pi eta a), i.e. the small sphere (a = R/2) twice as far as
+/// the large one (a = R), along the line of centres; the constraint forces are equal and
+/// opposite, C / (w_i + w_j) / dt. The pair straddles the periodic x boundary of a slab, so
+/// the minimum image is what is projected. Closed forms; tolerance 1e-9 relative (rounding
+/// of positions of order L = 10 um against displacements of order 0.1 R).
+#[test]
+fn one_pair_is_projected_exactly_in_the_mobility_metric() {
+    let l = 10e-6;
+    let (a, b) = (R, 0.5 * R);
+    let c = 0.1 * R; // initial overlap
+    let d = a + b - c;
+    // i near x = 0, j across the boundary at x = l - (d - 0.2 R); separation along x and z
+    let dir = DVec3::new(0.6, 0.0, 0.8);
+    let pi = DVec3::new(0.2 * R, 0.5 * l, 0.5 * l);
+    let pj = pi - d * dir + DVec3::new(l, 0.0, 0.0);
+    let mut sys = System::builder()
+        .non_magnetic_particles(&[pi], a)
+        .non_magnetic_particles(&[pj], b)
+        .sim_box(mrfluid::SimBox::slab(l, l, 0.0, l).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(rigid())
+        .allow_overlap(0.25)
+        .build()
+        .unwrap();
+    let dt = 1e-6;
+    let report = sys.step(dt).unwrap();
+    let p = report.projection.unwrap();
+    assert!(p.converged && p.moved && p.iterations == 1, "{p:?}");
+    let (wi, wj) = (
+        1.0 / dem_common::gamma(ETA, a),
+        1.0 / dem_common::gamma(ETA, b),
+    );
+    let lambda = c / (wi + wj);
+    let expect_i = pi + wi * lambda * dir;
+    let expect_j = pj - wj * lambda * dir;
+    let close = |x: DVec3, y: DVec3| (x - y).length() <= 1e-9 * c;
+    let got = sys.positions();
+    // j may have been wrapped back into the box: compare by minimum image
+    let wrap = |v: DVec3| DVec3::new(v.x - l * (v.x / l).round(), v.y, v.z);
+    assert!(close(got[0], expect_i), "{} vs {}", got[0], expect_i);
+    assert!(
+        wrap(got[1] - expect_j).length() <= 1e-9 * c,
+        "{} vs {}",
+        got[1],
+        expect_j
+    );
+    // the small sphere moved twice as far
+    let (di, dj) = (wrap(got[0] - pi).length(), wrap(got[1] - pj).length());
+    assert!((dj / di - 2.0).abs() < 1e-9, "{dj} / {di}");
+    // touching afterwards
+    let sep = wrap(got[0] - got[1]).length();
+    assert!((sep - (a + b)).abs() <= 1e-9 * c, "{sep}");
+    let f = sys.constraint_forces();
+    let f_expect = lambda / dt * dir;
+    assert!((f[0] - f_expect).length() <= 1e-9 * f_expect.length());
+    assert!((f[1] + f_expect).length() <= 1e-9 * f_expect.length());
+    // and the velocities are the constraint's displacement over the step
+    assert!((sys.velocities()[0] - wi * f_expect).length() <= 1e-9 * (wi * f_expect).length());
+}
+
 /// Bad input is a typed error; a projection that does not converge is a typed error and
 /// leaves the system exactly as before the step.
 #[test]

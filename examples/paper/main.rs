@@ -578,6 +578,27 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
         }
         summary.rows.append(&mut out.rows);
     }
+    // Every relaxed-structure result carries the contact overlaps of its samples: one line
+    // for all of them (each sample's own is on its progress line).
+    let seen = suspension::relaxed_overlaps();
+    if !seen.is_empty() {
+        let range = |f: fn(&(f64, f64)) -> f64| {
+            let lo = seen.iter().map(f).fold(f64::INFINITY, f64::min);
+            let hi = seen.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+            format!("{lo:.1e} to {hi:.1e}")
+        };
+        summary.rows.push(Row {
+            stage: "relax",
+            quantity: format!(
+                "largest / mean contact overlap of the {} relaxed samples ({}, {} boundary)",
+                seen.len(),
+                cfg.contacts,
+                cfg.boundary
+            ),
+            value: format!("{} / {} R", range(|o| o.0), range(|o| o.1)),
+            reference: "rigid contacts (--contacts rigid): below 1e-3 R".into(),
+        });
+    }
     let table = summary_table(&summary.rows);
     println!(
         "\nSummary ({:.1} s in all)\n{table}",

@@ -76,6 +76,17 @@ fn overlap_text(x: f64) -> String {
     }
 }
 
+/// (largest, mean) contact overlap \[R\] of every relaxed sample made in this run, in the
+/// order they were made (the summary's overlap line, [`relaxed_overlaps`]).
+static OVERLAPS: Mutex<Vec<(f64, f64)>> = Mutex::new(Vec::new());
+
+/// The (largest, mean) contact overlaps, as fractions of the radius, of the relaxed samples
+/// made so far in this process (as the stages' systems see them: minimum images in the
+/// periodic cell, plain distances in the open box).
+pub fn relaxed_overlaps() -> Vec<(f64, f64)> {
+    OVERLAPS.lock().map(|v| v.clone()).unwrap_or_default()
+}
+
 /// The contact scheme of the relaxations ([`set_contacts`]; default soft).
 static CONTACTS: AtomicU8 = AtomicU8::new(0);
 
@@ -206,19 +217,27 @@ pub fn sample(
     // periodic boundaries' view of an open-relaxed sample, docs/validation.md).
     let l = relaxed.volume.cbrt();
     let period = (boundary != MagneticBoundary::Open).then_some(l);
+    let seen = match boundary {
+        MagneticBoundary::Open => (relaxed.largest_overlap(None), relaxed.mean_overlap(None)),
+        _ => (
+            relaxed.largest_overlap(Some(l)),
+            relaxed.mean_overlap(Some(l)),
+        ),
+    };
+    OVERLAPS.lock().map_err(|_| poisoned())?.push(seen);
     let overlaps = match boundary {
         MagneticBoundary::Open => format!(
             "{scheme}: largest overlap {} R, mean {} R (wrapped into the periodic cell of the \
              cube: {:.3} R, {} centres outside the cube)",
-            overlap_text(relaxed.largest_overlap(None)),
-            overlap_text(relaxed.mean_overlap(None)),
+            overlap_text(seen.0),
+            overlap_text(seen.1),
             relaxed.largest_overlap(Some(l)),
             relaxed.outside_cube()
         ),
         _ => format!(
             "{scheme}: largest overlap {} R, mean {} R (minimum images), with the walls {:.3} R",
-            overlap_text(relaxed.largest_overlap(Some(l))),
-            overlap_text(relaxed.mean_overlap(Some(l))),
+            overlap_text(seen.0),
+            overlap_text(seen.1),
             relaxed.largest_wall_overlap()
         ),
     };

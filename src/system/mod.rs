@@ -505,7 +505,9 @@ impl System {
     /// Forces \[N\] on all particles from the system's force fields, for the current state.
     /// Updated by [`solve_moments`](Self::solve_moments), [`update_forces`](Self::update_forces)
     /// and every step. With the overdamped integrator the Stokes drag is not included (it
-    /// is the mobility: the drag equals minus these forces).
+    /// is the mobility: the drag equals minus these forces). With rigid contacts
+    /// ([`crate::Overdamped::rigid`]) the contact part is the constraint force of the last
+    /// step's projection ([`constraint_forces`](Self::constraint_forces)).
     pub fn forces(&self) -> &[DVec3] {
         &self.state.forces
     }
@@ -575,7 +577,13 @@ impl System {
             }
         }
         st.torques.fill(DVec3::ZERO);
-        if let Some(law) = &m.contacts {
+        let rigid = m.integrator.rigid_contacts().is_some();
+        if rigid {
+            // the contacts are constraints: their force is the last projection's
+            for (f, c) in st.forces.iter_mut().zip(&self.scratch.constraint_forces) {
+                *f += *c;
+            }
+        } else if let Some(law) = &m.contacts {
             law.evaluate(&ctx, &mut st.forces, &mut st.contacts);
             if law.tangential() {
                 for (t, c) in st.torques.iter_mut().zip(st.contacts.torques()) {

@@ -79,6 +79,7 @@ pub mod progress;
 pub mod rng;
 pub mod scene;
 pub mod solver;
+pub mod stress;
 pub mod system;
 pub mod two_sphere;
 mod validate;
@@ -107,6 +108,7 @@ pub use progress::{Outcome, Progress};
 pub use scene::random_suspension;
 pub use solver::SolveError;
 pub use solver::{Anderson, Picard, SelfConsistentSolver, SolveReport, StopReason};
+pub use stress::{PartialStress, StressReport};
 #[cfg(feature = "serde")]
 pub use system::CheckpointError;
 pub use system::{

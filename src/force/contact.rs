@@ -479,3 +479,33 @@ fn accumulate<L: ContactLaw + ?Sized>(
     }
     stats
 }
+
+/// Calls `visit(pair, force)` for every pair of `ctx` within the law's cut-off (in the
+/// neighbour list's order, the pairs [`ContactLaw::add_forces`] visits), with the force the
+/// law gives the pair in the current state, without changing anything: a tangential law
+/// sees a copy of the pair's stored history from `state` (zero when the pair has none) and
+/// a [`ContactPair::time_step`] of 0, so its spring is not stretched again and the force is
+/// the one of the last evaluation at the same positions and velocities. For queries (the
+/// stress tensor); pairs with coincident centres are skipped, as in the evaluation.
+pub(crate) fn for_each_pair_force<L: ContactLaw + ?Sized>(
+    law: &L,
+    ctx: &ForceContext<'_>,
+    state: Option<&ContactState>,
+    mut visit: impl FnMut(&ContactPair, &PairForce),
+) {
+    let tangential = law.tangential();
+    visit_pairs(ctx, |i, j| {
+        let Some(pair) = make_pair(law, ctx, i, j) else {
+            return;
+        };
+        if !(pair.distance > 0.0) {
+            return;
+        }
+        let mut history = match (tangential, state) {
+            (true, Some(s)) => s.history(i, j).copied().unwrap_or_default(),
+            _ => ContactHistory::default(),
+        };
+        let f = law.force(&pair, &mut history);
+        visit(&pair, &f);
+    });
+}

@@ -41,6 +41,14 @@ pub trait Drag: Debug + Send + Sync {
         DVec3::ZERO
     }
 
+    /// The carrier fluid's Newtonian viscosity $\eta$ \[Pa s\], where the law has one
+    /// (Stokes: its $\eta$); default `None`. The stress queries use it for the solvent's
+    /// own stress $\eta\dot\gamma$ between moving walls (`System::stress`,
+    /// `System::walls`); a drag that returns `None` contributes no solvent stress there.
+    fn newtonian_viscosity(&self) -> Option<f64> {
+        None
+    }
+
     /// Rotational drag coefficient $\gamma_r$ [N m s] of a sphere of radius `radius` \[m\]:
     /// the torque is $\gamma_r(\boldsymbol\omega_\mathrm{fluid} - \boldsymbol\omega)$.
     /// Default: the Stokes ratio of the rotational to the translational coefficient,

@@ -30,6 +30,7 @@ mod hertz;
 mod hertz_mindlin;
 mod stokes;
 
+pub(crate) use contact::for_each_pair_force;
 pub use contact::{
     Collision, ContactHistory, ContactLaw, ContactPair, ContactState, ContactStats, PairForce,
 };

@@ -311,4 +311,8 @@ impl Drag for Stokes {
     fn fluid_angular_velocity(&self, position: DVec3, time: f64) -> DVec3 {
         self.flow.angular_velocity_at(position, time)
     }
+
+    fn newtonian_viscosity(&self) -> Option<f64> {
+        Some(self.viscosity)
+    }
 }

@@ -53,8 +53,49 @@ pub struct WallReport {
     /// Total force \[N\] that the other particles exert on each wall.
     pub force: Walls<DVec3>,
     /// [`force`](Self::force) divided by the wall area $L_x L_y$ \[Pa\]: `z` is the normal
-    /// stress, `x` and `y` the shear stresses; zero without walls.
+    /// stress, `x` and `y` the shear stresses; zero without walls. The particles' part
+    /// only: the solvent's is [`solvent`](Self::solvent).
     pub stress: Walls<DVec3>,
+    /// The solvent's viscous traction on each wall \[Pa\], in the sign of
+    /// [`stress`](Self::stress) (force on the wall per area): plane Couette flow between
+    /// the walls, $\pm\eta\dot{\boldsymbol\gamma}$ with $\dot{\boldsymbol\gamma} =
+    /// (\mathbf v_\mathrm{upper} - \mathbf v_\mathrm{lower})/(z_\mathrm{hi} -
+    /// z_\mathrm{lo})$ ($z$ component 0), $-\eta\dot{\boldsymbol\gamma}$ on the upper wall
+    /// (the fluid holds it back) and $+\eta\dot{\boldsymbol\gamma}$ on the lower one. $\eta$
+    /// is the drag law's [`newtonian_viscosity`](crate::Drag::newtonian_viscosity)
+    /// ([`Stokes`](crate::Stokes): its viscosity); zero without a drag or with a drag that
+    /// has no viscosity.
+    pub solvent: Walls<DVec3>,
+    /// [`stress`](Self::stress) plus [`solvent`](Self::solvent) \[Pa\]: all that the wall
+    /// feels per area.
+    pub total: Walls<DVec3>,
+}
+
+impl WallReport {
+    /// The sample's stress column $(\sigma_{xz}, \sigma_{yz}, \sigma_{zz})$ \[Pa\] read at the
+    /// walls, in the convention of [`crate::stress`] ($\sigma_{xz} > 0$ when the fluid
+    /// resists an upper wall moving in $+x$): the mean of the tractions the two walls exert
+    /// on the sample, $\tfrac12(\mathbf t_\mathrm{lower} - \mathbf t_\mathrm{upper})$ with
+    /// $\mathbf t$ = [`total`](Self::total). In a steady state its average equals that of
+    /// `StressReport::z_column` (the mean over both walls: the drag makes them differ by
+    /// the drag's total force per area).
+    ///
+    /// ```
+    /// use mrfluid::prelude::*;
+    /// // pure solvent between walls 10 um apart, the upper one at 1 mm/s: 0.1 Pa s x 100 1/s
+    /// let sys = System::builder()
+    ///     .sim_box(SimBox::slab(4e-6, 4e-6, 0.0, 10e-6)?)
+    ///     .walls(1e-6, 0.5e-6)
+    ///     .wall_velocities(DVec3::ZERO, DVec3::new(1e-3, 0.0, 0.0))
+    ///     .drag(Stokes::new(0.1)?)
+    ///     .build()?;
+    /// let tau = sys.walls().fluid_stress().x;
+    /// assert!((tau - 10.0).abs() < 1e-12 * 10.0);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn fluid_stress(&self) -> DVec3 {
+        0.5 * (self.total.lower - self.total.upper)
+    }
 }
 
 impl System {
@@ -257,7 +298,9 @@ impl System {
 
     /// The walls: which particles they are, the total force \[N\] that the other particles
     /// exert on each, and that force per wall area $L_x L_y$ \[Pa\] (`z` the normal stress,
-    /// `x` and `y` the shear stresses). Empty ranges and zeros without walls.
+    /// `x` and `y` the shear stresses), the solvent's viscous traction and the sum of both
+    /// ([`WallReport::fluid_stress`]: the sample's stress read at the walls). Empty ranges
+    /// and zeros without walls.
     pub fn walls(&self) -> WallReport {
         let particles = Walls {
             lower: self.models.lower_wall.clone(),
@@ -275,10 +318,27 @@ impl System {
             },
             _ => Walls::default(),
         };
+        let eta = self
+            .models
+            .drag
+            .as_ref()
+            .and_then(|d| d.newtonian_viscosity())
+            .unwrap_or(0.0);
+        let g = eta * self.wall_shear_rate();
+        let solvent = Walls {
+            lower: g,
+            upper: -g,
+        };
+        let total = Walls {
+            lower: stress.lower + solvent.lower,
+            upper: stress.upper + solvent.upper,
+        };
         WallReport {
             particles,
             force,
             stress,
+            solvent,
+            total,
         }
     }
 

@@ -51,6 +51,7 @@ mod dynamics;
 mod energy;
 mod params;
 mod parts;
+mod stress;
 
 pub use builder::{BuildError, FieldMethod, SystemBuilder};
 #[cfg(feature = "serde")]
@@ -72,7 +73,7 @@ pub use params::{MomentPolicy, RunParameters};
 /// | moments | [`solve_moments`](Self::solve_moments), [`moments`](Self::moments), [`particle_magnetization`](Self::particle_magnetization), [`local_field`](Self::local_field), [`reset_moments`](Self::reset_moments), [`last_report`](Self::last_report) |
 /// | observables (Eqs. 19-29) | [`total_moment`](Self::total_moment), [`magnetization`](Self::magnetization), [`scaled_magnetization`](Self::scaled_magnetization), [`field_at`](Self::field_at), [`fields_at`](Self::fields_at), [`far_field_fit`](Self::far_field_fit), [`differential_permeability`](Self::differential_permeability), [`low_field_susceptibility`](Self::low_field_susceptibility), [`magnetization_curve`](Self::magnetization_curve), [`magnetization_sweep`](Self::magnetization_sweep), and with progress and stopping [`magnetization_curve_until`](Self::magnetization_curve_until), [`magnetization_sweep_until`](Self::magnetization_sweep_until), [`differential_permeability_until`](Self::differential_permeability_until), [`low_field_susceptibility_until`](Self::low_field_susceptibility_until) |
 /// | forces and energies | [`forces`](Self::forces), [`update_forces`](Self::update_forces), [`potential_energy`](Self::potential_energy), [`kinetic_energy`](Self::kinetic_energy), [`magnetic_free_energy`](Self::magnetic_free_energy) (conserved with re-solved moments), [`total_energy`](Self::total_energy), [`torques`](Self::torques), [`rotational_kinetic_energy`](Self::rotational_kinetic_energy) |
-/// | dynamics (Eq. 1) | [`angular_velocities`](Self::angular_velocities), [`step`](Self::step), [`run`](Self::run), [`run_until`](Self::run_until), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`frame`](Self::frame) |
+/// | dynamics (Eq. 1) | [`angular_velocities`](Self::angular_velocities), [`step`](Self::step), [`run`](Self::run), [`run_until`](Self::run_until), [`time`](Self::time), [`step_count`](Self::step_count), [`contacts`](Self::contacts), [`walls`](Self::walls), [`stress`](Self::stress), [`frame`](Self::frame) |
 /// | save and restart | [`checkpoint`](Self::checkpoint), [`restore`](Self::restore) |
 ///
 /// Inside, one struct per concern: the dynamic state (positions, velocities, moments,

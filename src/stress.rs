@@ -1,0 +1,214 @@
+//! The volume-averaged stress tensor of a sample ([`System::stress`](crate::System::stress)):
+//! kinetic, contact, magnetic, drag and solvent parts, and what each means at the walls.
+//!
+//! # Sign convention and index order
+//! Rheology's: $\sigma_{\alpha\beta}$ is the $\alpha$ component of the force per area that
+//! the material on the $+\beta$ side of a plane exerts on the material on the $-\beta$ side.
+//! A fluid sheared by an upper wall moving in $+x$ resists it, the wall drags the fluid
+//! forward, and the shear stress $\tau = \sigma_{xz}$ is **positive**; a compressed sample has
+//! negative normal stresses (the pressure is $p = -\tfrac13\operatorname{tr}\sigma$). The
+//! first index is the force component, the second the lever (branch vector) component: in
+//! [`glam::DMat3`]'s column-major storage, column $\beta$ (`x_axis`, `y_axis`, `z_axis`)
+//! holds the lever component $\beta$, so `z_axis` is $(\sigma_{xz}, \sigma_{yz}, \sigma_{zz})$.
+//! With friction or drag torques the tensor need not be symmetric.
+//!
+//! # The parts (virial form)
+//! With $V$ the volume of the sample ([`StressReport::volume`]), mobile particles $i$ of mass
+//! $m_i$, velocity $\mathbf v_i$ and the solvent's velocity $\mathbf u(\mathbf r)$ of the drag
+//! law, contact pairs $(i, j)$ with the minimum-image pair vector
+//! $\mathbf r_{ij} = \mathbf r_i - \mathbf r_j$ and the contact force $\mathbf F_{ij}$ on $i$
+//! (normal and tangential, e.g. of `HertzMindlin`), and one-body forces $\mathbf F_i$ with the
+//! lever $\mathbf r_i - \mathbf r_0$ from the origin $\mathbf r_0$
+//! ([`StressReport::lever_origin`]):
+//!
+//! $$ \sigma^\mathrm{kin}_{\alpha\beta} = -\frac1V\sum_i m_i\\,(v_{i,\alpha} - u_\alpha(\mathbf r_i))
+//!    \\,(v_{i,\beta} - u_\beta(\mathbf r_i)), $$
+//!
+//! $$ \sigma^\mathrm{c}_{\alpha\beta} = -\frac1V\sum_{(i,j)} F_{ij,\alpha}\\,r_{ij,\beta},\qquad
+//!    \sigma^\mathrm{mag}_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{mag}_{i,\alpha}\\,(r_i - r_0)_\beta,
+//!    \qquad
+//!    \sigma^\mathrm{drag}_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{drag}_{i,\alpha}\\,(r_i - r_0)_\beta, $$
+//!
+//! $$ \sigma^\mathrm{solv}_{\alpha\beta} = \eta\\,(\dot\gamma_\alpha\delta_{\beta z} +
+//!    \dot\gamma_\beta\delta_{\alpha z}),\qquad
+//!    \dot{\boldsymbol\gamma} = \frac{\mathbf v_\mathrm{upper} - \mathbf v_\mathrm{lower}}{z_\mathrm{hi} - z_\mathrm{lo}}
+//!    \\;(\dot\gamma_z = 0), $$
+//!
+//! the last the Newtonian stress of the solvent in plane Couette flow between the walls,
+//! with the viscosity of the drag law ([`Drag::newtonian_viscosity`](crate::Drag::newtonian_viscosity);
+//! a drag without one gives no solvent part, and [`StressReport::viscosity`] is `None`).
+//! Contact pairs include those of a mobile particle with a wall sphere (lever $\mathbf r_{ij}$
+//! to the wall sphere's centre); pairs of two wall spheres are left out. Under the
+//! [`Overdamped`](crate::Overdamped) integrator the particles have no inertia: the kinetic
+//! part is zero and the drag on particle $i$ is minus the other forces of the last
+//! evaluation, $\mathbf F^\mathrm{drag}_i = -\mathbf F_i$ (what the integrator used); under
+//! velocity Verlet it is $\gamma_i(\mathbf u(\mathbf r_i) - \mathbf v_i)$ at the current
+//! state. User force fields are not in any part ([`StressReport::omitted_force_fields`]).
+//!
+//! # What is exact under which boundary
+//! **The lever-$z$ column** ($\beta = z$: $\sigma_{xz}$, $\sigma_{yz}$, $\sigma_{zz}$) is exact for
+//! every magnetic boundary. The box is not periodic in $z$, so a lateral image
+//! $\mathbf r_j + (n_1L_x, n_2L_y, 0)$ has the same $z_j$, and for any pair forces, images
+//! included, $\mathbf F_{ij}^{(\mathbf n)} = -\mathbf F_{ji}^{(-\mathbf n)}$ gives
+//!
+//! $$ \sum_i z_i\\,\mathbf F_i = \sum_i\sum_{j,\mathbf n} z_i\\,\mathbf F_{ij}^{(\mathbf n)}
+//!    = \frac12\sum_{i,j,\mathbf n}(z_i - z_j)\\,\mathbf F_{ij}^{(\mathbf n)}, $$
+//!
+//! the lattice-sum pair virial's $z$ column, from the per-particle magnetic forces alone.
+//! Between ideal poles the images in the iron are not particles: their forces on the
+//! particles are the poles' traction. An ideal pole is an infinite uniform plane, so it is
+//! invariant under its own lateral translation and feels no lateral force: the lateral
+//! pole forces on the particles sum to zero and the shear rows $\sigma_{xz}$, $\sigma_{yz}$
+//! have no pole term; the normal traction of the poles (their magnetic attraction) enters
+//! $\sigma_{zz}$ through the lever from $\mathbf r_0$. The momentum balance of the mobile
+//! particles makes this column the boundaries' traction: with the walls' sphere centres on
+//! the planes $z_\mathrm{lo}$, $z_\mathrm{hi}$, the volume $V = L_xL_y(z_\mathrm{hi} - z_\mathrm{lo})$ and
+//! the lever origin on the mid-plane, $\sum_i(z_i - z_0)\\,F_{i,\alpha} =
+//! \tfrac{\mathrm d}{\mathrm dt}\sum_i m_i(z_i - z_0)v_{i,\alpha} - \sum_i m_iv_{i,z}v_{i,\alpha}$
+//! averages in a steady state to
+//!
+//! $$ \langle\sigma_{\alpha z}\rangle = \tfrac12\langle t^\mathrm{lower}_\alpha + t^\mathrm{upper}_\alpha\rangle, $$
+//!
+//! the mean of the tractions the two walls (and poles) exert on the sample,
+//! $t^\mathrm{upper} = -\mathbf F_\mathrm{upper}/A$ and $t^\mathrm{lower} = \mathbf F_\mathrm{lower}/A$
+//! with $\mathbf F$ the forces the particles exert on them (`WallReport::fluid_stress`). The
+//! mid-plane origin matters for one-body forces whose sum is not zero (the drag in shear,
+//! the poles' normal pull): it weighs both walls equally. At a static equilibrium of an
+//! overdamped scene the identity holds at every instant.
+//!
+//! **The in-plane columns** ($\beta = x, y$) of the contact part are exact everywhere
+//! (short-range pair forces with minimum-image pair vectors). Those of the magnetic part are
+//! exact for the open boundary (all forces are pair forces between the particles, whose sum
+//! vanishes, so the origin drops out); under the slab and pole boundaries they need the
+//! lattice-sum virial (the strain derivative of the Ewald energy at fixed moments, real- and
+//! reciprocal-space), which the periodic sums do not compute: $\sum_i x_i\\,\mathbf F_i$ of
+//! wrapped positions is not it. They are therefore **not available** there
+//! ([`PartialStress::tensor`] is `None`). The drag's in-plane columns are one-body levers in
+//! a periodic direction and equally undefined in a periodic box (`None`); in an open box
+//! they are given with the lever from $\mathbf r_0$.
+
+use glam::{DMat3, DVec3};
+
+use crate::field::periodic::MagneticBoundary;
+use crate::system::VolumeSource;
+
+/// A part of the stress whose lever-$z$ column is always exact but whose in-plane columns
+/// may be unavailable (the magnetic and drag parts; see the [module docs](self)).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PartialStress {
+    z_column: DVec3,
+    tensor: Option<DMat3>,
+}
+
+impl PartialStress {
+    /// A part with only its lever-$z$ column `z_column` $= (\sigma_{xz}, \sigma_{yz},
+    /// \sigma_{zz})$ \[Pa\] known.
+    pub(crate) fn column_only(z_column: DVec3) -> Self {
+        Self {
+            z_column,
+            tensor: None,
+        }
+    }
+
+    /// A part with the whole tensor \[Pa\] known.
+    pub(crate) fn full(tensor: DMat3) -> Self {
+        Self {
+            z_column: tensor.z_axis,
+            tensor: Some(tensor),
+        }
+    }
+
+    /// $(\sigma_{xz}, \sigma_{yz}, \sigma_{zz})$ \[Pa\]: the column with lever $z$, exact for every
+    /// boundary.
+    pub fn z_column(&self) -> DVec3 {
+        self.z_column
+    }
+
+    /// $\sigma_{xz}$ \[Pa\], the shear stress of this part.
+    pub fn shear(&self) -> f64 {
+        self.z_column.x
+    }
+
+    /// The whole tensor \[Pa\] where its in-plane columns are defined (open magnetic boundary;
+    /// for the drag an open box), `None` otherwise.
+    pub fn tensor(&self) -> Option<DMat3> {
+        self.tensor
+    }
+}
+
+/// The stress tensor of the current state ([`System::stress`](crate::System::stress)), by
+/// part, in \[Pa\], with the conventions of the [module docs](self) ($\sigma_{xz} > 0$ when the
+/// fluid resists an upper wall moving in $+x$).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[non_exhaustive]
+pub struct StressReport {
+    /// Kinetic part $-\frac1V\sum_i m_i\\,\delta\mathbf v_i\otimes\delta\mathbf v_i$ with
+    /// $\delta\mathbf v_i = \mathbf v_i - \mathbf u(\mathbf r_i)$ \[Pa\] (zero under the
+    /// overdamped integrator).
+    pub kinetic: DMat3,
+    /// Contact part $-\frac1V\sum_{(i,j)}\mathbf F_{ij}\otimes\mathbf r_{ij}$ \[Pa\], normal and
+    /// tangential forces, wall-sphere pairs included.
+    pub contact: DMat3,
+    /// Magnetic part (dipole slot) \[Pa\]: lever-$z$ column always, the whole tensor for the
+    /// open boundary.
+    pub magnetic: PartialStress,
+    /// Drag part \[Pa\]: lever-$z$ column always, the whole tensor in an open box.
+    pub drag: PartialStress,
+    /// The solvent's Newtonian stress $\eta\\,\dot\gamma$ between the walls \[Pa\] (zero
+    /// without walls, without a drag or with a drag that has no viscosity).
+    pub solvent: DMat3,
+    /// The volume $V$ \[m³\] of the averages.
+    pub volume: f64,
+    /// Where [`volume`](Self::volume) comes from: [`VolumeSource::Box`], the volume between
+    /// the walls $L_xL_y(z_\mathrm{hi} - z_\mathrm{lo})$, for a slab (also when a fluid volume
+    /// was given: the walls' traction balances the stress over the gap); otherwise the
+    /// system's fluid volume ([`VolumeSource::Given`]; [`VolumeSource::Unbounded`] gives
+    /// zero stresses).
+    pub volume_source: VolumeSource,
+    /// The magnetic boundary of the sums behind [`magnetic`](Self::magnetic).
+    pub magnetic_boundary: MagneticBoundary,
+    /// The origin $\mathbf r_0$ \[m\] of the one-body levers: the box centre in $x$, $y$ and the
+    /// mid-plane $\tfrac12(z_\mathrm{lo} + z_\mathrm{hi})$ for a slab, the centroid of the
+    /// mobile particles otherwise.
+    pub lever_origin: DVec3,
+    /// The viscosity $\eta$ \[Pa s\] of the solvent part, `None` when the drag has none.
+    pub viscosity: Option<f64>,
+    /// The walls' shear rate $\dot{\boldsymbol\gamma} = (\mathbf v_\mathrm{upper} -
+    /// \mathbf v_\mathrm{lower})/(z_\mathrm{hi} - z_\mathrm{lo})$ [1/s] (its $z$ set to 0;
+    /// zero without walls).
+    pub shear_rate: DVec3,
+    /// Largest contact overlap relative to the smaller radius of its pair, $\xi/\min(R_i,
+    /// R_j)$, among the pairs of the contact part (0 without contacts).
+    pub max_relative_overlap: f64,
+    /// Number of user force fields whose forces are in no part.
+    pub omitted_force_fields: usize,
+}
+
+impl StressReport {
+    /// $(\sigma_{xz}, \sigma_{yz}, \sigma_{zz})$ \[Pa\] of all parts together: exact for every
+    /// boundary, comparable with `WallReport::fluid_stress`.
+    pub fn z_column(&self) -> DVec3 {
+        self.kinetic.z_axis
+            + self.contact.z_axis
+            + self.magnetic.z_column()
+            + self.drag.z_column()
+            + self.solvent.z_axis
+    }
+
+    /// The shear stress $\tau = \sigma_{xz}$ \[Pa\] of all parts together.
+    pub fn shear_stress(&self) -> f64 {
+        self.z_column().x
+    }
+
+    /// The whole tensor \[Pa\], all parts, where every part has one (see
+    /// [`PartialStress::tensor`]); `None` otherwise.
+    pub fn total(&self) -> Option<DMat3> {
+        Some(
+            self.kinetic
+                + self.contact
+                + self.magnetic.tensor()?
+                + self.drag.tensor()?
+                + self.solvent,
+        )
+    }
+}

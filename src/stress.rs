@@ -21,15 +21,15 @@
 //! lever $\mathbf r_i - \mathbf r_0$ from the origin $\mathbf r_0$
 //! ([`StressReport::lever_origin`]):
 //!
-//! $$ \sigma^\mathrm{kin}_{\alpha\beta} = -\frac1V\sum_i m_i\\,(v_{i,\alpha} - u_\alpha(\mathbf r_i))
+//! $$ \sigma^\mathrm{kin}\_{\alpha\beta} = -\frac1V\sum_i m_i\\,(v_{i,\alpha} - u_\alpha(\mathbf r_i))
 //!    \\,(v_{i,\beta} - u_\beta(\mathbf r_i)), $$
 //!
-//! $$ \sigma^\mathrm{c}_{\alpha\beta} = -\frac1V\sum_{(i,j)} F_{ij,\alpha}\\,r_{ij,\beta},\qquad
-//!    \sigma^\mathrm{mag}_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{mag}_{i,\alpha}\\,(r_i - r_0)_\beta,
+//! $$ \sigma^\mathrm{c}\_{\alpha\beta} = -\frac1V\sum_{(i,j)} F_{ij,\alpha}\\,r_{ij,\beta},\qquad
+//!    \sigma^\mathrm{mag}\_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{mag}\_{i,\alpha}\\,(r_i - r_0)\_\beta,
 //!    \qquad
-//!    \sigma^\mathrm{drag}_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{drag}_{i,\alpha}\\,(r_i - r_0)_\beta, $$
+//!    \sigma^\mathrm{drag}\_{\alpha\beta} = -\frac1V\sum_i F^\mathrm{drag}\_{i,\alpha}\\,(r_i - r_0)\_\beta, $$
 //!
-//! $$ \sigma^\mathrm{solv}_{\alpha\beta} = \eta\\,(\dot\gamma_\alpha\delta_{\beta z} +
+//! $$ \sigma^\mathrm{solv}\_{\alpha\beta} = \eta\\,(\dot\gamma_\alpha\delta_{\beta z} +
 //!    \dot\gamma_\beta\delta_{\alpha z}),\qquad
 //!    \dot{\boldsymbol\gamma} = \frac{\mathbf v_\mathrm{upper} - \mathbf v_\mathrm{lower}}{z_\mathrm{hi} - z_\mathrm{lo}}
 //!    \\;(\dot\gamma_z = 0), $$
@@ -41,7 +41,7 @@
 //! to the wall sphere's centre); pairs of two wall spheres are left out. Under the
 //! [`Overdamped`](crate::Overdamped) integrator the particles have no inertia: the kinetic
 //! part is zero and the drag on particle $i$ is minus the other forces of the last
-//! evaluation, $\mathbf F^\mathrm{drag}_i = -\mathbf F_i$ (what the integrator used); under
+//! evaluation, $\mathbf F^\mathrm{drag}\_i = -\mathbf F_i$ (what the integrator used); under
 //! velocity Verlet it is $\gamma_i(\mathbf u(\mathbf r_i) - \mathbf v_i)$ at the current
 //! state. User force fields are not in any part ([`StressReport::omitted_force_fields`]).
 //!
@@ -67,7 +67,7 @@
 //! \tfrac{\mathrm d}{\mathrm dt}\sum_i m_i(z_i - z_0)v_{i,\alpha} - \sum_i m_iv_{i,z}v_{i,\alpha}$
 //! averages in a steady state to
 //!
-//! $$ \langle\sigma_{\alpha z}\rangle = \tfrac12\langle t^\mathrm{lower}_\alpha + t^\mathrm{upper}_\alpha\rangle, $$
+//! $$ \langle\sigma_{\alpha z}\rangle = \tfrac12\langle t^\mathrm{lower}\_\alpha + t^\mathrm{upper}\_\alpha\rangle, $$
 //!
 //! the mean of the tractions the two walls (and poles) exert on the sample,
 //! $t^\mathrm{upper} = -\mathbf F_\mathrm{upper}/A$ and $t^\mathrm{lower} = \mathbf F_\mathrm{lower}/A$

@@ -283,3 +283,401 @@ fn pure_solvent_between_moving_walls_gives_eta_gamma_dot() {
         );
     }
 }
+
+/// The chain scene of the virtual-work test: two magnetic spheres between a lower wall
+/// sphere A at $(x_0, y_0, 0)$ and the upper wall sphere B above it, under ideal poles, the
+/// upper wall moved laterally by `shift` \[m\]. Returns the system (moments solved at the
+/// guess) and the inversion centre $\mathbf c = (x_0 + \text{shift}/2, y_0, h/2)$.
+fn pole_chain(shift: f64) -> (System, DVec3) {
+    let (l, h) = (4e-6, 6.0 * R * (1.0 - 2e-3));
+    let (x0, y0) = (1.5e-6, 1.5e-6);
+    let c = DVec3::new(x0 + 0.5 * shift, y0, 0.5 * h);
+    let p1 = DVec3::new(x0 + shift / 6.0, y0, 2.0 * R * (1.0 - 1e-3));
+    let pos = [p1, 2.0 * c - p1];
+    let mut sys = System::builder()
+        .magnetic_particles(&pos, R, iron())
+        .sim_box(SimBox::slab(l, l, 0.0, h).unwrap())
+        .walls(2.0 * R, R)
+        .magnetic_boundary(MagneticBoundary::Poles)
+        .field_method(FieldMethod::Direct)
+        .applied_field(DVec3::new(0.0, 0.0, 0.05))
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(1e8, 0.3).unwrap())
+        .integrator(VelocityVerlet::new())
+        .solver(Anderson::new(1e-13, 20, 500).unwrap())
+        .allow_overlap(0.05)
+        .build()
+        .unwrap();
+    if shift != 0.0 {
+        // move the upper wall (and only it: the mobile particles are put back) by one tiny
+        // step at the velocity that covers `shift`
+        let dt = 1e-12;
+        sys.set_wall_velocities(DVec3::ZERO, DVec3::new(shift / dt, 0.0, 0.0))
+            .unwrap();
+        sys.step(dt).unwrap();
+        sys.set_wall_velocities(DVec3::ZERO, DVec3::ZERO).unwrap();
+        sys.set_positions(&pos).unwrap();
+    }
+    let upper = sys.walls().particles.upper;
+    let b = sys.positions()[upper]
+        .iter()
+        .copied()
+        .find(|p| (p.y - y0).abs() < 1e-9 && (p.x - x0 - shift).abs() < 1e-9)
+        .expect("the wall sphere above A, moved by shift");
+    assert!((b.z - h).abs() < 1e-15);
+    (sys, c)
+}
+
+/// Relaxes the inversion-symmetric chain ($\mathbf r_2 = 2\mathbf c - \mathbf r_1$, $y$ fixed
+/// by the mirror symmetry) by Newton's method on $(x_1, z_1)$ with a central-difference
+/// Jacobian; returns the largest force component left on a mobile particle \[N\].
+fn relax(sys: &mut System, c: DVec3) -> f64 {
+    let y0 = c.y;
+    let mut q = [sys.positions()[0].x, sys.positions()[0].z];
+    let residual = |sys: &mut System, q: [f64; 2]| -> [f64; 2] {
+        let p1 = DVec3::new(q[0], y0, q[1]);
+        sys.set_positions(&[p1, 2.0 * c - p1]).unwrap();
+        let f = sys.update_forces().unwrap()[0];
+        [f.x, f.z]
+    };
+    let hq = 1e-12;
+    for _ in 0..30 {
+        let r = residual(sys, q);
+        if r[0].abs().max(r[1].abs()) < 1e-19 {
+            break;
+        }
+        let mut jac = [[0.0; 2]; 2];
+        for k in 0..2 {
+            let (mut a, mut b) = (q, q);
+            a[k] += hq;
+            b[k] -= hq;
+            let (ra, rb) = (residual(sys, a), residual(sys, b));
+            for row in 0..2 {
+                jac[row][k] = (ra[row] - rb[row]) / (2.0 * hq);
+            }
+        }
+        let det = jac[0][0] * jac[1][1] - jac[0][1] * jac[1][0];
+        let dx = (jac[1][1] * r[0] - jac[0][1] * r[1]) / det;
+        let dz = (-jac[1][0] * r[0] + jac[0][0] * r[1]) / det;
+        q = [q[0] - dx, q[1] - dz];
+    }
+    residual(sys, q);
+    let f = sys.forces();
+    f[0].abs().max(f[1].abs()).max_element()
+}
+
+/// Virtual work: a chain of two magnetic spheres pressed between a wall sphere of each wall
+/// under ideal poles, relaxed to its static equilibrium. The force the particles exert on
+/// the upper wall along x equals minus the derivative of the energy (magnetic free energy
+/// with re-solved moments plus the Hertz energy, `total_energy` less the negligible kinetic
+/// energy of the wall move) with respect to the wall's lateral position, by a central
+/// difference over relaxed chains at shift +-delta. With delta = 2e-3 R the truncation
+/// error is below 1e-5 of the force; the free energy is stationary in the moments and the
+/// energy in the positions, so solver (1e-13) and relaxation residuals enter squared.
+/// Tolerance 1e-3 of the force. At the equilibrium the virial's lever-z column (contact
+/// plus magnetic, pole images included) equals the walls' mean traction to 1e-6 of the
+/// normal stress: at rest the momentum identity holds exactly.
+#[test]
+fn virtual_work_of_a_chain_between_ideal_poles() {
+    let shift0 = 0.1 * R;
+    let delta = 2e-3 * R;
+    let energy = |shift: f64| {
+        let (mut sys, c) = pole_chain(shift);
+        let left = relax(&mut sys, c);
+        let e = sys.total_energy() - sys.kinetic_energy() - sys.rotational_kinetic_energy();
+        (sys, e, left)
+    };
+    let (sys, _, left) = energy(shift0);
+    let w = sys.walls();
+    let f_wall = w.force.upper.x;
+    let f_scale = w.force.upper.length();
+    assert!(
+        left < 1e-9 * f_scale,
+        "relaxed: {left} N left of {f_scale} N"
+    );
+    // the gap is 0.2 % short of three diameters: the leaning chain is compressed (by the
+    // walls and by its magnetic attraction) and pushes the upper wall on along its lean
+    assert!(f_wall > 1e-3 * f_scale, "{f_wall}");
+    let (_, e_plus, _) = energy(shift0 + delta);
+    let (_, e_minus, _) = energy(shift0 - delta);
+    let de_dx = (e_plus - e_minus) / (2.0 * delta);
+    assert!(
+        (f_wall + de_dx).abs() < 1e-3 * f_wall.abs(),
+        "wall force {f_wall} N vs -dE/dx {} N",
+        -de_dx
+    );
+    // the stress: virial column against the walls (no drag, no motion)
+    let s = sys.stress();
+    assert_eq!(s.magnetic_boundary, MagneticBoundary::Poles);
+    let (col, walls) = (s.z_column(), w.fluid_stress());
+    let scale = walls.z.abs();
+    assert!(
+        (col - walls).abs().max_element() < 1e-6 * scale,
+        "virial {col} vs walls {walls} Pa"
+    );
+    assert!(
+        s.magnetic.z_column().x != 0.0,
+        "the magnetic part carries shear"
+    );
+    println!(
+        "virtual work: F_wall = {f_wall:.6e} N, -dE/dx = {:.6e} N; tau = {:.4e} Pa \
+         (contact {:.4e}, magnetic {:.4e}); max overlap {:.3e} R",
+        -de_dx,
+        col.x,
+        s.contact.z_axis.x,
+        s.magnetic.z_column().x,
+        s.max_relative_overlap
+    );
+}
+
+/// The sheared suspension of the steady-shear tests: 36 magnetic spheres (four staggered
+/// layers, phi = 0.19; chains of four do not fit upright and press on the walls) in a
+/// 5 um x 5 um x 4 um gap between walls of spheres, the upper wall moving at `speed` [m/s] along x, Stokes drag in
+/// the matching Couette flow, velocity Verlet, Hertz contacts, the given magnetic boundary.
+fn sheared(speed: f64, boundary: MagneticBoundary, threads: usize) -> System {
+    let (l, h) = (5e-6, 4e-6);
+    let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+    let mut jitter = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let mut pos = Vec::new();
+    // four layers 2/3 um apart, alternate ones offset by half the lateral spacing
+    for k in 0..4 {
+        let off = if k % 2 == 0 { 0.25 } else { 0.75 };
+        for i in 0..3 {
+            for j in 0..3 {
+                pos.push(DVec3::new(
+                    (i as f64 + off) * l / 3.0 + 0.1e-6 * jitter(),
+                    (j as f64 + off) * l / 3.0 + 0.1e-6 * jitter(),
+                    1e-6 * (1.0 + 2.0 * k as f64 / 3.0),
+                ));
+            }
+        }
+    }
+    let v_hi = DVec3::new(speed, 0.0, 0.0);
+    let flow = FluidVelocity::Couette {
+        z_lo: 0.0,
+        v_lo: DVec3::ZERO,
+        z_hi: h,
+        v_hi,
+    };
+    let vel: Vec<DVec3> = pos.iter().map(|p| flow.at(*p, 0.0)).collect();
+    let b = System::builder()
+        .magnetic_particles(&pos, R, iron())
+        .sim_box(SimBox::slab(l, l, 0.0, h).unwrap())
+        .walls(1e-6, R)
+        .wall_velocities(DVec3::ZERO, v_hi)
+        .magnetic_boundary(boundary)
+        .applied_field(DVec3::new(0.0, 0.0, 0.2))
+        .dipoles(DipoleForce::new())
+        .contacts(Hertz::new(1e8, 0.3).unwrap())
+        .drag(Stokes::new(0.02).unwrap().with_flow(flow).unwrap())
+        .integrator(VelocityVerlet::new())
+        .initial_velocities(&vel)
+        .solver(Anderson::new(1e-12, 10, 200).unwrap());
+    #[cfg(feature = "rayon")]
+    let b = b.threads(threads);
+    let _ = threads;
+    b.build().unwrap()
+}
+
+/// $\sum_i m_i(z_i - z_0)v_{i,x}$ and $\sum_i m_i\dot\gamma(z_i - z_\mathrm{lo})^2/2$ \[kg m²/s\]
+/// (masses from the iron density): their rates are the difference between the walls' mean
+/// traction and the virial with peculiar velocities, the boundary term of the time average.
+fn boundary_terms(sys: &System, gamma_dot: f64) -> f64 {
+    let mass = 7874.0 * 4.0 / 3.0 * std::f64::consts::PI * R.powi(3);
+    let z0 = 0.5 * (sys.sim_box().z_lo() + sys.sim_box().z_hi());
+    let n = sys.n_mobile();
+    sys.positions()[..n]
+        .iter()
+        .zip(&sys.velocities()[..n])
+        .map(|(p, v)| mass * ((p.z - z0) * v.x - 0.5 * gamma_dot * p.z * p.z))
+        .sum()
+}
+
+/// Virial stress equals wall stress in steady shear: after a start-up of 6000 steps
+/// (strain 0.375; the structure still coarsens slowly, which the boundary term absorbs), the
+/// time averages over 12000 steps (strain 0.75) of the particles' part of the virial's
+/// $\sigma_{xz}$ (kinetic, contact, magnetic, drag; the solvent's is the same number on both
+/// sides) and of the walls' mean traction agree within three standard errors, both that of
+/// the wall stress and that of the difference (20 blocks of 600 steps; the two are
+/// correlated, so the difference is known far better). Independently, the difference of
+/// the two averages is the boundary term of the momentum balance, the change of
+/// $\sum_i m_i[(z_i - z_0)v_{i,x} - \dot\gamma z_i^2/2]$ over the window divided by $VT$,
+/// up to the time discretisation: checked to a quarter of the standard error. The magnetic
+/// boundary is open (pair forces between the particles; the lever-z identity holds for
+/// every boundary, the scene only needs to be cheap).
+#[test]
+fn virial_equals_wall_stress_in_steady_shear() {
+    let speed = 0.25;
+    let mut sys = sheared(speed, MagneticBoundary::Open, 1);
+    // below the recommended step (2.2e-9 s, a tenth of the Stokes relaxation time)
+    let dt = 1e-9;
+    let gamma_dot = speed / 4e-6;
+    sys.run(6000, dt, |_| {}).unwrap();
+    let g0 = boundary_terms(&sys, gamma_dot);
+    let (blocks, per) = (20usize, 600usize);
+    let (mut wall_b, mut vir_b) = (vec![0.0; blocks], vec![0.0; blocks]);
+    let mut max_overlap = 0.0f64;
+    let mut parts = [0.0f64; 5];
+    for b in 0..blocks {
+        for _ in 0..per {
+            sys.step(dt).unwrap();
+            let s = sys.stress();
+            let w = sys.walls();
+            // the particles' parts (the solvent's eta gamma_dot is the same on both sides)
+            wall_b[b] += 0.5 * (w.stress.lower.x - w.stress.upper.x) / per as f64;
+            vir_b[b] += (s.shear_stress() - s.solvent.z_axis.x) / per as f64;
+            max_overlap = max_overlap.max(s.max_relative_overlap);
+            for (acc, v) in parts.iter_mut().zip([
+                s.kinetic.z_axis.x,
+                s.contact.z_axis.x,
+                s.magnetic.shear(),
+                s.drag.shear(),
+                s.solvent.z_axis.x,
+            ]) {
+                *acc += v / (blocks * per) as f64;
+            }
+        }
+    }
+    let g1 = boundary_terms(&sys, gamma_dot);
+    let nb = blocks as f64;
+    let wall = wall_b.iter().sum::<f64>() / nb;
+    let vir = vir_b.iter().sum::<f64>() / nb;
+    let diffs: Vec<f64> = wall_b.iter().zip(&vir_b).map(|(w, v)| w - v).collect();
+    let mean_d = diffs.iter().sum::<f64>() / nb;
+    let var = diffs.iter().map(|d| (d - mean_d).powi(2)).sum::<f64>() / (nb - 1.0);
+    let se = (var / nb).sqrt();
+    let wall_var = wall_b.iter().map(|w| (w - wall).powi(2)).sum::<f64>() / (nb - 1.0);
+    let wall_se = (wall_var / nb).sqrt();
+    let volume = 5e-6 * 5e-6 * 4e-6;
+    let t = (blocks * per) as f64 * dt;
+    let boundary = (g1 - g0) / (volume * t);
+    println!(
+        "steady shear (open magnetic boundary, gamma_dot = {gamma_dot:.3e} 1/s, dt = {dt:e} s, \
+         max overlap {max_overlap:.3e} R): wall {wall:.5e} +- {wall_se:.2e} Pa, virial \
+         {vir:.5e} Pa, difference {mean_d:.3e} +- {se:.2e} Pa, boundary term {boundary:.3e} Pa; \
+         parts kinetic/contact/magnetic/drag/solvent {parts:?}"
+    );
+    assert!(
+        parts[1] != 0.0 && parts[2] != 0.0 && parts[3] != 0.0,
+        "{parts:?}"
+    );
+    assert!(
+        wall_se > 0.0 && wall.abs() > 3.0 * wall_se,
+        "the walls carry a stress"
+    );
+    assert!(
+        (wall - vir).abs() < 3.0 * wall_se,
+        "{wall} vs {vir} +- {wall_se}"
+    );
+    assert!(
+        (wall - vir).abs() < 3.0 * se,
+        "{wall} vs {vir}: difference +- {se}"
+    );
+    assert!(
+        (mean_d - boundary).abs() < 0.25 * se,
+        "{mean_d} vs {boundary}"
+    );
+}
+
+/// The powers of one state of the sheared scene \[W\]: (walls' input $-\sum_w\mathbf F_w
+/// \cdot\mathbf v_w$, the flow's input $\sum_i\gamma(\mathbf u - \mathbf v_i)\cdot\mathbf u +
+/// \gamma_r(\boldsymbol\omega_f - \boldsymbol\omega_i)\cdot\boldsymbol\omega_f$, the drag's
+/// dissipation $\sum_i\gamma|\mathbf v_i - \mathbf u|^2 + \gamma_r|\boldsymbol\omega_i -
+/// \boldsymbol\omega_f|^2$), with Stokes $\gamma = 6\pi\eta R$, $\gamma_r = 8\pi\eta R^3$ and
+/// the Couette flow written out here.
+fn powers(sys: &System, eta: f64, speed: f64, h: f64) -> [f64; 3] {
+    let w = sys.walls();
+    let v = sys.velocities();
+    let p_walls = -(w.force.upper.dot(v[w.particles.upper.start])
+        + w.force.lower.dot(v[w.particles.lower.start]));
+    let pi = std::f64::consts::PI;
+    let (g, g_r) = (6.0 * pi * eta * R, 8.0 * pi * eta * R.powi(3));
+    let omega_f = DVec3::new(0.0, 0.5 * speed / h, 0.0);
+    let (mut p_flow, mut diss) = (0.0, 0.0);
+    for i in 0..sys.n_mobile() {
+        let u = DVec3::new(speed * sys.positions()[i].z / h, 0.0, 0.0);
+        let (dv, dw) = (u - v[i], omega_f - sys.angular_velocities()[i]);
+        p_flow += g * dv.dot(u) + g_r * dw.dot(omega_f);
+        diss += g * dv.length_squared() + g_r * dw.length_squared();
+    }
+    [p_walls, p_flow, diss]
+}
+
+/// Energy balance in shear: over a window of 4000 steps after a start-up of 12000 (strain
+/// 0.75; the chains are still forming, so the stored energy still falls), the energy put in
+/// by the walls (through the contacts with wall spheres and through the solvent's flow,
+/// which the walls drive) equals the drag's dissipation (translation and rotation) plus the
+/// change of the stored energy `total_energy` (kinetic, rotational, magnetic free energy
+/// with re-solved moments, Hertz), to 1 % of the dissipation. Powers are
+/// integrated by the trapezoidal rule over the steps; dt = 2.5e-10 s is 1/90 of the Stokes
+/// relaxation time, so velocity Verlet's energy error is far below the tolerance. Hertz
+/// contacts without damping or friction: the drag is the only dissipation here (a
+/// frictional law's dissipation and spring energy are not observable from outside; not
+/// covered). The open magnetic boundary's energy jumps when a particle wraps across a
+/// periodic face: the test checks that none does in the window.
+#[test]
+fn energy_balance_in_shear() {
+    let (speed, eta, h, l) = (0.25, 0.02, 4e-6, 5e-6);
+    let mut sys = sheared(speed, MagneticBoundary::Open, 1);
+    sys.run(12000, 1e-9, |_| {}).unwrap();
+    let dt = 2.5e-10;
+    let e0 = sys.total_energy();
+    let mut p_prev = powers(&sys, eta, speed, h);
+    let mut integral = [0.0f64; 3];
+    let mut x_prev: Vec<f64> = sys.positions()[..sys.n_mobile()]
+        .iter()
+        .map(|p| p.x)
+        .collect();
+    for _ in 0..4000 {
+        sys.step(dt).unwrap();
+        let p = powers(&sys, eta, speed, h);
+        for k in 0..3 {
+            integral[k] += 0.5 * dt * (p_prev[k] + p[k]);
+        }
+        p_prev = p;
+        for (x, q) in x_prev.iter_mut().zip(sys.positions()) {
+            assert!(
+                (q.x - *x).abs() < 0.5 * l,
+                "a particle wrapped in the window"
+            );
+            *x = q.x;
+        }
+    }
+    let de = sys.total_energy() - e0;
+    let [w_walls, w_flow, diss] = integral;
+    let input = w_walls + w_flow;
+    let residual = input - diss - de;
+    assert!(diss > 0.0);
+    println!(
+        "energy balance over {:.1e} s: walls {w_walls:.4e} J + flow {w_flow:.4e} J = \
+         dissipation {diss:.4e} J + change {de:.4e} J, residual {residual:.3e} J ({:.2e} of the \
+         dissipation); \
+         max overlap {:.3e} R, open magnetic boundary",
+        4000.0 * dt,
+        residual / diss,
+        sys.stress().max_relative_overlap
+    );
+    assert!(w_walls.abs() > 0.1 * diss, "the walls' contacts do work");
+    assert!(residual.abs() < 1e-2 * diss, "{residual} of {diss}");
+}
+
+/// Serial and parallel (threads 1 and 2) runs give bitwise identical stress reports: the
+/// sheared scene under the slab boundary (particle-mesh sums), 15 steps.
+#[test]
+fn stress_is_identical_with_one_and_two_threads() {
+    let run = |threads: usize| {
+        let mut sys = sheared(0.25, MagneticBoundary::Slab, threads);
+        sys.run(15, 1e-9, |_| {}).unwrap();
+        (sys.stress(), sys.walls())
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.0, two.0);
+    assert_eq!(one.1, two.1);
+    assert_eq!(one.0.magnetic_boundary, MagneticBoundary::Slab);
+    assert!(one.0.magnetic.z_column() != DVec3::ZERO);
+}

@@ -67,14 +67,21 @@
 //! \tfrac{\mathrm d}{\mathrm dt}\sum_i m_i(z_i - z_0)v_{i,\alpha} - \sum_i m_iv_{i,z}v_{i,\alpha}$
 //! averages in a steady state to
 //!
-//! $$ \langle\sigma_{\alpha z}\rangle = \tfrac12\langle t^\mathrm{lower}\_\alpha + t^\mathrm{upper}\_\alpha\rangle, $$
+//! $$ \langle\sigma_{\alpha z}\rangle = \tfrac12\langle s^\mathrm{lower}\_\alpha + s^\mathrm{upper}\_\alpha\rangle, $$
 //!
-//! the mean of the tractions the two walls (and poles) exert on the sample,
-//! $t^\mathrm{upper} = -\mathbf F_\mathrm{upper}/A$ and $t^\mathrm{lower} = \mathbf F_\mathrm{lower}/A$
-//! with $\mathbf F$ the forces the particles exert on them (`WallReport::fluid_stress`). The
-//! mid-plane origin matters for one-body forces whose sum is not zero (the drag in shear,
-//! the poles' normal pull): it weighs both walls equally. At a static equilibrium of an
-//! overdamped scene the identity holds at every instant.
+//! the mean of the stress read at the two boundaries,
+//! $\mathbf s^\mathrm{upper} = -\mathbf F_\mathrm{upper}/A$ (the traction the upper wall exerts on the sample) and
+//! $\mathbf s^\mathrm{lower} = \mathbf F_\mathrm{lower}/A$ (minus the lower wall's traction:
+//! its outward normal is $-z$), with $\mathbf F$ the forces the particles exert on the
+//! walls, plus the solvent's on both sides (`WallReport::fluid_stress`). For the shear rows ($\alpha = x, y$) that is
+//! all, poles or not; for $\sigma_{zz}$ between ideal poles it also holds the poles' mean
+//! normal (magnetic) traction, which the wall report does not see. The identity is written
+//! with full velocities; the kinetic part uses velocities relative to the flow, which
+//! differs by the rate of change of $\sum_i m_i\dot\gamma_\alpha(z_i - z_\mathrm{lo})^2/2$
+//! (Couette flow: $u_\alpha = \dot\gamma_\alpha(z - z_\mathrm{lo})$ plus the lower wall's
+//! velocity), zero on average in a steady state. The mid-plane origin matters for one-body
+//! forces whose sum is not zero (the drag in shear, the poles' normal pull): it weighs both
+//! walls equally. In a static equilibrium the identity holds at every instant.
 //!
 //! **The in-plane columns** ($\beta = x, y$) of the contact part are exact everywhere
 //! (short-range pair forces with minimum-image pair vectors). Those of the magnetic part are

@@ -74,11 +74,13 @@ pub struct WallReport {
 impl WallReport {
     /// The sample's stress column $(\sigma_{xz}, \sigma_{yz}, \sigma_{zz})$ \[Pa\] read at the
     /// walls, in the convention of [`crate::stress`] ($\sigma_{xz} > 0$ when the fluid
-    /// resists an upper wall moving in $+x$): the mean of the tractions the two walls exert
-    /// on the sample, $\tfrac12(\mathbf t_\mathrm{lower} - \mathbf t_\mathrm{upper})$ with
-    /// $\mathbf t$ = [`total`](Self::total). In a steady state its average equals that of
-    /// `StressReport::z_column` (the mean over both walls: the drag makes them differ by
-    /// the drag's total force per area).
+    /// resists an upper wall moving in $+x$), the mean of the two walls' readings
+    /// $\tfrac12(\mathbf t_\mathrm{lower} - \mathbf t_\mathrm{upper})$ with $\mathbf t$ =
+    /// [`total`](Self::total): $-\mathbf t_\mathrm{upper}$ is the traction the upper wall
+    /// exerts on the sample, $\mathbf t_\mathrm{lower}$ minus that of the lower wall (whose
+    /// outward normal is $-z$). The two readings differ by the drag's total force per area.
+    /// In a steady state its average equals that of `StressReport::z_column`
+    /// ([`crate::stress`] derives it).
     ///
     /// ```
     /// use mrfluid::prelude::*;

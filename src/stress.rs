@@ -38,7 +38,11 @@
 //! with the viscosity of the drag law ([`Drag::newtonian_viscosity`](crate::Drag::newtonian_viscosity);
 //! a drag without one gives no solvent part, and [`StressReport::viscosity`] is `None`).
 //! Contact pairs include those of a mobile particle with a wall sphere (lever $\mathbf r_{ij}$
-//! to the wall sphere's centre); pairs of two wall spheres are left out. Under the
+//! to the wall sphere's centre); pairs of two wall spheres are left out. With rigid
+//! contacts ([`Overdamped::rigid`](crate::Overdamped::rigid)) $\mathbf F_{ij}$ is the pair's
+//! constraint force in the last step's projection (its accumulated impulse over the time
+//! step, [`System::constraint_forces`](crate::System::constraint_forces) per particle), not
+//! the contact law's force. Under the
 //! [`Overdamped`](crate::Overdamped) integrator the particles have no inertia: the kinetic
 //! part is zero and the drag on particle $i$ is minus the other forces of the last
 //! evaluation, $\mathbf F^\mathrm{drag}\_i = -\mathbf F_i$ (what the integrator used); under
@@ -154,7 +158,8 @@ pub struct StressReport {
     /// overdamped integrator).
     pub kinetic: DMat3,
     /// Contact part $-\frac1V\sum_{(i,j)}\mathbf F_{ij}\otimes\mathbf r_{ij}$ \[Pa\], normal and
-    /// tangential forces, wall-sphere pairs included.
+    /// tangential forces, wall-sphere pairs included (rigid contacts: the constraint forces
+    /// of the last projection).
     pub contact: DMat3,
     /// Magnetic part (dipole slot) \[Pa\]: lever-$z$ column always, the whole tensor for the
     /// open boundary.

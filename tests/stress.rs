@@ -681,3 +681,50 @@ fn stress_is_identical_with_one_and_two_threads() {
     assert_eq!(one.0.magnetic_boundary, MagneticBoundary::Slab);
     assert!(one.0.magnetic.z_column() != DVec3::ZERO);
 }
+
+/// Rigid contacts (`Overdamped::rigid`): the contact part is the virial of the last
+/// projection's pair constraint forces. Checked against the per-particle constraint forces
+/// of `System::constraint_forces`, written as $-\frac1V\sum_i \mathbf F^c_i\otimes
+/// \mathbf r_i$ (open box: every constraint force is internal, so the per-particle sum and
+/// the pair sum are the same identity, in another order of summation); a chain of four
+/// along a strong field along z is compressed along z, so $\sigma_{zz} < 0$ and it dominates.
+/// Tolerance 1e-10 relative: rounding of two summation orders.
+#[test]
+fn rigid_contacts_stress_is_the_constraint_virial() {
+    let pos: Vec<DVec3> = (0..4)
+        .map(|k| {
+            DVec3::new(
+                if k % 2 == 0 { 0.02 } else { -0.02 } * R,
+                0.0,
+                k as f64 * 2.02 * R,
+            )
+        })
+        .collect();
+    let v = 1e-17;
+    let mut sys = System::builder()
+        .magnetic_particles(&pos, R, iron())
+        .applied_field(DVec3::new(0.0, 0.0, 1.0))
+        .fluid_volume(v)
+        .dipoles(DipoleForce::new())
+        .drag(Stokes::new(0.1).unwrap())
+        .integrator(mrfluid::Overdamped::rigid(1e-4).unwrap())
+        .build()
+        .unwrap();
+    let dt = sys.time_step().unwrap().recommended();
+    for _ in 0..200 {
+        sys.step(dt).unwrap();
+    }
+    let s = sys.stress();
+    let mut expected = DMat3::ZERO;
+    for (f, r) in sys.constraint_forces().iter().zip(sys.positions()) {
+        expected -= outer(*f, *r) / v;
+    }
+    let contact = s.contact;
+    let scale = max_abs(expected);
+    assert!(scale > 0.0, "the chain is pressed together");
+    assert!(
+        max_abs(contact - expected) <= 1e-10 * scale,
+        "{contact} vs {expected}"
+    );
+    assert!(contact.z_axis.z < 0.0 && contact.z_axis.z.abs() >= 0.9 * scale);
+}

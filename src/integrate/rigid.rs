@@ -156,13 +156,16 @@ impl RigidContacts {
     /// candidate `pairs` (radii `radii` \[m\], minimum image of `sim_box`), adding the
     /// constraint forces $\gamma_i\delta\mathbf r_i/\Delta t$ \[N\] of a step `dt` \[s\] to
     /// `forces` (all particles). Returns what the iteration did; the positions are left at
-    /// the last sweep also when it did not converge. `impulses` is scratch (one per pair).
+    /// the last sweep also when it did not converge. `impulses` is scratch (one per pair);
+    /// `pair_forces` receives each pair's constraint force \[N\] on its first particle (the
+    /// second feels the opposite), for the contact virial of [`crate::System::stress`].
     pub(crate) fn project(
         &self,
         input: ProjectionInput<'_>,
         positions: &mut [DVec3],
         forces: &mut [DVec3],
         impulses: &mut Vec<f64>,
+        pair_forces: &mut Vec<DVec3>,
         dt: f64,
     ) -> ProjectionReport {
         let ProjectionInput {
@@ -175,6 +178,8 @@ impl RigidContacts {
         let inv_dt = 1.0 / dt;
         impulses.clear();
         impulses.resize(pairs.len(), 0.0);
+        pair_forces.clear();
+        pair_forces.resize(pairs.len(), DVec3::ZERO);
         let mut correct = |k: usize, worst: &mut f64, moved: &mut bool| {
             let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
             let d = sim_box.minimum_image(positions[i] - positions[j]);
@@ -209,6 +214,7 @@ impl RigidContacts {
             let f = (s * inv_dt) * n;
             forces[i] += f;
             forces[j] -= f;
+            pair_forces[k] += f;
             *moved = true;
         };
         let mut first = None;

@@ -403,6 +403,7 @@ impl System {
             // use: re-evaluate (the constraint part returns with the next projection)
             st.forces_current = false;
             sc.constraint_forces.fill(DVec3::ZERO);
+            sc.constraint_pairs.clear();
         }
         st.last_report = None;
         m.b_applied = c.applied_field;

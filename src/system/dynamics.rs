@@ -393,6 +393,7 @@ impl System {
         copy_into(&mut s.m_prev2, &sc.m_prev2);
         copy_into(&mut s.at_solve, &sc.at_solve);
         copy_into(&mut s.constraint_forces, &sc.constraint_forces);
+        s.constraint_pairs.clone_from(&sc.constraint_pairs);
         s.state.time = st.time;
         s.state.step = st.step;
         s.state.solved = st.solved;
@@ -421,6 +422,7 @@ impl System {
         copy_into(&mut sc.m_prev2, &s.m_prev2);
         copy_into(&mut sc.at_solve, &s.at_solve);
         copy_into(&mut sc.constraint_forces, &s.constraint_forces);
+        sc.constraint_pairs.clone_from(&s.constraint_pairs);
         st.time = s.state.time;
         st.step = s.state.step;
         st.solved = s.state.solved;
@@ -691,6 +693,7 @@ impl System {
     ) -> Result<(ProjectionReport, bool), StepError> {
         let (st, m, sc) = (&mut self.state, &self.models, &mut self.scratch);
         sc.constraint_forces.fill(DVec3::ZERO);
+        sc.constraint_pairs.clear();
         let Some(list) = &mut sc.neighbours else {
             return Ok((ProjectionReport::default(), false));
         };
@@ -706,7 +709,15 @@ impl System {
             &mut st.positions,
             &mut sc.constraint_forces,
             &mut sc.impulses,
+            &mut sc.pair_forces,
             dt,
+        );
+        sc.constraint_pairs.extend(
+            list.pairs()
+                .iter()
+                .zip(&sc.pair_forces)
+                .filter(|(_, f)| **f != DVec3::ZERO)
+                .map(|(&(i, j), &f)| (i, j, f)),
         );
         if !report.converged {
             return Err(StepError::ContactsNotConverged {

@@ -183,6 +183,11 @@ pub(crate) struct Scratch {
     /// Rigid contacts only: the accumulated impulse of each candidate pair in the last
     /// projection [N s] (scratch).
     pub impulses: Vec<f64>,
+    /// Rigid contacts only: scratch for the constraint force of each candidate pair.
+    pub pair_forces: Vec<DVec3>,
+    /// Rigid contacts only: the pairs of the last projection with a constraint force, and
+    /// that force \[N\] on the first particle of the pair.
+    pub constraint_pairs: Vec<(u32, u32, DVec3)>,
 }
 
 /// Saved state for rollback.
@@ -196,4 +201,5 @@ pub(crate) struct Snapshot {
     pub since_solve: u32,
     pub history: u8,
     pub constraint_forces: Vec<DVec3>,
+    pub constraint_pairs: Vec<(u32, u32, DVec3)>,
 }

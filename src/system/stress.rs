@@ -91,7 +91,19 @@ impl System {
         // contacts: pair virial over the pairs the law sees
         let mut contact = DMat3::ZERO;
         let mut max_relative_overlap = 0.0f64;
-        if let Some(law) = &m.contacts {
+        if m.integrator.rigid_contacts().is_some() {
+            // rigid contacts: the constraint forces of the last projection, per pair
+            for &(i, j, f) in &self.scratch.constraint_pairs {
+                let (i, j) = (i as usize, j as usize);
+                let d = sim_box.minimum_image(st.positions[i] - st.positions[j]);
+                let overlap = m.radii[i] + m.radii[j] - d.length();
+                if overlap > 0.0 {
+                    max_relative_overlap =
+                        max_relative_overlap.max(overlap / m.radii[i].min(m.radii[j]));
+                }
+                contact += outer(f, d);
+            }
+        } else if let Some(law) = &m.contacts {
             let mut ctx = ForceContext::new(&st.positions, &st.velocities, &m.radii)
                 .with_angular_velocities(&st.angular_velocities)
                 .with_inverse_masses(&m.inv_mass_all)

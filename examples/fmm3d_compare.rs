@@ -15,7 +15,7 @@
 //! writes one little-endian binary file: `N` as `u64`, then for each particle
 //! position \[m\], moment [A m^2], reference field \[T\] (nine `f64`).
 //!
-//! `measure` reads the file and, for requested accuracies 1e-3 ... 1e-7, times one field
+//! `measure` reads the file and, for requested accuracies 1e-3 ... 1e-9, times one field
 //! evaluation of `FastMultipole` (one thread) **from scratch** (a new operator: tree,
 //! interaction lists and all preparation included; median of 3) and **inside a solve**
 //! (the same operator called again at the same positions with new moments, as in every
@@ -135,7 +135,7 @@ fn measure(path: &str) -> Result<(), Box<dyn Error>> {
     println!("| requested | from scratch | inside a solve | e_2 | e_max |");
     println!("|---|---|---|---|---|");
     let mut b = vec![DVec3::ZERO; n];
-    for eps in [1e-3, 1e-4, 1e-5, 1e-6, 1e-7] {
+    for eps in [1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9] {
         let (mut cold_cpu, mut cold_wall) = (Vec::new(), Vec::new());
         for _ in 0..3 {
             let (t, c) = (Instant::now(), cpu_seconds());

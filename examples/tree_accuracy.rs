@@ -6,7 +6,11 @@
 //! cargo run --release --example tree_accuracy -- --quick # N <= 1e5
 //! cargo run --release --example tree_accuracy -- --calibrate  # error vs order, all scenes
 //! cargo run --release --features rayon --example tree_accuracy -- --threads 100000 1e-5 [LEAF]
+//! cargo run --release --features rayon --example tree_accuracy -- --prepared 100000 1e-5 1 2
 //! ```
+//!
+//! `--prepared N EPS [THREADS...]` times the operator prepared once per geometry against
+//! the unprepared one (memory budget 0), at each thread count given (default 1).
 //!
 //! `--threads N EPS` times `fields` and `fields_and_forces` serially and on 2 threads
 //! (`FastMultipole::with_threads`) and checks that the results agree bit for bit.
@@ -377,8 +381,106 @@ fn time_threads(n: usize, eps: f64, leaf: Option<usize>) {
     println!("bitwise identical: {}", out[0] == out[1]);
 }
 
+/// The operator prepared once per geometry (`--prepared N EPS [THREADS...]`). Settings,
+/// at each thread count: unfused translations without prepared data (the arithmetic of the
+/// previous version), fused translations, and fused translations with the prepared
+/// near-field data (budget 1 GiB). For each: the first call (tree, lists, prepared data,
+/// fields) and a cold sequence of 8 field evaluations at fixed positions (a typical solve
+/// from cold); then `ROUNDS` rounds in which every setting evaluates the fields once in turn
+/// (the calls of a solve after the first), keeping the fastest wall time and the fastest CPU
+/// time of this thread per setting, so that all settings see the same machine load; then
+/// `fields_and_forces` (fastest of 2). Also the operator's bytes per particle (prepared part
+/// in brackets) and whether the settings give bit-for-bit the same results (fused and
+/// unfused separately).
+fn time_prepared(n: usize, eps: f64, threads: &[usize]) {
+    const ROUNDS: usize = 5;
+    let mut rng = Rng::new(11);
+    let pos = suspension(n, 0.3, &mut rng);
+    let mom = moments(n, false, &mut rng);
+    let mut ops = Vec::new();
+    for &t in threads {
+        for (budget, fused) in [(0, false), (0, true), (1 << 30, true)] {
+            let fmm = FastMultipole::new(eps)
+                .expect("accuracy in range")
+                .with_memory_budget(budget)
+                .with_fused_translations(fused);
+            #[cfg(feature = "rayon")]
+            let fmm = fmm.with_threads(t);
+            ops.push((t, budget, fused, fmm));
+        }
+    }
+    let mut b = vec![DVec3::ZERO; n];
+    let mut cold = Vec::new();
+    for (.., fmm) in ops.iter_mut() {
+        let (start, cpu0) = (Instant::now(), cpu_seconds());
+        fmm.fields(&pos, &mom, &mut b);
+        let first = (start.elapsed().as_secs_f64(), cpu_seconds() - cpu0);
+        for _ in 1..8 {
+            fmm.fields(&pos, &mom, &mut b);
+        }
+        cold.push((first, start.elapsed().as_secs_f64()));
+    }
+    let mut best = vec![(f64::INFINITY, f64::INFINITY); ops.len()];
+    for _ in 0..ROUNDS {
+        for ((.., fmm), best) in ops.iter_mut().zip(best.iter_mut()) {
+            let (start, cpu0) = (Instant::now(), cpu_seconds());
+            fmm.fields(&pos, &mom, &mut b);
+            best.0 = best.0.min(start.elapsed().as_secs_f64());
+            best.1 = best.1.min(cpu_seconds() - cpu0);
+        }
+    }
+    let mut out: [Vec<(Vec<DVec3>, Vec<DVec3>)>; 2] = [Vec::new(), Vec::new()];
+    for (k, (t, budget, fused, fmm)) in ops.iter_mut().enumerate() {
+        let (mut bb, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+        let mut t_ff = f64::INFINITY;
+        for _ in 0..2 {
+            let start = Instant::now();
+            fmm.fields_and_forces(&pos, &mom, &mut bb, &mut f);
+            t_ff = t_ff.min(start.elapsed().as_secs_f64());
+        }
+        let st = fmm.stats();
+        let ((first, first_cpu), cold8) = cold[k];
+        let (wall, cpu) = best[k];
+        println!(
+            "N {n} eps {eps:.0e} threads {t} budget {budget} fused {fused}: first call {first:.3} s \
+             (CPU {first_cpu:.3} s), cold solve of 8 evaluations {cold8:.3} s; fields {wall:.3} s = \
+             {:.2} us/particle wall, CPU of this thread {:.2} us/particle; fields_and_forces \
+             {t_ff:.3} s; {:.0} B/particle ({:.0} prepared); rebuilt {}",
+            wall / n as f64 * 1e6,
+            cpu / n as f64 * 1e6,
+            fmm.memory_bytes() as f64 / n as f64,
+            st.prepared_bytes as f64 / n as f64,
+            st.rebuilt,
+        );
+        out[usize::from(*fused)].push((bb, f));
+    }
+    let same = |v: &[(Vec<DVec3>, Vec<DVec3>)]| v.windows(2).all(|w| w[0] == w[1]);
+    println!(
+        "bitwise identical over threads and budgets: unfused {}, fused {}; peak RSS {:.0} MB",
+        same(&out[0]),
+        same(&out[1]),
+        peak_rss_kib() / 1024.0
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if let Some(k) = args.iter().position(|a| a == "--prepared") {
+        let v = |i: usize| args.get(k + i).cloned().unwrap_or_default();
+        let mut threads: Vec<usize> = args[k + 3.min(args.len() - k)..]
+            .iter()
+            .filter_map(|a| a.parse().ok())
+            .collect();
+        if threads.is_empty() || cfg!(not(feature = "rayon")) {
+            threads = vec![1];
+        }
+        time_prepared(
+            v(1).parse().unwrap_or(100_000),
+            v(2).parse().unwrap_or(1e-5),
+            &threads,
+        );
+        return;
+    }
     if let Some(k) = args.iter().position(|a| a == "--time") {
         let v = |i: usize| args.get(k + i).cloned().unwrap_or_default();
         time_parameters(

@@ -139,6 +139,18 @@ impl Batch {
     }
 }
 
+/// $a b + c$: fused (one rounding, [`f64::mul_add`]) if `F`, else a product and a sum.
+/// Only instantiated with `F = true` in functions compiled for a CPU with FMA, where it is
+/// one instruction.
+#[inline(always)]
+fn madd<const F: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if F {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
+    }
+}
+
 /// Index of the coefficient $(n, m)$, $0\le m\le n$, in a packed triangular array.
 #[inline(always)]
 pub(super) fn idx(n: usize, m: usize) -> usize {
@@ -605,7 +617,14 @@ impl Operators {
 
     /// `x` \*= phases row-wise (per column), or by their conjugates.
     #[inline(always)]
-    fn batch_phase(&self, x: &mut [Row], c: &[Row], s: &[Row], conj: bool, q: usize) {
+    fn batch_phase<const F: bool>(
+        &self,
+        x: &mut [Row],
+        c: &[Row],
+        s: &[Row],
+        conj: bool,
+        q: usize,
+    ) {
         let nc = self.nc;
         let (re, im) = x[..2 * nc].split_at_mut(nc);
         let sign = if conj { -1.0 } else { 1.0 };
@@ -618,8 +637,8 @@ impl Operators {
                 for t in 0..LANES {
                     let (u, v) = (a[t], b[t]);
                     let st = sign * sm[t];
-                    a[t] = u * cm[t] - v * st;
-                    b[t] = u * st + v * cm[t];
+                    a[t] = madd::<F>(u, cm[t], -(v * st));
+                    b[t] = madd::<F>(u, st, v * cm[t]);
                 }
             }
         }
@@ -627,7 +646,7 @@ impl Operators {
 
     /// `dst` = swap(`src`), column-wise, using the parity classes.
     #[inline(always)]
-    fn batch_swap(&self, kind: Kind, src: &[Row], dst: &mut [Row], q: usize) {
+    fn batch_swap<const F: bool>(&self, kind: Kind, src: &[Row], dst: &mut [Row], q: usize) {
         let nc = self.nc;
         let sw = &self.swap[kind as usize];
         dst[0] = src[0];
@@ -647,8 +666,8 @@ impl Operators {
                     let v = &src[2 * c];
                     let (u1, u2) = (k1[c], k2[c]);
                     for t in 0..LANES {
-                        a1[t] += u1 * v[t];
-                        a2[t] += u2 * v[t];
+                        a1[t] = madd::<F>(u1, v[t], a1[t]);
+                        a2[t] = madd::<F>(u2, v[t], a2[t]);
                     }
                 }
                 dst[base + cl.out0 + 2 * r] = a1;
@@ -661,7 +680,7 @@ impl Operators {
                 for c in 0..ni {
                     let v = &src[2 * c];
                     for t in 0..LANES {
-                        a1[t] += k1[c] * v[t];
+                        a1[t] = madd::<F>(k1[c], v[t], a1[t]);
                     }
                 }
                 dst[base + cl.out0 + 2 * r] = a1;
@@ -671,39 +690,39 @@ impl Operators {
 
     /// Rotates every column of `b.x` (of `kind`, degrees $\le q$) into its frame.
     #[inline(always)]
-    fn batch_forward(&self, kind: Kind, b: &mut Batch, q: usize) {
+    fn batch_forward<const F: bool>(&self, kind: Kind, b: &mut Batch, q: usize) {
         let p = self.p;
         let (c1, rest) = b.e.split_at(p + 1);
         let (s1, rest) = rest.split_at(p + 1);
         let (c2, s2) = rest.split_at(p + 1);
-        self.batch_phase(&mut b.x, c1, s1, false, q);
-        self.batch_swap(kind, &b.x, &mut b.y, q);
-        self.batch_phase(&mut b.y, c2, s2, false, q);
-        self.batch_swap(kind, &b.y, &mut b.x, q);
+        self.batch_phase::<F>(&mut b.x, c1, s1, false, q);
+        self.batch_swap::<F>(kind, &b.x, &mut b.y, q);
+        self.batch_phase::<F>(&mut b.y, c2, s2, false, q);
+        self.batch_swap::<F>(kind, &b.y, &mut b.x, q);
     }
 
     /// Rotates every column of `b.x` (of `kind`, degrees $\le q$) back from its frame.
     #[inline(always)]
-    fn batch_backward(&self, kind: Kind, b: &mut Batch, q: usize) {
+    fn batch_backward<const F: bool>(&self, kind: Kind, b: &mut Batch, q: usize) {
         let p = self.p;
         let (c1, rest) = b.e.split_at(p + 1);
         let (s1, rest) = rest.split_at(p + 1);
         let (c2, s2) = rest.split_at(p + 1);
-        self.batch_swap(kind, &b.x, &mut b.y, q);
-        self.batch_phase(&mut b.y, c2, s2, true, q);
-        self.batch_swap(kind, &b.y, &mut b.x, q);
-        self.batch_phase(&mut b.x, c1, s1, true, q);
+        self.batch_swap::<F>(kind, &b.x, &mut b.y, q);
+        self.batch_phase::<F>(&mut b.y, c2, s2, true, q);
+        self.batch_swap::<F>(kind, &b.y, &mut b.x, q);
+        self.batch_phase::<F>(&mut b.x, c1, s1, true, q);
     }
 
     /// Batched mutual M2L. On entry `b.x` holds, per pair `i`, the multipoles of the two
     /// cells in columns `2i` (cell A) and `2i + 1` (cell B), set up by
     /// [`Batch::set_pair`]. On exit `b.x` holds the local expansions: column `2i` the one
     /// about B (from A), `2i + 1` the one about A (from B). Only degrees $n\le q$ are read
-    /// and written.
+    /// and written. With `F`, the products and sums are fused (see [`madd`]).
     #[inline(always)]
-    pub(super) fn m2l_batch(&self, b: &mut Batch, q: usize) {
+    pub(super) fn m2l_batch<const F: bool>(&self, b: &mut Batch, q: usize) {
         let nc = self.nc;
-        self.batch_forward(Kind::Multipole, b, q);
+        self.batch_forward::<F>(Kind::Multipole, b, q);
         // z translation: out(k,l) = (-1)^l sum_n (-1)^n x(n,l) G(n+k), G per column
         {
             let (xre, xim) = b.x[..2 * nc].split_at(nc);
@@ -719,8 +738,8 @@ impl Operators {
                         let (xr, xi) = (&xre[kk], &xim[kk]);
                         for t in 0..LANES {
                             let gt = sg * g[t];
-                            ar[t] += xr[t] * gt;
-                            ai[t] += xi[t] * gt;
+                            ar[t] = madd::<F>(xr[t], gt, ar[t]);
+                            ai[t] = madd::<F>(xi[t], gt, ai[t]);
                         }
                     }
                     yre[idx(k, l)] = ar;
@@ -732,7 +751,7 @@ impl Operators {
             }
         }
         std::mem::swap(&mut b.x, &mut b.y);
-        self.batch_backward(Kind::Local, b, q);
+        self.batch_backward::<F>(Kind::Local, b, q);
     }
 
     /// Batched M2M: column `c` of `b.x`, a child multipole, becomes its contribution to the
@@ -741,7 +760,7 @@ impl Operators {
     pub(super) fn m2m_batch(&self, b: &mut Batch) {
         let p = self.p;
         let nc = self.nc;
-        self.batch_forward(Kind::Multipole, b, p);
+        self.batch_forward::<false>(Kind::Multipole, b, p);
         {
             let (xre, xim) = b.x[..2 * nc].split_at(nc);
             let (yre, yim) = b.y[..2 * nc].split_at_mut(nc);
@@ -762,7 +781,7 @@ impl Operators {
             }
         }
         std::mem::swap(&mut b.x, &mut b.y);
-        self.batch_backward(Kind::Multipole, b, p);
+        self.batch_backward::<false>(Kind::Multipole, b, p);
     }
 
     /// Batched L2L: column `c` of `b.x`, a parent local expansion, becomes the one about
@@ -771,7 +790,7 @@ impl Operators {
     pub(super) fn l2l_batch(&self, b: &mut Batch) {
         let p = self.p;
         let nc = self.nc;
-        self.batch_forward(Kind::Local, b, p);
+        self.batch_forward::<false>(Kind::Local, b, p);
         {
             let (xre, xim) = b.x[..2 * nc].split_at(nc);
             let (yre, yim) = b.y[..2 * nc].split_at_mut(nc);
@@ -792,7 +811,7 @@ impl Operators {
             }
         }
         std::mem::swap(&mut b.x, &mut b.y);
-        self.batch_backward(Kind::Local, b, p);
+        self.batch_backward::<false>(Kind::Local, b, p);
     }
 
     /// Regular harmonics $R_n^m$, $n\le q$, of `LANES` points at once.
@@ -1531,7 +1550,7 @@ mod tests {
             mults.push(pair);
             ds.push(d);
         }
-        ops.m2l_batch(&mut batch, p);
+        ops.m2l_batch::<false>(&mut batch, p);
         let mut tmp = vec![0.0; 2 * nc];
         for i in 0..LANES / 2 {
             let rot = Rotation::new(ds[i], p);

@@ -37,6 +37,10 @@ pub struct TreeStats {
     pub direct_pairs: usize,
     /// Whether the last call rebuilt the tree (positions changed) or reused it.
     pub rebuilt: bool,
+    /// Bytes of prepared near-field data (the inverse distances of the directly summed
+    /// pairs, 8 per pair) the last call used or filled; 0 when they exceed the memory
+    /// budget ([`FastMultipole::with_memory_budget`]).
+    pub prepared_bytes: usize,
 }
 
 /// Fast multipole method for the dipolar fields (Eq. 8) and forces (Eqs. 3-4) of $N$ point
@@ -94,11 +98,16 @@ pub struct TreeStats {
 /// # Cost and state
 /// The tree and the interaction lists are rebuilt only when the positions change (compared
 /// bitwise with the previous call), so repeated calls at fixed positions, as in the
-/// self-consistent moment solve, cost only the expansion passes and the direct sums. All
+/// self-consistent moment solve, cost only the expansion passes and the direct sums. The
+/// first call after a change of positions can also store the inverse distances of the
+/// directly summed pairs for the following calls, within a memory budget
+/// ([`with_memory_budget`](Self::with_memory_budget); results do not depend on it). All
 /// buffers are kept between calls: at a stable $N$ nothing is allocated. Memory is $O(N)$,
-/// 400 to 650 bytes per particle at $\varepsilon = 10^{-5}$ ([`memory_bytes`](Self::memory_bytes)).
-/// Evaluations are deterministic; serial by default, with the far and near fields on two
-/// threads after [`with_threads`](Self::with_threads) (feature `rayon`), bitwise identical
+/// 500 to 900 bytes per particle at $\varepsilon = 10^{-5}$ without the prepared data
+/// ([`memory_bytes`](Self::memory_bytes)). The translations use fused multiply-adds on
+/// CPUs with FMA ([`with_fused_translations`](Self::with_fused_translations)).
+/// Evaluations are deterministic; serial by default, with the far and near fields as three
+/// tasks after [`with_threads`](Self::with_threads) (feature `rayon`), bitwise identical
 /// either way. See `examples/tree_accuracy.rs` for timings.
 ///
 /// # Degenerate input
@@ -136,17 +145,34 @@ pub struct FastMultipole {
     scale: f64,
     /// M2L pairs by translation order `q` (index `q`, $q\le p$).
     m2l: Vec<Vec<[u32; 2]>>,
+    /// `split[q]`: pairs `m2l[q][..split[q]]` form the first translation segment, the rest
+    /// the second (see `split_translations`).
+    split: Vec<usize>,
     p2p: Vec<[u32; 2]>,
     p2p_self: Vec<u32>,
     stack: Vec<[u32; 2]>,
     mult: Vec<f64>,
     local: Vec<f64>,
     has_local: Vec<bool>,
+    /// Local expansions from the second translation segment, added to `local` in a fixed
+    /// order before the downward pass.
+    local2: Vec<f64>,
+    has_local2: Vec<bool>,
     soa: Soa,
+    /// Prepared inverse distances of the directly summed pairs (`near::FILL`/`LOAD`).
+    inv_r: Vec<f64>,
+    /// Whether `inv_r` holds the current geometry's values.
+    inv_r_ready: bool,
+    /// Largest size of `inv_r` \[bytes\].
+    budget: usize,
+    /// What this evaluation's direct sums do with `inv_r`.
+    near_mode: u8,
     batch: Batch,
+    batch2: Batch,
     rows: Vec<harmonics::Row>,
     stats: TreeStats,
     simd: dispatch::Simd,
+    fused: bool,
     threads: usize,
 }
 
@@ -161,6 +187,9 @@ impl std::fmt::Debug for FastMultipole {
             .finish_non_exhaustive()
     }
 }
+
+/// Default memory budget of the prepared near-field data \[bytes\]: 1 GiB.
+const DEFAULT_BUDGET: usize = 1 << 30;
 
 /// Smallest accuracy accepted by [`FastMultipole::new`].
 pub const MIN_ACCURACY: f64 = 1e-10;
@@ -250,29 +279,41 @@ impl FastMultipole {
             valid: false,
             scale: 1.0,
             m2l: vec![Vec::new(); order + 1],
+            split: vec![0; order + 1],
             p2p: Vec::new(),
             p2p_self: Vec::new(),
             stack: Vec::new(),
             mult: Vec::new(),
             local: Vec::new(),
             has_local: Vec::new(),
+            local2: Vec::new(),
+            has_local2: Vec::new(),
             soa: Soa::default(),
+            inv_r: Vec::new(),
+            inv_r_ready: false,
+            budget: DEFAULT_BUDGET,
+            near_mode: near::COMPUTE,
             batch: Batch::new(order),
+            batch2: Batch::new(order),
             rows: vec![[0.0; LANES]; 4 * nc],
             stats: TreeStats::default(),
             simd: dispatch::Simd::detect(),
+            fused: true,
             threads: 1,
         }
     }
 
-    /// Runs the far-field passes (upward pass and translations) and the near-field direct
-    /// sums of each evaluation side by side on two rayon tasks when `threads` is not 1
-    /// (`0` or `>= 2`; feature `rayon`); `1` (the default) is serial. The two tasks touch
-    /// disjoint buffers and keep the serial order of operations, so the results are bitwise
-    /// identical to the serial ones, for any pool size. They run on the current rayon pool
-    /// (choose it with [`rayon::ThreadPool::install`]); the tree build and the downward
-    /// pass stay serial, so at most two cores are used and the speed-up is below two
-    /// (measured in `docs/performance.md`).
+    /// Runs the far-field passes and the near-field direct sums of each evaluation as rayon
+    /// tasks when `threads` is not 1 (`0` or `>= 2`; feature `rayon`); `1` (the default) is
+    /// serial. The near field is one task; the far field is the upward pass followed by the
+    /// translations split into two segments of about equal cost (by the tree alone, never
+    /// by the thread count), each accumulating into its own local expansions, which the
+    /// downward pass adds in a fixed order. The tasks touch disjoint buffers and keep the
+    /// serial order of operations (the serial path runs the same segments), so the results
+    /// are bitwise identical to the serial ones, for any pool size. They run on the current
+    /// rayon pool (choose it with [`rayon::ThreadPool::install`]); the tree build and the
+    /// downward pass stay serial, so at most three cores are used and the speed-up on two is
+    /// below two (measured in `docs/performance.md`).
     ///
     /// ```
     /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_threads(2);
@@ -283,6 +324,54 @@ impl FastMultipole {
     pub fn with_threads(mut self, threads: usize) -> Self {
         self.threads = threads;
         self
+    }
+
+    /// Sets the memory budget `bytes` \[bytes\] of the data prepared once per geometry: the
+    /// inverse distances $u = 1/r$ of the directly summed pairs, 8 bytes per pair (about 520
+    /// pairs per particle at $\varepsilon = 10^{-5}$, i.e. about 4.2 kB per particle). They are
+    /// computed by the first evaluation after the positions change and read by the following
+    /// ones (the moment iterations of a self-consistent solve), which then skip a square
+    /// root and a division per pair. The values are the very bits the direct sums compute,
+    /// so results do not depend on the budget. When they need more than `bytes` they are
+    /// not stored and every evaluation computes them. Default $2^{30}$ bytes
+    /// (1 GiB: prepared up to about $2\cdot10^5$ particles); `0` turns the preparation off.
+    ///
+    /// ```
+    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_memory_budget(0);
+    /// assert_eq!(fmm.memory_budget(), 0);
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn with_memory_budget(mut self, bytes: usize) -> Self {
+        self.budget = bytes;
+        self
+    }
+
+    /// The memory budget of the prepared data \[bytes\]; see
+    /// [`with_memory_budget`](Self::with_memory_budget).
+    pub fn memory_budget(&self) -> usize {
+        self.budget
+    }
+
+    /// Whether the translations (M2L) may use fused multiply-add instructions, on CPUs that
+    /// have them (x86-64 with AVX2 and FMA; detected at run time). Default `true`: they
+    /// are faster there (`docs/performance.md`), but the fields and forces then differ in
+    /// the last bits from those of a CPU without FMA (well below the requested accuracy).
+    /// With `false` the results are bitwise the same on every instruction set. Either way
+    /// they are bitwise the same for every thread count and memory budget.
+    ///
+    /// ```
+    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_fused_translations(false);
+    /// assert!(!fmm.fused_translations());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn with_fused_translations(mut self, fused: bool) -> Self {
+        self.fused = fused;
+        self
+    }
+
+    /// The setting of [`with_fused_translations`](Self::with_fused_translations).
+    pub fn fused_translations(&self) -> bool {
+        self.fused
     }
 
     /// The thread setting (`1` serial, otherwise far and near field side by side); see
@@ -331,11 +420,15 @@ impl FastMultipole {
                 + self.stack.capacity())
                 * size_of::<[u32; 2]>()
             + self.p2p_self.capacity() * size_of::<u32>()
-            + (self.mult.capacity() + self.local.capacity()) * size_of::<f64>()
+            + self.inv_r.capacity() * size_of::<f64>()
+            + (self.mult.capacity() + self.local.capacity() + self.local2.capacity())
+                * size_of::<f64>()
             + self.rows.capacity() * size_of::<harmonics::Row>()
             + self.has_local.capacity()
+            + self.has_local2.capacity()
+            + self.split.capacity() * size_of::<usize>()
             + self.soa.bytes()
-            + (self.batch.x.len() * 4) * size_of::<harmonics::Row>()
+            + (self.batch.x.len() * 4 + self.batch2.x.len() * 4) * size_of::<harmonics::Row>()
     }
 
     /// Rebuilds the tree and the interaction lists for `positions` (all finite).
@@ -345,6 +438,7 @@ impl FastMultipole {
         self.cached.clear();
         self.cached.extend_from_slice(positions);
         self.valid = true;
+        self.inv_r_ready = false;
         let root = self.tree.cells[0];
         self.scale = if root.radius > 0.0 {
             0.5 / root.radius
@@ -356,6 +450,8 @@ impl FastMultipole {
         self.mult.resize(ncell * w, 0.0);
         self.local.resize(ncell * w, 0.0);
         self.has_local.resize(ncell, false);
+        self.local2.resize(ncell * w, 0.0);
+        self.has_local2.resize(ncell, false);
         self.traverse();
         // pairs sharing a cell next to each other: its expansions stay in cache
         for list in self.m2l.iter_mut() {
@@ -383,7 +479,30 @@ impl FastMultipole {
                     })
                     .sum::<usize>(),
             rebuilt: true,
+            prepared_bytes: 0,
         };
+        self.split_translations();
+    }
+
+    /// Splits the translation lists into two segments of about equal cost, the second
+    /// accumulating into its own local expansions, so that the translations can run as two
+    /// tasks beside the near field. The split depends on the tree only, never on the thread
+    /// count, and the serial path runs the same two segments: results are bitwise identical
+    /// for any thread count. Cost model: a mutual M2L of order $q$ costs about
+    /// `direct_cost(q)` direct pairs; the first segment (run after the upward pass, on
+    /// the first task) takes half of translations plus near field, the second task runs the
+    /// near field and then the rest.
+    fn split_translations(&mut self) {
+        let m2l_cost: usize = (self.m2l.iter().enumerate())
+            .map(|(q, list)| list.len() * direct_cost(q))
+            .sum();
+        let mut remaining = m2l_cost.div_ceil(2) + self.stats.direct_pairs / 2;
+        for (q, list) in self.m2l.iter().enumerate() {
+            // direct_cost grows with q: once a list is cut, the later ones are all second
+            let k = list.len().min(remaining / direct_cost(q));
+            self.split[q] = k;
+            remaining -= k * direct_cost(q);
+        }
     }
 
     /// Dual tree traversal: fills the M2L and direct interaction lists.
@@ -479,7 +598,24 @@ impl FastMultipole {
         }
         let want_forces = forces.is_some();
         self.soa.set_moments(moments, &self.tree.perm, want_forces);
+        let prepared = self.stats.direct_pairs * std::mem::size_of::<f64>();
+        self.near_mode = if prepared == 0 || prepared > self.budget {
+            self.inv_r = Vec::new();
+            self.inv_r_ready = false;
+            self.stats.prepared_bytes = 0;
+            near::COMPUTE
+        } else if self.inv_r_ready {
+            near::LOAD
+        } else {
+            self.inv_r.clear();
+            self.inv_r.resize(self.stats.direct_pairs, 0.0);
+            near::FILL
+        };
         dispatch::passes(self, want_forces);
+        if self.near_mode == near::FILL {
+            self.inv_r_ready = true;
+            self.stats.prepared_bytes = prepared;
+        }
         let s = &self.soa;
         for (k, &i) in self.tree.perm.iter().enumerate() {
             fields[i as usize] = MU0_OVER_4PI * DVec3::new(s.bx[k], s.by[k], s.bz[k]);
@@ -502,11 +638,12 @@ impl FastMultipole {
                 tree: &self.tree,
                 scale: self.scale,
                 m2l: &self.m2l,
+                split: &self.split,
                 moments,
                 mult: &mut self.mult,
-                local: &mut self.local,
-                has_local: &mut self.has_local,
-                batch: &mut self.batch,
+                local: [&mut self.local, &mut self.local2],
+                has_local: [&mut self.has_local, &mut self.has_local2],
+                batch: [&mut self.batch, &mut self.batch2],
                 rows: &mut self.rows,
             },
             NearJob {
@@ -514,6 +651,8 @@ impl FastMultipole {
                 p2p_self: &self.p2p_self,
                 p2p: &self.p2p,
                 near,
+                mode: self.near_mode,
+                inv_r: &mut self.inv_r,
             },
         )
     }
@@ -522,6 +661,13 @@ impl FastMultipole {
     /// (`LANES` particles at a time).
     #[inline(always)]
     fn downward(&mut self, forces: bool) {
+        // the second translation segment, added in a fixed order
+        for (l, &l2) in self.local.iter_mut().zip(&self.local2) {
+            *l += l2;
+        }
+        for (h, &h2) in self.has_local.iter_mut().zip(&self.has_local2) {
+            *h |= h2;
+        }
         let ops = &self.ops;
         let w = 2 * ops.nc;
         let cells = &self.tree.cells;
@@ -595,30 +741,55 @@ impl FastMultipole {
 }
 
 /// The upward pass and the translations: they read the sorted moments and write the
-/// multipole and local expansions.
-struct FarJob<'a> {
+/// multipole and local expansions (the two translation segments into their own buffers).
+pub(super) struct FarJob<'a> {
     ops: &'a Operators,
     tree: &'a Tree,
     scale: f64,
     m2l: &'a [Vec<[u32; 2]>],
+    split: &'a [usize],
     moments: [&'a [f64]; 3],
     mult: &'a mut [f64],
-    local: &'a mut [f64],
-    has_local: &'a mut [bool],
-    batch: &'a mut Batch,
+    local: [&'a mut [f64]; 2],
+    has_local: [&'a mut [bool]; 2],
+    batch: [&'a mut Batch; 2],
     rows: &'a mut [harmonics::Row],
 }
 
-impl FarJob<'_> {
+impl<'a> FarJob<'a> {
+    /// Upward pass, then both translation segments (serial); `F`: fused translations.
     #[inline(always)]
-    fn run(mut self) {
+    pub(super) fn run<const F: bool>(mut self) {
         self.upward();
-        self.translate();
+        for job in self.segments() {
+            job.run::<F>();
+        }
+    }
+
+    /// The two translation segments, which can run side by side after the upward pass.
+    pub(super) fn segments(self) -> [M2lJob<'a>; 2] {
+        let mult: &'a [f64] = self.mult;
+        let [l0, l1] = self.local;
+        let [h0, h1] = self.has_local;
+        let [b0, b1] = self.batch;
+        let job = |second, local, has_local, batch| M2lJob {
+            ops: self.ops,
+            cells: &self.tree.cells,
+            scale: self.scale,
+            m2l: self.m2l,
+            split: self.split,
+            second,
+            mult,
+            local,
+            has_local,
+            batch,
+        };
+        [job(false, l0, h0, b0), job(true, l1, h1, b1)]
     }
 
     /// P2M at the leaves, M2M up the tree level by level (in batches of `LANES` children).
     #[inline(always)]
-    fn upward(&mut self) {
+    pub(super) fn upward(&mut self) {
         let ops = self.ops;
         let nc = ops.nc;
         let w = 2 * nc;
@@ -655,7 +826,7 @@ impl FarJob<'_> {
             }
         }
         let levels = &self.tree.levels;
-        let batch = &mut *self.batch;
+        let batch = &mut *self.batch[0];
         let mut dest = [0usize; LANES];
         for lev in (0..levels.len().saturating_sub(2)).rev() {
             let mut fill = 0;
@@ -681,19 +852,38 @@ impl FarJob<'_> {
             }
         }
     }
+}
 
-    /// Mutual M2L over the interaction list, in batches of `LANES / 2` pairs.
+/// One segment of the translations: reads the multipoles, writes its own local expansions.
+pub(super) struct M2lJob<'a> {
+    ops: &'a Operators,
+    cells: &'a [cells::Cell],
+    scale: f64,
+    m2l: &'a [Vec<[u32; 2]>],
+    split: &'a [usize],
+    second: bool,
+    mult: &'a [f64],
+    local: &'a mut [f64],
+    has_local: &'a mut [bool],
+    batch: &'a mut Batch,
+}
+
+impl M2lJob<'_> {
+    /// Mutual M2L over the segment's part of the interaction lists, in batches of
+    /// `LANES / 2` pairs; `F`: with fused multiply-adds.
     #[inline(always)]
-    fn translate(&mut self) {
+    pub(super) fn run<const F: bool>(self) {
         let ops = self.ops;
         let w = 2 * ops.nc;
         let half = LANES / 2;
         self.local.fill(0.0);
         self.has_local.fill(false);
-        let cells = &self.tree.cells;
+        let cells = self.cells;
         let batch = &mut *self.batch;
         let nc = ops.nc;
         for (q, list) in self.m2l.iter().enumerate() {
+            let (first, second) = list.split_at(self.split[q]);
+            let list = if self.second { second } else { first };
             // rows of degree <= q: real parts 0..nq, imaginary parts nc..nc + nq
             let nq = harmonics::ncoef(q);
             let rows = (0..nq).chain(nc..nc + nq);
@@ -712,7 +902,7 @@ impl FarJob<'_> {
                 for i in chunk.len()..half {
                     batch.set_pair(ops, i, None, q);
                 }
-                ops.m2l_batch(batch, q);
+                ops.m2l_batch::<F>(batch, q);
                 for (i, &[a, b]) in chunk.iter().enumerate() {
                     let (a, b) = (a as usize, b as usize);
                     for k in rows.clone() {
@@ -730,26 +920,42 @@ impl FarJob<'_> {
 
 /// The direct sums over the near-field lists: they read the sorted positions and moments
 /// and write the accumulated fields and forces.
-struct NearJob<'a> {
+pub(super) struct NearJob<'a> {
     cells: &'a [cells::Cell],
     p2p_self: &'a [u32],
     p2p: &'a [[u32; 2]],
     near: near::Near<'a>,
+    /// `near::COMPUTE`, `FILL` or `LOAD` the prepared inverse distances `inv_r`.
+    mode: u8,
+    inv_r: &'a mut [f64],
 }
 
 impl NearJob<'_> {
     #[inline(always)]
-    fn run<const FORCES: bool>(mut self) {
+    pub(super) fn run<const FORCES: bool>(self) {
+        match self.mode {
+            near::FILL => self.run_mode::<FORCES, { near::FILL }>(),
+            near::LOAD => self.run_mode::<FORCES, { near::LOAD }>(),
+            _ => self.run_mode::<FORCES, { near::COMPUTE }>(),
+        }
+    }
+
+    #[inline(always)]
+    fn run_mode<const FORCES: bool, const MODE: u8>(mut self) {
         let cells = self.cells;
+        let mut at = 0;
         for &a in self.p2p_self {
             let c = cells[a as usize];
-            self.near.self_block::<FORCES>(c.lo as usize..c.hi as usize);
+            self.near
+                .self_block::<FORCES, MODE>(c.lo as usize..c.hi as usize, self.inv_r, &mut at);
         }
         for &[a, b] in self.p2p {
             let (ca, cb) = (cells[a as usize], cells[b as usize]);
-            self.near.pair_block::<FORCES>(
+            self.near.pair_block::<FORCES, MODE>(
                 ca.lo as usize..ca.hi as usize,
                 cb.lo as usize..cb.hi as usize,
+                self.inv_r,
+                &mut at,
             );
         }
     }

@@ -129,6 +129,14 @@ impl Soa {
     }
 }
 
+/// What the direct sums do with the prepared inverse distances $u = 1/r$ of their pairs
+/// (one `f64` per pair, in the order the sums visit them).
+pub(super) const COMPUTE: u8 = 0;
+/// Compute $u$ and store it.
+pub(super) const FILL: u8 = 1;
+/// Read $u$ instead of computing it (the same bits as computed).
+pub(super) const LOAD: u8 = 2;
+
 /// A view of a [`Soa`] for the direct sums: positions and moments read, fields and forces
 /// accumulated.
 pub(super) struct Near<'a> {
@@ -147,27 +155,46 @@ pub(super) struct Near<'a> {
 }
 
 impl Near<'_> {
-    /// All pairs `i < j` within `r`.
+    /// All pairs `i < j` within `r`; with `MODE` [`FILL`] or [`LOAD`], their inverse
+    /// distances are `u[*at..]`, and `*at` advances by the number of pairs.
     #[inline(always)]
-    pub(super) fn self_block<const FORCES: bool>(&mut self, r: Range<usize>) {
+    pub(super) fn self_block<const FORCES: bool, const MODE: u8>(
+        &mut self,
+        r: Range<usize>,
+        u: &mut [f64],
+        at: &mut usize,
+    ) {
         for i in r.clone() {
-            self.row::<FORCES>(i, i + 1..r.end);
+            self.row::<FORCES, MODE>(i, i + 1..r.end, u, at);
         }
     }
 
-    /// All pairs between the disjoint ranges `a` and `b`.
+    /// All pairs between the disjoint ranges `a` and `b` (`u`, `at` as in
+    /// [`self_block`](Self::self_block)).
     #[inline(always)]
-    pub(super) fn pair_block<const FORCES: bool>(&mut self, a: Range<usize>, b: Range<usize>) {
+    pub(super) fn pair_block<const FORCES: bool, const MODE: u8>(
+        &mut self,
+        a: Range<usize>,
+        b: Range<usize>,
+        u: &mut [f64],
+        at: &mut usize,
+    ) {
         // the longer range in the vectorized inner loop
         let (a, b) = if a.len() <= b.len() { (a, b) } else { (b, a) };
         for i in a {
-            self.row::<FORCES>(i, b.clone());
+            self.row::<FORCES, MODE>(i, b.clone(), u, at);
         }
     }
 
     /// Particle `i` with every particle of `js` (not containing `i`), both ways.
     #[inline(always)]
-    fn row<const FORCES: bool>(&mut self, i: usize, js: Range<usize>) {
+    fn row<const FORCES: bool, const MODE: u8>(
+        &mut self,
+        i: usize,
+        js: Range<usize>,
+        ucache: &mut [f64],
+        at: &mut usize,
+    ) {
         let Near {
             x,
             y,
@@ -205,6 +232,13 @@ impl Near<'_> {
         } else {
             (&mut fx[..0], &mut fy[..0], &mut fz[..0])
         };
+        let uc: &mut [f64] = if MODE == COMPUTE {
+            &mut []
+        } else {
+            let s = &mut ucache[*at..*at + n];
+            *at += n;
+            s
+        };
         let mut acc = [[N4::splat(0.0); 3]; 2];
         let nb = n / W * W;
         let pi = [N4::splat(xi), N4::splat(yi), N4::splat(zi)];
@@ -213,7 +247,15 @@ impl Near<'_> {
         while k < nb {
             let pj = [N4::load(&x[k..]), N4::load(&y[k..]), N4::load(&z[k..])];
             let mj = [N4::load(&mx[k..]), N4::load(&my[k..]), N4::load(&mz[k..])];
-            let t = both_ways::<N4, FORCES>(&pi, &mi, &pj, &mj, &mut acc);
+            let mut u = if MODE == LOAD {
+                N4::load(&uc[k..])
+            } else {
+                N4::splat(0.0)
+            };
+            let t = both_ways::<N4, FORCES, MODE>(&pi, &mi, &pj, &mj, &mut acc, &mut u);
+            if MODE == FILL {
+                u.store(&mut uc[k..]);
+            }
             for (c, b) in [&mut *bx, &mut *by, &mut *bz].into_iter().enumerate() {
                 (N4::load(&b[k..]) + t.field_j[c]).store(&mut b[k..]);
             }
@@ -229,13 +271,18 @@ impl Near<'_> {
         for j in nb..n {
             let l = j - nb;
             let mut tail = [[0.0f64; 3]; 2];
-            let t = both_ways::<f64, FORCES>(
+            let mut u = if MODE == LOAD { uc[j] } else { 0.0 };
+            let t = both_ways::<f64, FORCES, MODE>(
                 &pi1,
                 &mi1,
                 &[x[j], y[j], z[j]],
                 &[mx[j], my[j], mz[j]],
                 &mut tail,
+                &mut u,
             );
+            if MODE == FILL {
+                uc[j] = u;
+            }
             for c in 0..3 {
                 acc[0][c].0[l] += tail[0][c];
             }
@@ -274,17 +321,28 @@ struct Reverse<L> {
 
 /// Particle $i$ (position `pi`, moment `mi`) with the lanes of particles `pj`, `mj`: adds
 /// the field at $i$ (and, with `FORCES`, the force on $i$) to `acc` and returns the field
-/// at each $j$ and the force on $i$ from each $j$. A pair at $r = 0$ is dropped.
+/// at each $j$ and the force on $i$ from each $j$. A pair at $r = 0$ is dropped. With
+/// `MODE` [`LOAD`] the pair's $u = 1/r$ is read from `u`, otherwise computed (and written to
+/// `u`).
 #[inline(always)]
-fn both_ways<L: Lane, const FORCES: bool>(
+fn both_ways<L: Lane, const FORCES: bool, const MODE: u8>(
     pi: &[L; 3],
     mi: &[L; 3],
     pj: &[L; 3],
     mj: &[L; 3],
     acc: &mut [[L; 3]; 2],
+    u: &mut L,
 ) -> Reverse<L> {
-    let (d, r2) = Pair::separation(pi, pj);
-    let p = Pair::new(d, r2.inv_sqrt().keep_positive(r2));
+    let p = if MODE == LOAD {
+        // the same subtractions as `Pair::separation`
+        let d = [pi[0] - pj[0], pi[1] - pj[1], pi[2] - pj[2]];
+        Pair::new(d, *u)
+    } else {
+        let (d, r2) = Pair::separation(pi, pj);
+        *u = r2.inv_sqrt().keep_positive(r2);
+        Pair::new(d, *u)
+    };
+    let d = p.d;
     let (mjd, mid) = (dot(mj, &d), dot(mi, &d));
     accumulate(&mut acc[0], p.u3, &p.field_terms(mj, mjd));
     let bj = p.field_terms(mi, mid);
@@ -325,9 +383,10 @@ mod tests {
         s.set_positions(&pos);
         s.set_moments(&mom, &perm, true);
         let (mut near, _) = s.views();
-        near.self_block::<true>(0..5);
-        near.pair_block::<true>(0..5, 5..11);
-        near.self_block::<true>(5..11);
+        let (u, at) = (&mut [][..], &mut 0);
+        near.self_block::<true, COMPUTE>(0..5, u, at);
+        near.pair_block::<true, COMPUTE>(0..5, 5..11, u, at);
+        near.self_block::<true, COMPUTE>(5..11, u, at);
         for i in 0..11 {
             let (mut b, mut f) = (DVec3::ZERO, DVec3::ZERO);
             for j in 0..11 {

@@ -84,7 +84,7 @@ fn near_pass(fmm: &mut FastMultipole, mom: &[DVec3], forces: bool) {
     match fmm.simd {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Simd::Avx2` comes from `Simd::detect`, which checked for AVX2.
-        Simd::Avx2 => unsafe { run_avx2(fmm, forces) },
+        Simd::Avx2 | Simd::Avx2Fma => unsafe { run_avx2(fmm, forces) },
         _ => run(fmm, forces),
     }
 }

@@ -13,6 +13,9 @@ use mrfluid::{glam::DVec3, DirectSum, FastMultipole, FieldOperator};
 
 /// Sphere diameter \[m\].
 const D: f64 = 1e-6;
+/// A memory budget \[bytes\] that holds the prepared data of every scene here (the
+/// default is 0: nothing prepared).
+const BUDGET: usize = 1 << 30;
 
 fn cube(rng: &mut Rng) -> DVec3 {
     DVec3::new(rng.uniform(), rng.uniform(), rng.uniform()) * 2.0 - DVec3::ONE
@@ -94,7 +97,7 @@ fn prepared_equals_unprepared_bitwise_on_every_scene() {
         let moms = [moments(n, &mut rng), moments(n, &mut rng)];
         for eps in [1e-3, 1e-5, 1e-7] {
             let mut plain = FastMultipole::new(eps).unwrap().with_memory_budget(0);
-            let mut prepared = FastMultipole::new(eps).unwrap();
+            let mut prepared = FastMultipole::new(eps).unwrap().with_memory_budget(BUDGET);
             let a = run(&mut plain, &pos, &moms);
             assert_eq!(plain.stats().prepared_bytes, 0, "{name}: budget 0");
             let b = run(&mut prepared, &pos, &moms);
@@ -134,7 +137,7 @@ fn prepared_meets_the_accuracy_contract() {
         (num / den).sqrt()
     };
     for eps in [1e-3, 1e-5, 1e-7] {
-        let mut fmm = FastMultipole::new(eps).unwrap();
+        let mut fmm = FastMultipole::new(eps).unwrap().with_memory_budget(BUDGET);
         let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
         fmm.fields(&pos, &mom, &mut b); // fills the prepared data
         fmm.fields_and_forces(&pos, &mom, &mut b, &mut f); // reads them
@@ -155,7 +158,7 @@ fn any_position_change_rebuilds_the_prepared_data() {
     let (_, pos) = scenes(2000, &mut rng).swap_remove(0);
     let n = pos.len();
     let mom = moments(n, &mut rng);
-    let mut fmm = FastMultipole::new(1e-5).unwrap();
+    let mut fmm = FastMultipole::new(1e-5).unwrap().with_memory_budget(BUDGET);
     let mut b = vec![DVec3::ZERO; n];
     fmm.fields(&pos, &mom, &mut b);
     fmm.fields(&pos, &mom, &mut b);
@@ -187,15 +190,18 @@ fn any_position_change_rebuilds_the_prepared_data() {
 }
 
 /// A budget below the prepared data's size turns the preparation off (nothing stored) with
-/// the same results; the default budget (1 GiB) holds these scenes.
+/// the same results, and so does the default (0).
 #[test]
 fn memory_budget_is_respected() {
     let mut rng = Rng::new(11);
     let (_, pos) = scenes(2000, &mut rng).swap_remove(1);
     let n = pos.len();
     let moms = [moments(n, &mut rng), moments(n, &mut rng)];
-    let mut full = FastMultipole::new(1e-5).unwrap();
-    assert_eq!(full.memory_budget(), 1 << 30);
+    let mut default = FastMultipole::new(1e-5).unwrap();
+    assert_eq!(default.memory_budget(), 0);
+    let d = run(&mut default, &pos, &moms);
+    assert_eq!(default.stats().prepared_bytes, 0);
+    let mut full = FastMultipole::new(1e-5).unwrap().with_memory_budget(BUDGET);
     let a = run(&mut full, &pos, &moms);
     let need = full.stats().prepared_bytes;
     assert!(need > 0);
@@ -209,11 +215,12 @@ fn memory_budget_is_respected() {
     let mut exact = FastMultipole::new(1e-5).unwrap().with_memory_budget(need);
     let c = run(&mut exact, &pos, &moms);
     assert_eq!(exact.stats().prepared_bytes, need);
-    assert!(a == b && a == c);
+    assert!(a == b && a == c && a == d);
 }
 
 /// Thread counts 1, 2 and 4 (inside a 4-thread pool, so that the tasks really overlap),
-/// with and without the prepared data: bitwise identical fields and forces.
+/// with and without the prepared data, with fused or unfused translations: bitwise
+/// identical fields and forces.
 #[cfg(feature = "rayon")]
 #[test]
 fn thread_counts_agree_bitwise_with_and_without_preparation() {
@@ -225,22 +232,27 @@ fn thread_counts_agree_bitwise_with_and_without_preparation() {
     for (name, pos) in scenes(3000, &mut rng).into_iter().step_by(2) {
         let n = pos.len();
         let moms = [moments(n, &mut rng), moments(n, &mut rng)];
-        let go = |threads: usize, budget: usize| {
+        let go = |threads: usize, budget: usize, fused: bool| {
             pool.install(|| {
                 let mut fmm = FastMultipole::new(1e-6)
                     .unwrap()
                     .with_threads(threads)
-                    .with_memory_budget(budget);
+                    .with_memory_budget(budget)
+                    .with_fused_translations(fused);
                 run(&mut fmm, &pos, &moms)
             })
         };
-        let reference = go(1, 0);
-        for threads in [1, 2, 4] {
-            for budget in [0, 1 << 30] {
-                assert!(
-                    go(threads, budget) == reference,
-                    "{name}: {threads} threads, budget {budget}"
-                );
+        // fused translations (FMA where the CPU has it) round differently, so each
+        // setting of `fused` has its own reference
+        for fused in [false, true] {
+            let reference = go(1, 0, fused);
+            for threads in [1, 2, 4] {
+                for budget in [0, BUDGET] {
+                    assert!(
+                        go(threads, budget, fused) == reference,
+                        "{name}: {threads} threads, budget {budget}, fused {fused}"
+                    );
+                }
             }
         }
     }

@@ -659,6 +659,26 @@ impl Operators {
             let mat = &sw.packed[cl.off..cl.off + ni * no];
             let src = &src[base + cl.in0..];
             let mut r = 0;
+            // four rows at a time: eight independent accumulator chains hide the latency
+            // of the additions (each row still sums its inputs in order)
+            while r + 4 <= no {
+                let k = |i: usize| &mat[(r + i) * ni..(r + i + 1) * ni];
+                let (k1, k2, k3, k4) = (k(0), k(1), k(2), k(3));
+                let mut a = [[0.0; LANES]; 4];
+                for c in 0..ni {
+                    let v = &src[2 * c];
+                    let u = [k1[c], k2[c], k3[c], k4[c]];
+                    for (a, u) in a.iter_mut().zip(u) {
+                        for t in 0..LANES {
+                            a[t] = madd::<F>(u, v[t], a[t]);
+                        }
+                    }
+                }
+                for (i, a) in a.into_iter().enumerate() {
+                    dst[base + cl.out0 + 2 * (r + i)] = a;
+                }
+                r += 4;
+            }
             while r + 2 <= no {
                 let (k1, k2) = (&mat[r * ni..(r + 1) * ni], &mat[(r + 1) * ni..(r + 2) * ni]);
                 let (mut a1, mut a2) = ([0.0; LANES], [0.0; LANES]);
@@ -729,7 +749,31 @@ impl Operators {
             let (yre, yim) = b.y[..2 * nc].split_at_mut(nc);
             for l in 0..=q {
                 let n0 = l.max(1);
-                for k in l..=q {
+                let mut k = l;
+                // two outputs at a time (four accumulator chains per lane group), each
+                // summed over n in order
+                while k < q {
+                    let (mut ar, mut ai) = ([[0.0; LANES]; 2], [[0.0; LANES]; 2]);
+                    for n in n0..=q {
+                        let kk = idx(n, l);
+                        let sg = if (n + l).is_multiple_of(2) { 1.0 } else { -1.0 };
+                        let (xr, xi) = (&xre[kk], &xim[kk]);
+                        for j in 0..2 {
+                            let g = &b.g[n + k + j];
+                            for t in 0..LANES {
+                                let gt = sg * g[t];
+                                ar[j][t] = madd::<F>(xr[t], gt, ar[j][t]);
+                                ai[j][t] = madd::<F>(xi[t], gt, ai[j][t]);
+                            }
+                        }
+                    }
+                    for j in 0..2 {
+                        yre[idx(k + j, l)] = ar[j];
+                        yim[idx(k + j, l)] = ai[j];
+                    }
+                    k += 2;
+                }
+                if k == q {
                     let (mut ar, mut ai) = ([0.0; LANES], [0.0; LANES]);
                     for n in n0..=q {
                         let kk = idx(n, l);

@@ -104,8 +104,8 @@ pub struct TreeStats {
 /// ([`with_memory_budget`](Self::with_memory_budget); results do not depend on it). All
 /// buffers are kept between calls: at a stable $N$ nothing is allocated. Memory is $O(N)$,
 /// 500 to 900 bytes per particle at $\varepsilon = 10^{-5}$ without the prepared data
-/// ([`memory_bytes`](Self::memory_bytes)). The translations use fused multiply-adds on
-/// CPUs with FMA ([`with_fused_translations`](Self::with_fused_translations)).
+/// ([`memory_bytes`](Self::memory_bytes)). The translations can use fused multiply-adds
+/// on CPUs with FMA ([`with_fused_translations`](Self::with_fused_translations)).
 /// Evaluations are deterministic; serial by default, with the far and near fields as three
 /// tasks after [`with_threads`](Self::with_threads) (feature `rayon`), bitwise identical
 /// either way. See `examples/tree_accuracy.rs` for timings.
@@ -188,8 +188,9 @@ impl std::fmt::Debug for FastMultipole {
     }
 }
 
-/// Default memory budget of the prepared near-field data \[bytes\]: 1 GiB.
-const DEFAULT_BUDGET: usize = 1 << 30;
+/// Default memory budget of the prepared near-field data \[bytes\]: none (measured a net
+/// loss for solves of fewer than about 12 evaluations, `docs/performance.md`).
+const DEFAULT_BUDGET: usize = 0;
 
 /// Smallest accuracy accepted by [`FastMultipole::new`].
 pub const MIN_ACCURACY: f64 = 1e-10;
@@ -298,7 +299,7 @@ impl FastMultipole {
             rows: vec![[0.0; LANES]; 4 * nc],
             stats: TreeStats::default(),
             simd: dispatch::Simd::detect(),
-            fused: true,
+            fused: false,
             threads: 1,
         }
     }
@@ -306,8 +307,8 @@ impl FastMultipole {
     /// Runs the far-field passes and the near-field direct sums of each evaluation as rayon
     /// tasks when `threads` is not 1 (`0` or `>= 2`; feature `rayon`); `1` (the default) is
     /// serial. The near field is one task; the far field is the upward pass followed by the
-    /// translations split into two segments of about equal cost (by the tree alone, never
-    /// by the thread count), each accumulating into its own local expansions, which the
+    /// translations split into two segments (balanced against the near field by a cost
+    /// model of the tree alone, never by the thread count), each accumulating into its own local expansions, which the
     /// downward pass adds in a fixed order. The tasks touch disjoint buffers and keep the
     /// serial order of operations (the serial path runs the same segments), so the results
     /// are bitwise identical to the serial ones, for any pool size. They run on the current
@@ -327,18 +328,21 @@ impl FastMultipole {
     }
 
     /// Sets the memory budget `bytes` \[bytes\] of the data prepared once per geometry: the
-    /// inverse distances $u = 1/r$ of the directly summed pairs, 8 bytes per pair (about 520
-    /// pairs per particle at $\varepsilon = 10^{-5}$, i.e. about 4.2 kB per particle). They are
+    /// inverse distances $u = 1/r$ of the directly summed pairs, 8 bytes per pair (about 840
+    /// pairs per particle at $\varepsilon = 10^{-5}$, i.e. about 6.8 kB per particle). They are
     /// computed by the first evaluation after the positions change and read by the following
     /// ones (the moment iterations of a self-consistent solve), which then skip a square
     /// root and a division per pair. The values are the very bits the direct sums compute,
     /// so results do not depend on the budget. When they need more than `bytes` they are
-    /// not stored and every evaluation computes them. Default $2^{30}$ bytes
-    /// (1 GiB: prepared up to about $2\cdot10^5$ particles); `0` turns the preparation off.
+    /// not stored and every evaluation computes them. Default `0` (off): on the AMD EPYC
+    /// test machine at $N = 10^5$ storing them cost about as much CPU time as 13 later
+    /// evaluations save, so they pay only when many evaluations share one geometry (see
+    /// `docs/performance.md`); $2^{30}$ (1 GiB) prepares up to about $1.5\cdot10^5$
+    /// particles at $\varepsilon = 10^{-5}$.
     ///
     /// ```
-    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_memory_budget(0);
-    /// assert_eq!(fmm.memory_budget(), 0);
+    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_memory_budget(1 << 30);
+    /// assert_eq!(fmm.memory_budget(), 1 << 30);
     /// # Ok::<(), mrfluid::ParameterError>(())
     /// ```
     pub fn with_memory_budget(mut self, bytes: usize) -> Self {
@@ -353,15 +357,16 @@ impl FastMultipole {
     }
 
     /// Whether the translations (M2L) may use fused multiply-add instructions, on CPUs that
-    /// have them (x86-64 with AVX2 and FMA; detected at run time). Default `true`: they
-    /// are faster there (`docs/performance.md`), but the fields and forces then differ in
-    /// the last bits from those of a CPU without FMA (well below the requested accuracy).
-    /// With `false` the results are bitwise the same on every instruction set. Either way
-    /// they are bitwise the same for every thread count and memory budget.
+    /// have them (x86-64 with AVX2 and FMA; detected at run time). With `true` the fields
+    /// and forces differ in the last bits from those of a CPU without FMA (far below the
+    /// requested accuracy). Default `false`, which gives bitwise the same results on every
+    /// instruction set: on the AMD EPYC test machine the fused translations were not
+    /// measurably faster (`docs/performance.md`). Either way results are bitwise the same
+    /// for every thread count and memory budget.
     ///
     /// ```
-    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_fused_translations(false);
-    /// assert!(!fmm.fused_translations());
+    /// let fmm = mrfluid::FastMultipole::new(1e-5)?.with_fused_translations(true);
+    /// assert!(fmm.fused_translations());
     /// # Ok::<(), mrfluid::ParameterError>(())
     /// ```
     pub fn with_fused_translations(mut self, fused: bool) -> Self {
@@ -484,9 +489,9 @@ impl FastMultipole {
         self.split_translations();
     }
 
-    /// Splits the translation lists into two segments of about equal cost, the second
-    /// accumulating into its own local expansions, so that the translations can run as two
-    /// tasks beside the near field. The split depends on the tree only, never on the thread
+    /// Splits the translation lists into two segments, the second accumulating into its own
+    /// local expansions, so that the translations can run as two tasks beside the near
+    /// field, balanced as first segment = near field + second segment (modelled cost). The split depends on the tree only, never on the thread
     /// count, and the serial path runs the same two segments: results are bitwise identical
     /// for any thread count. Cost model: a mutual M2L of order $q$ costs about
     /// `direct_cost(q)` direct pairs; the first segment (run after the upward pass, on

@@ -189,7 +189,7 @@ impl std::fmt::Debug for FastMultipole {
 }
 
 /// Default memory budget of the prepared near-field data \[bytes\]: none (measured a net
-/// loss for solves of fewer than about 12 evaluations, `docs/performance.md`).
+/// loss for solves of fewer than 13 to 45 evaluations at N = 1e5, `docs/performance.md`).
 const DEFAULT_BUDGET: usize = 0;
 
 /// Smallest accuracy accepted by [`FastMultipole::new`].
@@ -335,7 +335,7 @@ impl FastMultipole {
     /// root and a division per pair. The values are the very bits the direct sums compute,
     /// so results do not depend on the budget. When they need more than `bytes` they are
     /// not stored and every evaluation computes them. Default `0` (off): on the AMD EPYC
-    /// test machine at $N = 10^5$ storing them cost about as much CPU time as 13 later
+    /// test machine at $N = 10^5$ storing them cost as much CPU time as 13 to 45 later
     /// evaluations save, so they pay only when many evaluations share one geometry (see
     /// `docs/performance.md`); $2^{30}$ (1 GiB) prepares up to about $1.5\cdot10^5$
     /// particles at $\varepsilon = 10^{-5}$.

@@ -78,6 +78,7 @@ pub mod neighbour;
 pub mod progress;
 pub mod rng;
 pub mod scene;
+pub mod shear;
 pub mod solver;
 pub mod system;
 pub mod two_sphere;

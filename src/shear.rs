@@ -1073,7 +1073,8 @@ impl ShearProtocol {
     }
 
     /// A flow curve at the system's current field: steady shear at each of `rates` \[1/s\]
-    /// in the given order, `steps_per_point` steps each, each point continuing from the
+    /// in the given order, each to the strain `strain_per_point` (at least 100 samples: a
+    /// point at zero rate runs `100 * sample_every` steps), each point continuing from the
     /// state the previous one left (as a rheometer's rate sweep), the Mason numbers with
     /// contrast factor `beta` and the applied field's magnitude, and a Bingham fit.
     ///
@@ -1085,13 +1086,13 @@ impl ShearProtocol {
         sys: &mut System,
         beta: f64,
         rates: &[f64],
-        steps_per_point: u64,
+        strain_per_point: f64,
     ) -> Result<FlowCurve, ShearError> {
         self.flow_curve_until(
             sys,
             beta,
             rates,
-            steps_per_point,
+            strain_per_point,
             crate::progress::never::<std::convert::Infallible>,
         )
         .map(Outcome::into_finished)
@@ -1107,16 +1108,16 @@ impl ShearProtocol {
         sys: &mut System,
         beta: f64,
         rates: &[f64],
-        steps_per_point: u64,
+        strain_per_point: f64,
         mut observer: impl FnMut(&Progress) -> ControlFlow<B>,
     ) -> Result<Outcome<FlowCurve, B, Vec<FlowPoint>>, ShearError> {
-        let total = steps_per_point * rates.len() as u64;
+        let total = self.curve_steps(rates, strain_per_point);
         let mut progress = (0, total, "flow curve");
         match self.curve_inner(
             sys,
             beta,
             rates,
-            steps_per_point,
+            strain_per_point,
             &mut progress,
             &mut observer,
         )? {
@@ -1125,12 +1126,22 @@ impl ShearProtocol {
         }
     }
 
+    /// Steps of one flow-curve point at `rate` to `strain` (at least 100 samples).
+    pub fn point_steps(&self, rate: f64, strain: f64) -> u64 {
+        self.steps_for_strain(rate, strain)
+            .max(20 * MSER_BATCH as u64 * self.sample_every)
+    }
+
+    fn curve_steps(&self, rates: &[f64], strain: f64) -> u64 {
+        rates.iter().map(|r| self.point_steps(*r, strain)).sum()
+    }
+
     fn curve_inner<B>(
         &self,
         sys: &mut System,
         beta: f64,
         rates: &[f64],
-        steps_per_point: u64,
+        strain_per_point: f64,
         progress: &mut (u64, u64, &'static str),
         observer: &mut impl FnMut(&Progress) -> ControlFlow<B>,
     ) -> Result<ControlFlow<(Vec<FlowPoint>, B), FlowCurve>, ShearError> {
@@ -1141,6 +1152,13 @@ impl ShearProtocol {
             }
             .into());
         }
+        if !(strain_per_point >= 0.0 && strain_per_point.is_finite()) {
+            return Err(ParameterError::Negative {
+                name: "strain per flow-curve point",
+                value: strain_per_point,
+            }
+            .into());
+        }
         for &r in rates {
             self.check(sys, r)?;
         }
@@ -1148,7 +1166,8 @@ impl ShearProtocol {
         let h = field / MU0;
         let mut points = Vec::with_capacity(rates.len());
         for &rate in rates {
-            let run = match self.steady_inner(sys, rate, steps_per_point, progress, observer)? {
+            let steps = self.point_steps(rate, strain_per_point);
+            let run = match self.steady_inner(sys, rate, steps, progress, observer)? {
                 ControlFlow::Continue(r) => r,
                 ControlFlow::Break(b) => return Ok(ControlFlow::Break((points, b))),
             };
@@ -1183,8 +1202,8 @@ impl ShearProtocol {
 
     /// Flow curves at several applied fields `fields` ($\mu_0H$ \[T\], along the current
     /// field's direction, or $z$ when it is zero), each after `rest_steps` steps at rest in
-    /// the new field (the structure forms), the contrast factor from `material` at each
-    /// field ([`sphere_contrast`]).
+    /// the new field (the structure forms), each point to the strain `strain_per_point`,
+    /// the contrast factor from `material` at each field ([`sphere_contrast`]).
     ///
     /// # Errors
     /// As [`flow_curve`](Self::flow_curve); [`ShearError::Parameter`] for a non-finite
@@ -1196,7 +1215,7 @@ impl ShearProtocol {
         fields: &[f64],
         rates: &[f64],
         rest_steps: u64,
-        steps_per_point: u64,
+        strain_per_point: f64,
     ) -> Result<Vec<FlowCurve>, ShearError> {
         self.field_sweep_until(
             sys,
@@ -1204,7 +1223,7 @@ impl ShearProtocol {
             fields,
             rates,
             rest_steps,
-            steps_per_point,
+            strain_per_point,
             crate::progress::never::<std::convert::Infallible>,
         )
         .map(Outcome::into_finished)
@@ -1223,7 +1242,7 @@ impl ShearProtocol {
         fields: &[f64],
         rates: &[f64],
         rest_steps: u64,
-        steps_per_point: u64,
+        strain_per_point: f64,
         mut observer: impl FnMut(&Progress) -> ControlFlow<B>,
     ) -> Result<Outcome<Vec<FlowCurve>, B, Vec<FlowCurve>>, ShearError> {
         if let Some(&b) = fields.iter().find(|b| !b.is_finite()) {
@@ -1237,7 +1256,7 @@ impl ShearProtocol {
             self.check(sys, r)?;
         }
         let dir = sys.applied_field().try_normalize().unwrap_or(DVec3::Z);
-        let total = (rest_steps + steps_per_point * rates.len() as u64) * fields.len() as u64;
+        let total = (rest_steps + self.curve_steps(rates, strain_per_point)) * fields.len() as u64;
         let mut progress = (0, total, "field sweep");
         let mut curves = Vec::with_capacity(fields.len());
         for &b in fields {
@@ -1262,7 +1281,7 @@ impl ShearProtocol {
                 sys,
                 beta,
                 rates,
-                steps_per_point,
+                strain_per_point,
                 &mut progress,
                 &mut observer,
             )? {

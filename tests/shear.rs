@@ -438,3 +438,45 @@ fn a_chain_between_ideal_poles_resists_shear_more_in_a_stronger_field() {
     // dipole forces as m^2: the stress must grow
     assert!(yields[1] > yields[0], "{yields:?}");
 }
+
+#[test]
+fn pure_solvent_flow_curve_is_newtonian_with_zero_yield_stress() {
+    let gap = 6e-6;
+    let mut sys = System::builder()
+        .non_magnetic_particles(&[DVec3::new(2e-6, 2e-6, 0.5 * gap)], R)
+        .sim_box(slab(gap))
+        .walls(2.0 * R, R)
+        .contacts(Hertz::new(3e7, 0.3).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .applied_field(DVec3::new(0.0, 0.0, 0.1))
+        .build()
+        .unwrap();
+    let shear = ShearProtocol::new(ETA, 1e-7).unwrap();
+    let rates = [1e3, 2e3, 4e3];
+    let beta = 0.5;
+    // strain 0.01 needs 100, 50, 25 steps: every point is raised to 100 samples
+    let curve = shear.flow_curve(&mut sys, beta, &rates, 0.01).unwrap();
+    assert_eq!(curve.points.len(), 3);
+    let h = 0.1 / MU0;
+    for (p, g) in curve.points.iter().zip(rates) {
+        assert!((p.shear_stress - ETA * g).abs() <= 1e-12 * ETA * g);
+        assert_eq!(p.shear_stress_error, 0.0);
+        // Mn by hand: eta gamma_dot / (2 mu0 beta^2 H^2)
+        let mn = ETA * g / (2.0 * MU0 * beta * beta * h * h);
+        assert!((p.mason_number - mn).abs() <= 1e-14 * mn);
+        assert!(p.strain >= 0.01 * (1.0 - 1e-12));
+    }
+    // zero errors: the unweighted fit, a Newtonian line through the origin with slope eta
+    let fit = curve.bingham.expect("three points");
+    assert!(!fit.weighted);
+    assert!(fit.yield_stress.abs() < 1e-9 * ETA * 4e3);
+    assert!((fit.plastic_viscosity - ETA).abs() < 1e-12 * ETA);
+    assert_eq!(curve.field, 0.1);
+    // a bad rate anywhere in the list is rejected before the first step
+    let t0 = sys.time();
+    assert!(matches!(
+        shear.flow_curve(&mut sys, beta, &[1e3, -5.0], 0.01),
+        Err(ShearError::InvalidRate { .. })
+    ));
+    assert_eq!(sys.time(), t0);
+}

@@ -1,0 +1,628 @@
+//! The clutch: the shear stress an MR fluid transmits between two iron poles, its flow
+//! curves tau(gamma_dot) at several fields and its yield stress, against measured fluids.
+//!
+//! Scene: a random suspension of 1 um iron spheres (the paper's tanh law, mu0 Ms = 1.709 T,
+//! chi_mat = 5.7, alpha = -1/3) at phi = 0.32 fills the gap between two walls of fixed
+//! spheres, laterally periodic. Magnetic boundary: ideal poles (`MagneticBoundary::Poles`,
+//! mu -> infinity walls; the applied field is mu0 H_gap along z, and chains anchor on the
+//! poles). Contacts: Hertz (Eq. 6) with a softened Young's modulus, and Hertz-Mindlin
+//! friction; Stokes drag (Eq. 5) in the Couette flow of the walls; overdamped motion with
+//! rotation. Per field: the suspension rests in the field (chains form), a slow strain ramp
+//! gives the static yield stress (peak of tau vs strain), then steady shear at a few rates
+//! gives the flow curve and a Bingham fit tau = tau_y + eta_pl gamma_dot (dynamic yield
+//! stress). Three contact models are run from the same start: frictionless Hertz, friction
+//! mu = 0.3, and friction with damping (restitution 0.5), so the reader sees what each adds.
+//!
+//! Compared with: Carlson's fit for LORD fluids (hydrocarbon oil, C = 1),
+//! tau_y = 271700 phi^1.5239 tanh(6.33e-6 H) Pa (H in A/m), and the saturation scale of
+//! Ginder and Davis, tau_sat ~ phi mu0 Ms^2 (see docs/rheology.md for the sources and how
+//! far they were checked).
+//!
+//! ```text
+//! cargo run --release --example clutch              # default run (docs/rheology.md)
+//! cargo run --release --example clutch -- --quick   # a smaller, shorter run (CI)
+//! cargo run --release --example clutch -- --out DIR # default target/clutch
+//! ```
+//!
+//! Writes `flow_curves.csv`, `yield_stress.csv`, `ramps.csv`, `flow_curves.svg`,
+//! `yield_stress.svg` to the output directory. The wall shear stress is the contact stress
+//! on the moving wall's spheres plus the solvent's eta gamma_dot (`mrfluid::shear`); under
+//! ideal poles the poles' magnetic traction on the particles is not in it (module docs).
+//! Exits with a nonzero status on any error.
+
+use std::error::Error;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use mrfluid::glam::DVec3;
+use mrfluid::io::CsvWriter;
+use mrfluid::shear::{sphere_contrast, FlowCurve, ShearProtocol, StrainRamp};
+use mrfluid::{
+    DipoleForce, Hertz, HertzMindlin, MagneticBoundary, Material, Overdamped, SimBox, Stokes,
+    System, Tanh, MU0,
+};
+
+#[path = "support/plot.rs"]
+mod plot;
+#[path = "support/progress.rs"]
+mod progress;
+
+use plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
+use progress::Bar;
+
+/// Particle radius \[m\] (1 um diameter, paper Sec. 5).
+const R: f64 = 0.5e-6;
+/// Volume fraction (of the box between the wall planes).
+const PHI: f64 = 0.32;
+/// Carrier oil viscosity \[Pa s\].
+const ETA: f64 = 0.1;
+/// Softened Young's modulus \[Pa\] (iron: 200 GPa) and Poisson's ratio.
+const YOUNG: f64 = 3e7;
+const POISSON: f64 = 0.3;
+/// The paper's iron: mu0 Ms \[T\], chi_mat, alpha.
+const MU0_MS: f64 = 1.709;
+const CHI: f64 = 5.7;
+
+/// One contact model.
+#[derive(Clone, Copy)]
+struct Variant {
+    name: &'static str,
+    friction: f64,
+    restitution: Option<f64>,
+}
+
+const VARIANTS: [Variant; 3] = [
+    Variant {
+        name: "Hertz, no friction",
+        friction: 0.0,
+        restitution: None,
+    },
+    Variant {
+        name: "friction mu = 0.3",
+        friction: 0.3,
+        restitution: None,
+    },
+    Variant {
+        name: "friction + damping e = 0.5",
+        friction: 0.3,
+        restitution: Some(0.5),
+    },
+];
+
+struct Setup {
+    /// Chains per side of the square lattice of chains, spheres per chain.
+    lattice: usize,
+    per_chain: usize,
+    /// Applied fields mu0 H_gap \[T\].
+    fields: Vec<f64>,
+    /// Mason numbers of the flow-curve points (the rates follow from them per field).
+    masons: Vec<f64>,
+    /// Strain of each flow-curve point.
+    strain: f64,
+    /// Steps at rest in each field before shearing.
+    rest_steps: u64,
+    /// Mason number and strain of the ramp.
+    ramp_mason: f64,
+    ramp_strain: f64,
+}
+
+struct Options {
+    quick: bool,
+    out: PathBuf,
+}
+
+fn parse_args() -> Result<Option<Options>, String> {
+    let mut opts = Options {
+        quick: false,
+        out: PathBuf::from("target/clutch"),
+    };
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--quick" => opts.quick = true,
+            "--out" => opts.out = PathBuf::from(args.next().ok_or("--out needs a directory")?),
+            "-h" | "--help" => {
+                println!(
+                    "usage: clutch [--quick] [--out DIR]\n\
+                     \x20 --quick    smaller box, two fields, shorter runs (under a minute)\n\
+                     \x20 --out DIR  output directory (default target/clutch)"
+                );
+                return Ok(None);
+            }
+            other => return Err(format!("unknown argument {other:?} (try --help)")),
+        }
+    }
+    Ok(Some(opts))
+}
+
+fn main() -> ExitCode {
+    let opts = match parse_args() {
+        Ok(Some(o)) => o,
+        Ok(None) => return ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    match run(&opts) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("\nerror: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Carlson's fit for LORD fluids \[Pa\], H in A/m, C = 1 (hydrocarbon oil).
+fn carlson(phi: f64, h: f64) -> f64 {
+    271_700.0 * phi.powf(1.5239) * (6.33e-6 * h).tanh()
+}
+
+/// What one variant gave at one field.
+struct FieldResult {
+    field: f64,
+    ramp: StrainRamp,
+    curve: FlowCurve,
+}
+
+fn build(
+    pos: &[DVec3],
+    sim_box: SimBox,
+    wall_spacing: f64,
+    iron: &Material,
+    v: Variant,
+    b: f64,
+) -> Result<System, Box<dyn Error>> {
+    let builder = System::builder()
+        .magnetic_particles(pos, R, iron.clone())
+        .applied_field(DVec3::new(0.0, 0.0, b))
+        .sim_box(sim_box)
+        .magnetic_boundary(MagneticBoundary::Poles)
+        .walls(wall_spacing, 0.5 * wall_spacing)
+        .dipoles(DipoleForce::new())
+        .drag(Stokes::new(ETA)?)
+        .integrator(Overdamped::new());
+    let builder = if v.friction == 0.0 {
+        builder.contacts(Hertz::new(YOUNG, POISSON)?)
+    } else {
+        let law = HertzMindlin::new(YOUNG, POISSON, v.friction)?;
+        match v.restitution {
+            Some(e) => builder.contacts(law.with_restitution(e)?),
+            None => builder.contacts(law),
+        }
+    };
+    Ok(builder.build()?)
+}
+
+fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
+    let setup = if opts.quick {
+        Setup {
+            lattice: 2,
+            per_chain: 5,
+            fields: vec![0.1005, 0.2],
+            masons: vec![0.1, 0.2, 0.4],
+            strain: 0.15,
+            rest_steps: 100,
+            ramp_mason: 0.05,
+            ramp_strain: 0.1,
+        }
+    } else {
+        Setup {
+            lattice: 3,
+            per_chain: 5,
+            fields: vec![0.0578, 0.1005, 0.2],
+            masons: vec![0.05, 0.1, 0.2, 0.4],
+            strain: 0.5,
+            rest_steps: 200,
+            ramp_mason: 0.02,
+            ramp_strain: 0.2,
+        }
+    };
+    std::fs::create_dir_all(&opts.out)
+        .map_err(|e| format!("cannot create {}: {e}", opts.out.display()))?;
+    let t_start = Instant::now();
+    // Scene: straight chains of touching spheres spanning the gap (the structure a field
+    // builds; forming it from a random suspension takes ~1e5 steps at these time steps),
+    // on a square lattice whose spacing a gives phi in the box between the wall planes.
+    // The wall layers are square lattices of touching spheres of the same spacing a (radius
+    // a / 2), and each chain stands in a hollow of four wall spheres at both ends, touching
+    // them: a = sqrt(k V / (phi h)) and
+    // h = 2 h_touch + (k - 1) 2R, solved by a few fixed-point passes.
+    let bond = 2.0 * R * (1.0 + 1e-3);
+    let k = setup.per_chain;
+    let v_part = mrfluid::consts::sphere_volume(R);
+    let (mut spacing, mut h_touch, mut gap) = (1.2e-6, 0.5e-6, 6e-6);
+    for _ in 0..50 {
+        let l = spacing / 2f64.sqrt();
+        // touching wall spheres: radius a / 2
+        h_touch = ((R + 0.5 * spacing).powi(2) - l * l).max(0.0).sqrt();
+        gap = 2.0 * (h_touch + 1e-9) + (k - 1) as f64 * bond;
+        spacing = (k as f64 * v_part / (PHI * gap)).sqrt();
+    }
+    let side = spacing * setup.lattice as f64;
+    let sim_box = SimBox::slab(side, side, 0.0, gap)?;
+    let probe_walls = System::builder()
+        .non_magnetic_particles(&[DVec3::new(0.5 * side, 0.5 * side, 0.5 * gap)], R)
+        .sim_box(sim_box)
+        .walls(spacing, 0.5 * spacing)
+        .build()?;
+    let origin = probe_walls.positions()[probe_walls.walls().particles.lower.start];
+    let mut pos = Vec::new();
+    for i in 0..setup.lattice {
+        for j in 0..setup.lattice {
+            for c in 0..k {
+                pos.push(DVec3::new(
+                    origin.x + (i as f64 + 0.5) * spacing,
+                    origin.y + (j as f64 + 0.5) * spacing,
+                    h_touch + 1e-9 + c as f64 * bond,
+                ));
+            }
+        }
+    }
+    let wall_spacing = spacing;
+    let n = pos.len();
+    let phi = n as f64 * mrfluid::consts::sphere_volume(R) / (side * side * gap);
+    let iron = Material::new(Tanh::new(MU0_MS / MU0, CHI)?, -1.0 / 3.0)?;
+    let b_max = setup.fields.iter().copied().fold(0.0, f64::max);
+    let probe = build(&pos, sim_box, wall_spacing, &iron, VARIANTS[1], b_max)?;
+    let walls = probe.walls().particles;
+    println!(
+        "clutch: {n} iron spheres (R = {} um, tanh law mu0 Ms = {MU0_MS} T, chi = {CHI}) at phi \
+         = {phi:.3}, box {:.1} x {:.1} um, gap {:.1} um, {} wall spheres; magnetic boundary {} \
+         ({}); eta = {ETA} Pa s; Young {YOUNG:.1e} Pa, nu = {POISSON}; dt = the recommended \
+         step of each variant and field (System::time_step)",
+        R * 1e6,
+        side * 1e6,
+        side * 1e6,
+        gap * 1e6,
+        walls.lower.len() + walls.upper.len(),
+        probe.magnetic_boundary(),
+        probe.field_method_name(),
+    );
+    drop(probe);
+    println!(
+        "protocol per field: {} steps at rest, ramp at Mn = {} to strain {}, flow curve at Mn = \
+         {:?}, strain {} per point",
+        setup.rest_steps, setup.ramp_mason, setup.ramp_strain, setup.masons, setup.strain
+    );
+    let csv = |name: &str, cols: &[(&str, &str)]| -> Result<_, Box<dyn Error>> {
+        let path = opts.out.join(name);
+        let file = std::fs::File::create(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(CsvWriter::new(std::io::BufWriter::new(file), cols)?)
+    };
+    let mut flow_csv = csv(
+        "flow_curves.csv",
+        &[
+            ("variant", ""),
+            ("mu0 H_gap", "T"),
+            ("H", "A/m"),
+            ("shear rate", "1/s"),
+            ("Mason number", ""),
+            ("tau", "Pa"),
+            ("tau error", "Pa"),
+            ("block size", "samples"),
+            ("plateau", ""),
+            ("N", "Pa"),
+            ("N error", "Pa"),
+            ("strain", ""),
+            ("transient strain", ""),
+            ("settled", ""),
+            ("largest overlap / R", ""),
+        ],
+    )?;
+    let mut yield_csv = csv(
+        "yield_stress.csv",
+        &[
+            ("variant", ""),
+            ("mu0 H_gap", "T"),
+            ("H", "A/m"),
+            ("tau_y Bingham", "Pa"),
+            ("tau_y error", "Pa"),
+            ("eta_pl", "Pa s"),
+            ("eta_pl error", "Pa s"),
+            ("chi2/dof", ""),
+            ("tau static (ramp peak)", "Pa"),
+            ("ramp yielded", ""),
+            ("Carlson fit", "Pa"),
+            ("largest overlap / R", ""),
+        ],
+    )?;
+    let mut ramp_csv = csv(
+        "ramps.csv",
+        &[
+            ("variant", ""),
+            ("mu0 H_gap", "T"),
+            ("strain", ""),
+            ("tau", "Pa"),
+            ("tau smoothed", "Pa"),
+            ("N", "Pa"),
+        ],
+    )?;
+
+    let mut all: Vec<Vec<FieldResult>> = Vec::new();
+    let mut steps_total = 0u64;
+    let mut cpu_steps = Vec::new();
+    for (vi, &v) in VARIANTS.iter().enumerate() {
+        let mut results = Vec::new();
+        let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, setup.fields[0])?;
+        for &b in &setup.fields {
+            sys.set_applied_field(DVec3::new(0.0, 0.0, b))?;
+            let dt = sys
+                .time_step()
+                .ok_or("the scene gives no time-step estimate")?
+                .recommended();
+            let shear = ShearProtocol::new(ETA, dt)?;
+            let label = format!("{} {b} T", v.name);
+            let mut bar = Bar::new(label);
+            let t_rest = Instant::now();
+            let rest = shear
+                .steady_until(&mut sys, 0.0, setup.rest_steps, |p| bar.observe(p))?
+                .into_result()?;
+            let per_step = t_rest.elapsed().as_secs_f64() / setup.rest_steps as f64;
+            let beta = sphere_contrast(&iron, b / MU0);
+            // Mn = eta gamma_dot / (2 mu0 beta^2 H^2): the rate of a Mason number
+            let rate_of = |mn: f64| mn * 2.0 * MU0 * (beta * b / MU0).powi(2) / ETA;
+            let ramp = shear
+                .strain_ramp_until(
+                    &mut sys,
+                    rate_of(setup.ramp_mason),
+                    setup.ramp_strain,
+                    |p| bar.observe(p),
+                )?
+                .into_result()?;
+            let rates: Vec<f64> = setup.masons.iter().map(|m| rate_of(*m)).collect();
+            let curve = shear
+                .flow_curve_until(&mut sys, beta, &rates, setup.strain, |p| bar.observe(p))?
+                .into_result()?;
+            bar.finish();
+            let steps = setup.rest_steps
+                + ramp.series.len() as u64 * shear.sample_every()
+                + rates
+                    .iter()
+                    .map(|g| shear.point_steps(*g, setup.strain))
+                    .sum::<u64>();
+            steps_total += steps;
+            cpu_steps.push((v.name, b, dt, steps, per_step));
+            let h = b / MU0;
+            for p in &curve.points {
+                flow_csv.write_row(&[
+                    vi as f64,
+                    b,
+                    h,
+                    p.shear_rate,
+                    p.mason_number,
+                    p.shear_stress,
+                    p.shear_stress_error,
+                    p.block_size as f64,
+                    f64::from(u8::from(p.plateau)),
+                    p.normal_stress,
+                    p.normal_stress_error,
+                    p.strain,
+                    p.transient_strain,
+                    f64::from(u8::from(p.settled)),
+                    p.max_overlap,
+                ])?;
+            }
+            for k in 0..ramp.series.len() {
+                ramp_csv.write_row(&[
+                    vi as f64,
+                    b,
+                    ramp.series.strain[k],
+                    ramp.series.shear_stress[k],
+                    ramp.smoothed[k],
+                    ramp.series.normal_stress[k],
+                ])?;
+            }
+            let overlap = curve
+                .points
+                .iter()
+                .map(|p| p.max_overlap)
+                .fold(ramp.max_overlap, f64::max);
+            let (ty, tye, epl, eple, chi2) =
+                curve
+                    .bingham
+                    .map_or((f64::NAN, f64::NAN, f64::NAN, f64::NAN, f64::NAN), |f| {
+                        (
+                            f.yield_stress,
+                            f.yield_stress_error,
+                            f.plastic_viscosity,
+                            f.plastic_viscosity_error,
+                            f.chi2_per_dof,
+                        )
+                    });
+            yield_csv.write_row(&[
+                vi as f64,
+                b,
+                h,
+                ty,
+                tye,
+                epl,
+                eple,
+                chi2,
+                ramp.static_yield_stress,
+                f64::from(u8::from(ramp.yielded)),
+                carlson(phi, h),
+                overlap,
+            ])?;
+            println!(
+                "[{}] mu0 H = {b} T (H = {:.0} kA/m): rest tau {:.3e} Pa; static {:.4e} Pa at \
+                 strain {:.3}{}; Bingham tau_y = {ty:.4e} +- {tye:.2e} Pa, eta_pl = {epl:.3e} \
+                 Pa s (chi2/dof {chi2:.2}); Carlson {:.4e} Pa; largest overlap {overlap:.3e} R; \
+                 {:.0} s; dt {dt:.3e} s, {steps} steps ({:.2} ms per step at rest)",
+                v.name,
+                h / 1e3,
+                rest.shear_stress.mean,
+                ramp.static_yield_stress,
+                ramp.peak_strain,
+                if ramp.yielded {
+                    ""
+                } else {
+                    " (not yielded: lower bound)"
+                },
+                carlson(phi, h),
+                t_start.elapsed().as_secs_f64(),
+                per_step * 1e3
+            );
+            for p in &curve.points {
+                println!(
+                    "    gamma_dot {:.2e} 1/s  Mn {:.3e}  tau {:.4e} +- {:.2e} Pa (block {}{})  \
+                     N {:.3e} Pa  strain {:.2} (transient {:.2}{})",
+                    p.shear_rate,
+                    p.mason_number,
+                    p.shear_stress,
+                    p.shear_stress_error,
+                    p.block_size,
+                    if p.plateau { "" } else { ", no plateau" },
+                    p.normal_stress,
+                    p.strain,
+                    p.transient_strain,
+                    if p.settled { "" } else { ", not settled" },
+                );
+            }
+            results.push(FieldResult {
+                field: b,
+                ramp,
+                curve,
+            });
+        }
+        all.push(results);
+    }
+    flow_csv.flush()?;
+    yield_csv.flush()?;
+    ramp_csv.flush()?;
+
+    // flow curves of the friction variant, one series per field
+    let main = &all[1];
+    let mut flow_plot = Plot::new(
+        format!(
+            "Flow curves, φ = {phi:.2}, N = {n}, ideal poles ({})",
+            VARIANTS[1].name
+        ),
+        Axis::linear("shear rate γ̇ [1/s]"),
+        Axis::linear("wall shear stress τ [Pa]"),
+    )
+    .legend(Legend::UpperLeft);
+    for (k, r) in main.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = r
+            .curve
+            .points
+            .iter()
+            .map(|p| (p.shear_rate, p.shear_stress))
+            .collect();
+        let err: Vec<f64> = r
+            .curve
+            .points
+            .iter()
+            .map(|p| p.shear_stress_error)
+            .collect();
+        flow_plot.push(
+            Series::scatter(format!("μ₀H = {} T", r.field), pts)
+                .color(k)
+                .y_errors(err),
+        );
+        if let Some(f) = r.curve.bingham {
+            let g0 = 0.0;
+            let g1 = r
+                .curve
+                .points
+                .iter()
+                .map(|p| p.shear_rate)
+                .fold(0.0, f64::max);
+            flow_plot.push(
+                Series::line(
+                    "",
+                    vec![
+                        (g0, f.yield_stress + f.plastic_viscosity * g0),
+                        (g1, f.yield_stress + f.plastic_viscosity * g1),
+                    ],
+                )
+                .color(k)
+                .style(LineStyle::Dashed),
+            );
+        }
+    }
+    let flow_svg = opts.out.join("flow_curves.svg");
+    flow_plot.save_svg(&flow_svg)?;
+
+    // yield stress against H
+    let h_max = b_max / MU0;
+    let carlson_line: Vec<(f64, f64)> = (0..=50)
+        .map(|k| {
+            let h = h_max * 1.1 * k as f64 / 50.0;
+            (h / 1e3, carlson(phi, h) / 1e3)
+        })
+        .collect();
+    // Ginder-Davis saturation scale phi mu0 Ms^2 with the prefactor 0.086 (docs/rheology.md)
+    let tau_sat = 0.086 * phi * (MU0_MS * MU0_MS / MU0);
+    let mut yplot = Plot::new(
+        format!("Yield stress, φ = {phi:.2}, N = {n}, ideal poles"),
+        Axis::linear("H_gap [kA/m]"),
+        Axis::linear("yield stress [kPa]"),
+    )
+    .legend(Legend::UpperLeft)
+    .series(Series::line("Carlson fit (LORD, C = 1)", carlson_line).color(7))
+    .series(
+        Series::line(
+            "Ginder–Davis saturation 0.086 φ μ₀M_s²",
+            vec![(0.0, tau_sat / 1e3), (h_max * 1.1 / 1e3, tau_sat / 1e3)],
+        )
+        .color(7)
+        .style(LineStyle::Dotted),
+    )
+    .series(
+        Series::scatter(
+            "MRF-132DG data sheet (second-hand)",
+            vec![(46.0, 13.8), (80.0, 23.5)],
+        )
+        .color(6)
+        .marker(Marker::Square),
+    );
+    for (vi, res) in all.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = res
+            .iter()
+            .filter_map(|r| {
+                r.curve
+                    .bingham
+                    .map(|f| (r.field / MU0 / 1e3, f.yield_stress / 1e3))
+            })
+            .collect();
+        let err: Vec<f64> = res
+            .iter()
+            .filter_map(|r| r.curve.bingham.map(|f| f.yield_stress_error / 1e3))
+            .collect();
+        yplot.push(
+            Series::line(format!("Bingham τ_y, {}", VARIANTS[vi].name), pts)
+                .color(vi)
+                .marker(Marker::Circle)
+                .y_errors(err),
+        );
+        let stat: Vec<(f64, f64)> = res
+            .iter()
+            .map(|r| (r.field / MU0 / 1e3, r.ramp.static_yield_stress / 1e3))
+            .collect();
+        yplot.push(
+            Series::line(format!("static (ramp peak), {}", VARIANTS[vi].name), stat)
+                .color(vi)
+                .style(LineStyle::Dashed)
+                .marker(Marker::Triangle),
+        );
+    }
+    let ysvg = opts.out.join("yield_stress.svg");
+    yplot.save_svg(&ysvg)?;
+    println!("cost (wall time per step measured over the steps at rest):");
+    for (name, b, dt, steps, per_step) in &cpu_steps {
+        println!(
+            "    [{name}] mu0 H = {b} T: dt {dt:.3e} s, {steps} steps, {:.2} ms per step",
+            per_step * 1e3
+        );
+    }
+    println!(
+        "magnetic boundary {}; {n} particles; {steps_total} steps in all; {:.1} s wall time; \
+         wrote {}",
+        MagneticBoundary::Poles,
+        t_start.elapsed().as_secs_f64(),
+        opts.out.display()
+    );
+    Ok(())
+}

@@ -84,7 +84,7 @@ use crate::system::{BuildError, System};
 use crate::ParameterError;
 
 /// Fewest blocks a block-averaging level may have (its error estimate has a relative
-/// uncertainty of $1/\sqrt{2(8-1)} = 27\\,\%$).
+/// uncertainty of $1/\sqrt{2(8-1)} = 27\\,\\%$).
 pub const MIN_BLOCKS: usize = 8;
 
 /// Batch size of the MSER transient rule (MSER-5).

@@ -1,14 +1,16 @@
 //! The clutch: the shear stress an MR fluid transmits between two iron poles, its flow
 //! curves tau(gamma_dot) at several fields and its yield stress, against measured fluids.
 //!
-//! Scene: a random suspension of 1 um iron spheres (the paper's tanh law, mu0 Ms = 1.709 T,
-//! chi_mat = 5.7, alpha = -1/3) at phi = 0.32 fills the gap between two walls of fixed
-//! spheres, laterally periodic. Magnetic boundary: ideal poles (`MagneticBoundary::Poles`,
+//! Scene: 1 um iron spheres (the paper's tanh law, mu0 Ms = 1.709 T, chi_mat = 5.7,
+//! alpha = -1/3) at phi = 0.32 in straight chains spanning the gap between two walls of
+//! fixed spheres, each chain standing in hollows of both wall layers (the structure a field
+//! builds, prepared by hand: growing it from a random suspension takes ~1e5 steps),
+//! laterally periodic. Magnetic boundary: ideal poles (`MagneticBoundary::Poles`,
 //! mu -> infinity walls; the applied field is mu0 H_gap along z, and chains anchor on the
 //! poles). Contacts: Hertz (Eq. 6) with a softened Young's modulus, and Hertz-Mindlin
 //! friction; Stokes drag (Eq. 5) in the Couette flow of the walls; overdamped motion with
-//! rotation. Per field: the suspension rests in the field (chains form), a slow strain ramp
-//! gives the static yield stress (peak of tau vs strain), then steady shear at a few rates
+//! rotation. Per field, from the prepared chains: a short rest in the field, a slow strain
+//! ramp gives the static yield stress (peak of tau vs strain), then steady shear at a few rates
 //! gives the flow curve and a Bingham fit tau = tau_y + eta_pl gamma_dot (dynamic yield
 //! stress). Three contact models are run from the same start: frictionless Hertz, friction
 //! mu = 0.3, and friction with damping (restitution 0.5), so the reader sees what each adds.
@@ -345,9 +347,10 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
     let mut cpu_steps = Vec::new();
     for (vi, &v) in VARIANTS.iter().enumerate() {
         let mut results = Vec::new();
-        let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, setup.fields[0])?;
         for &b in &setup.fields {
-            sys.set_applied_field(DVec3::new(0.0, 0.0, b))?;
+            // every field starts from the prepared chains (a field applied to the fluid at
+            // rest), not from the state the previous field's flow curve left
+            let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, b)?;
             let dt = sys
                 .time_step()
                 .ok_or("the scene gives no time-step estimate")?
@@ -404,7 +407,9 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                     p.max_overlap,
                 ])?;
             }
-            for k in 0..ramp.series.len() {
+            // at most about 500 rows per ramp (every sample of the ramp is in its statistics)
+            let every = ramp.series.len().div_ceil(500).max(1);
+            for k in (0..ramp.series.len()).step_by(every) {
                 ramp_csv.write_row(&[
                     vi as f64,
                     b,

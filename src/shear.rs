@@ -660,8 +660,9 @@ pub struct FlowCurve {
     pub beta: f64,
     /// The points, in the order run.
     pub points: Vec<FlowPoint>,
-    /// The Bingham fit over all points (weighted by their errors when all are positive),
-    /// `None` with fewer than 3 points or all at one rate.
+    /// The Bingham fit over all points, weighted by their errors when every error exceeds
+    /// $10^{-6}$ of its stress (unweighted otherwise: a point exact up to rounding would
+    /// take all the weight), `None` with fewer than 3 points or all at one rate.
     pub bingham: Option<BinghamFit>,
     /// The magnetic boundary of the system.
     pub boundary: MagneticBoundary,
@@ -1189,7 +1190,14 @@ impl ShearProtocol {
         let x: Vec<f64> = points.iter().map(|p| p.shear_rate).collect();
         let y: Vec<f64> = points.iter().map(|p| p.shear_stress).collect();
         let e: Vec<f64> = points.iter().map(|p| p.shear_stress_error).collect();
-        let weights = e.iter().all(|s| *s > 0.0).then_some(e.as_slice());
+        // weighted only when every point has a real statistical error: a point whose
+        // stress is exact up to rounding (e.g. pure solvent, every chain detached) would
+        // otherwise take all the weight
+        let weights = e
+            .iter()
+            .zip(&y)
+            .all(|(s, t)| *s > 1e-6 * t.abs())
+            .then_some(e.as_slice());
         let bingham = bingham_fit(&x, &y, weights).ok();
         Ok(ControlFlow::Continue(FlowCurve {
             field,

@@ -679,15 +679,13 @@ pub struct ShearProtocol {
     window: usize,
 }
 
-/// The stresses of the current state (module docs). The one place that reads them: at
-/// the merge with the system's stress report this becomes its wall shear stress with the
-/// solvent part.
-fn wall_stresses(sys: &System, viscosity: f64, shear_rate: f64) -> (f64, f64) {
+/// The stresses of the current state (module docs): the upper wall's reading of
+/// [`WallReport::total`](crate::WallReport::total), particles and solvent.
+fn wall_stresses(sys: &System) -> (f64, f64) {
+    // the upper wall's total traction: particles plus the solvent's Couette stress (the
+    // protocol sets the drag, so its viscosity is the protocol's)
     let walls = sys.walls();
-    (
-        -walls.stress.upper.x + viscosity * shear_rate,
-        walls.stress.upper.z,
-    )
+    (-walls.total.upper.x, walls.total.upper.z)
 }
 
 impl ShearProtocol {
@@ -854,7 +852,7 @@ impl ShearProtocol {
     ) -> Result<Option<B>, ShearError> {
         let t0 = sys.time();
         let sample = |sys: &System, series: &mut ShearSeries| {
-            let (tau, normal) = wall_stresses(sys, self.viscosity, shear_rate);
+            let (tau, normal) = wall_stresses(sys);
             let t = sys.time();
             series.time.push(t);
             series.strain.push(shear_rate * (t - t0));

@@ -20,11 +20,12 @@
 //!
 //! with $\mathbf F_\mathrm{up}$ the force the particles exert on the upper wall's spheres
 //! ([`System::walls`]), $A = L_xL_y$, and $\eta\dot\gamma$ the Newtonian solvent's traction;
-//! $N > 0$ when the particles push the walls apart. This is the plate's contact stress:
-//! under ideal poles ([`MagneticBoundary::Poles`]) the poles also pull on the magnetic
-//! particles through their images, and that magnetic traction on the iron is not in
-//! $F_\mathrm{up}$ (the wall spheres are not magnetic). The volume-averaged stress tensor
-//! that includes it is a separate query of the system, not this module's.
+//! $N > 0$ when the particles push the walls apart. Under ideal poles
+//! ([`MagneticBoundary::Poles`]) the poles also act on the magnetic particles through their
+//! images, but with no total lateral force (the tangential field vanishes on an ideal pole,
+//! so its Maxwell shear stress is zero): $\tau$ is the whole shear stress the gap
+//! transmits. $N$ leaves out the poles' normal magnetic pull; the volume-averaged stress
+//! of [`System::stress`] has it.
 //!
 //! # The protocols
 //! | protocol | method | result |

@@ -38,23 +38,9 @@ use mrfluid::{DirectSum, FastMultipole, FieldOperator};
 
 const RADIUS: f64 = 0.5e-6;
 
-/// Seconds of CPU time used by this process so far (user + system, from /proc; 0 where
-/// unavailable).
-fn cpu_seconds() -> f64 {
-    std::fs::read_to_string("/proc/self/stat")
-        .ok()
-        .and_then(|s| {
-            let f: Vec<String> = s
-                .rsplit(')')
-                .next()?
-                .split_whitespace()
-                .map(String::from)
-                .collect();
-            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-            Some(ticks / 100.0)
-        })
-        .unwrap_or(0.0)
-}
+#[path = "support/cputime.rs"]
+mod cputime;
+use cputime::cpu_seconds;
 
 fn write(path: &str, n: usize) -> Result<(), Box<dyn Error>> {
     let v = mrfluid::consts::sphere_volume(RADIUS);

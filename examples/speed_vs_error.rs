@@ -40,6 +40,9 @@ use mrfluid::io::CsvWriter;
 use mrfluid::rng::Rng;
 use mrfluid::{Anderson, FastMultipole, Material, Picard, SelfConsistentSolver, System, Tanh, MU0};
 
+#[path = "support/cputime.rs"]
+mod cputime;
+use cputime::cpu_seconds;
 #[path = "support/plot.rs"]
 mod plot;
 
@@ -917,24 +920,6 @@ fn peer_balance(file: &str, eps: f64, neighbours: &[f64]) -> Result<(), Box<dyn 
         );
     }
     Ok(())
-}
-
-/// Seconds of CPU time used by this process so far (user + system, from /proc; 0 where
-/// unavailable): robust against other jobs on the machine for a one-thread run.
-fn cpu_seconds() -> f64 {
-    std::fs::read_to_string("/proc/self/stat")
-        .ok()
-        .and_then(|s| {
-            let f: Vec<String> = s
-                .rsplit(')')
-                .next()?
-                .split_whitespace()
-                .map(String::from)
-                .collect();
-            let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-            Some(ticks / 100.0)
-        })
-        .unwrap_or(0.0)
 }
 
 /// The periodic sums against the open multipole method as N grows, one thread, at accuracy

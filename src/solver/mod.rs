@@ -441,38 +441,32 @@ fn all_zero(v: &[DVec3]) -> bool {
     v.iter().all(|a| *a == DVec3::ZERO)
 }
 
-/// Dipolar fields of `x`, skipping the operator when every moment is zero.
+/// Dipolar fields of `x` (and, with `forces`, its dipole forces), skipping the operator
+/// when every moment is zero.
 fn eval_fields(
     op: &mut dyn FieldOperator,
     p: &MagneticProblem<'_>,
     x: &[DVec3],
     fields: &mut [DVec3],
+    forces: Option<&mut Vec<DVec3>>,
     count: &mut usize,
 ) {
-    if all_zero(x) {
-        fields.fill(DVec3::ZERO);
-    } else {
-        op.fields(p.positions, x, fields);
-        *count += 1;
+    let zero = all_zero(x);
+    match forces {
+        Some(f) => {
+            f.clear();
+            f.resize(x.len(), DVec3::ZERO);
+            if !zero {
+                op.fields_and_forces(p.positions, x, fields, f);
+            }
+        }
+        None if !zero => op.fields(p.positions, x, fields),
+        None => {}
     }
-}
-
-/// [`eval_fields`], with the dipole forces of `x` into `forces` too.
-fn eval_fields_and_forces(
-    op: &mut dyn FieldOperator,
-    p: &MagneticProblem<'_>,
-    x: &[DVec3],
-    fields: &mut [DVec3],
-    forces: &mut Vec<DVec3>,
-    count: &mut usize,
-) {
-    forces.clear();
-    forces.resize(x.len(), DVec3::ZERO);
-    if !all_zero(x) {
-        op.fields_and_forces(p.positions, x, fields, forces);
-        *count += 1;
-    } else {
+    if zero {
         fields.fill(DVec3::ZERO);
+    } else {
+        *count += 1;
     }
 }
 
@@ -595,7 +589,7 @@ fn picard(
         stop,
     };
     // Step 1 (or warm start): B_ext from the current moments.
-    eval_fields(op, p, moments, fields, &mut evals);
+    eval_fields(op, p, moments, fields, None, &mut evals);
     for it in 1..=settings.max_iterations {
         // Step 2: solve Eq. 10 for every particle.
         p.apply_law(moments, fields, &mut ws.g);
@@ -610,11 +604,8 @@ fn picard(
         // Step 3: update the local fields (with the forces when this is the last
         // evaluation: the Eq. 11 test below passes exactly when `step` is small).
         let last = step < settings.tolerance;
-        if ws.speculate_forces && last {
-            eval_fields_and_forces(op, p, moments, fields, &mut ws.forces, &mut evals);
-        } else {
-            eval_fields(op, p, moments, fields, &mut evals);
-        }
+        let forces = (ws.speculate_forces && last).then_some(&mut ws.forces);
+        eval_fields(op, p, moments, fields, forces, &mut evals);
         ws.forces_ready = ws.speculate_forces && last;
         observer(&Iterate {
             iteration: it,
@@ -739,11 +730,14 @@ fn anderson(
         // share of one evaluation, a right one saves the separate force evaluation).
         let speculate =
             ws.speculate_forces && expect_convergence(res_prev, res_before, settings.tolerance);
-        if speculate {
-            eval_fields_and_forces(op, p, moments, fields, &mut ws.forces, &mut evals);
-        } else {
-            eval_fields(op, p, moments, fields, &mut evals);
-        }
+        eval_fields(
+            op,
+            p,
+            moments,
+            fields,
+            speculate.then_some(&mut ws.forces),
+            &mut evals,
+        );
         p.apply_law(moments, fields, &mut ws.g);
         for i in 0..n {
             ws.f[i] = ws.g[i] - moments[i];

@@ -361,6 +361,11 @@ fn dem_cost(
     for _ in 0..steps {
         evals += sys.step(dt)?.field_evaluations;
     }
+    println!(
+        "    (N = {}, magnetic boundary {boundary}: largest contact overlap after the run {:.2e} of the radius)",
+        sys.len(),
+        sys.contacts().max_relative_overlap
+    );
     Ok((
         evals as f64 / steps as f64,
         t.elapsed().as_secs_f64() / steps as f64,

@@ -35,6 +35,8 @@
 //! - [`progress`]: observers of long work (sweeps, the tangent solve, random placement)
 //!   that report [`Progress`] and stop cleanly through `ControlFlow`.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
+//! - [`near_contact`]: the optional near-contact correction, pair couplings of close spheres
+//!   from the exact two-sphere solution inside the self-consistent solve and the forces;
 //! - [`two_sphere`]: the exact linear two-sphere problem (moments, force, energy at any gap),
 //!   the reference for the point-dipole model near contact.
 //! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,
@@ -74,6 +76,7 @@ pub mod integrate;
 pub mod inverse;
 pub mod io;
 pub mod magnetization;
+pub mod near_contact;
 pub mod neighbour;
 pub mod progress;
 pub mod rng;

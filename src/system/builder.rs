@@ -13,6 +13,7 @@ use crate::force::{ContactLaw, DipoleForce, Drag, ForceField};
 use crate::geometry::SimBox;
 use crate::integrate::{Integrator, Overdamped, VelocityVerlet};
 use crate::magnetization::Material;
+use crate::near_contact::{NearContact, NearContactError};
 use crate::neighbour::NeighbourList;
 use crate::solver::SelfConsistentSolver;
 
@@ -70,6 +71,7 @@ pub struct SystemBuilder {
     integrator: Option<Box<dyn Integrator>>,
     run: RunParameters,
     initial_velocities: Option<Vec<DVec3>>,
+    near_contact: Option<NearContact>,
 }
 
 impl Default for SystemBuilder {
@@ -96,6 +98,7 @@ impl Default for SystemBuilder {
             integrator: None,
             run: RunParameters::default(),
             initial_velocities: None,
+            near_contact: None,
         }
     }
 }
@@ -378,6 +381,38 @@ impl SystemBuilder {
     /// e.g. `DirectSum::new().with_threads(2)` or `DirectSum::scalar()`.
     pub fn field_operator<F: FieldOperator + 'static>(mut self, op: F) -> Self {
         self.field = Some(Box::new(op));
+        self
+    }
+
+    /// Switches on the near-contact correction ([`crate::near_contact`]; off by default):
+    /// close pairs of magnetic spheres couple through the exact linear two-sphere tensor
+    /// instead of the point-dipole one, in the moments, the tangent problem and the forces.
+    /// Applied around the field method's operator or the one given by
+    /// [`field_operator`](Self::field_operator). [`build`](Self::build) fails with
+    /// [`BuildError::NearContact`] if the magnetic particles differ in radius or particle
+    /// susceptibility, or if the law's initial susceptibility is zero.
+    ///
+    /// ```
+    /// use mrfluid::{glam::DVec3, near_contact::NearContact, Material, System, Tanh, MU0};
+    /// let iron = Material::new(Tanh::new(1.709 / MU0, 5.7)?, -1.0 / 3.0)?;
+    /// let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 1.0e-6)]; // touching, R = 0.5 um
+    /// let build = |nc: Option<NearContact>| {
+    ///     let b = System::builder()
+    ///         .magnetic_particles(&pos, 0.5e-6, iron.clone())
+    ///         .fluid_volume(1e-16)
+    ///         .applied_field(DVec3::new(0.0, 0.0, 1e-4));
+    ///     match nc { Some(nc) => b.near_contact(nc), None => b }.build()
+    /// };
+    /// let (mut plain, mut corrected) = (build(None)?, build(Some(NearContact::new(1.0)?))?);
+    /// plain.solve_moments()?;
+    /// corrected.solve_moments()?;
+    /// // touching spheres along the field: exact enhancement 1.268 against 1.196 for dipoles
+    /// let ratio = corrected.moments()[0].z / plain.moments()[0].z;
+    /// assert!((ratio - 1.26836 / 1.19584).abs() < 1e-4);
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn near_contact(mut self, correction: NearContact) -> Self {
+        self.near_contact = Some(correction);
         self
     }
 
@@ -678,6 +713,31 @@ impl SystemBuilder {
             None => self
                 .field_method
                 .operator(n_magnetic, self.threads, periodicity)?,
+        };
+        let field_op = match (self.near_contact, n_magnetic) {
+            (Some(nc), n) if n > 0 => {
+                let (r0, chi0) = (radii[0], materials[species[0] as usize].chi_part());
+                for i in 1..n {
+                    let (r, chi) = (radii[i], materials[species[i] as usize].chi_part());
+                    if r != r0 || chi != chi0 {
+                        return Err(NearContactError::MixedSpecies {
+                            radius_1: r0,
+                            chi_1: chi0,
+                            radius_2: r,
+                            chi_2: chi,
+                        }
+                        .into());
+                    }
+                }
+                // the correction is local: pairs by minimum image when the sums are periodic
+                let images = if periodicity.is_some() {
+                    self.sim_box
+                } else {
+                    SimBox::open()
+                };
+                Box::new(nc.wrap(field_op, r0, chi0, images)?)
+            }
+            _ => field_op,
         };
         let models = Models {
             radii,
@@ -988,6 +1048,9 @@ pub enum BuildError {
         /// Upper bound \[m\].
         z_max: f64,
     },
+    /// The near-contact correction could not be set up ([`SystemBuilder::near_contact`]).
+    #[error(transparent)]
+    NearContact(#[from] NearContactError),
     /// The scene is inconsistent (e.g. an integrator without the force it needs).
     #[error("inconsistent scene: {reason}")]
     Inconsistent {

@@ -1,0 +1,618 @@
+//! The near-contact correction (issue 12 item 3, `src/near_contact.rs`): exact for an
+//! isolated pair, continuous at the cut-off, much closer than point dipoles to a converged
+//! multipole solution of 3- to 5-sphere chains, convergent on the hard cases of
+//! docs/reference.md section 5, forces the gradient of the energy at fixed moments.
+//!
+//! Every scene is in the linear range of iron's law (B = 1e-6 T: H/M_S ~ 6e-7, the tanh law
+//! deviates from linear by a relative ~1e-12), so the exact linear solutions apply. The
+//! magnetic boundary is open throughout (no images), largest overlap zero except where a
+//! test builds an overlapping pair on purpose.
+
+mod common;
+
+use common::*;
+use mrfluid::glam::DVec3;
+use mrfluid::near_contact::{NearContact, NearContactError};
+use mrfluid::two_sphere::TwoSpheres;
+use mrfluid::{
+    Anderson, BuildError, DipoleForce, DirectSum, FieldOperator, Material, Picard, SimBox, System,
+    Tanh, MU0,
+};
+
+/// Linear-range applied field [T].
+const B_LIN: f64 = 1e-6;
+
+fn nc() -> NearContact {
+    NearContact::new(1.0).unwrap()
+}
+
+fn system(pos: &[DVec3], b: DVec3, near: Option<NearContact>, mat: Material) -> System {
+    let builder = System::builder()
+        .magnetic_particles(pos, A, mat)
+        .fluid_volume(1e-15)
+        .applied_field(b)
+        .dipoles(DipoleForce::new())
+        .solver(Anderson::new(1e-12, 20, 200).unwrap());
+    match near {
+        Some(n) => builder.near_contact(n),
+        None => builder,
+    }
+    .build()
+    .unwrap()
+}
+
+fn solved(pos: &[DVec3], b: DVec3, near: Option<NearContact>) -> System {
+    let mut sys = system(pos, b, near, iron());
+    sys.update_forces().unwrap();
+    sys
+}
+
+/// The two-sphere reference for sphere 2 at `sep` [m] in the field `b` [T].
+fn exact_pair(sep: DVec3, b: DVec3) -> mrfluid::two_sphere::TwoSphereSolution {
+    let pair = TwoSpheres::new(A, A, CHI, CHI).unwrap();
+    if (sep.length() - 2.0 * A).abs() < 1e-12 * A {
+        pair.touching(sep, b / MU0, 128).unwrap()
+    } else {
+        pair.solve_converged(sep, b / MU0, 1e-11).unwrap()
+    }
+}
+
+#[test]
+fn table_interpolation_error_is_small() {
+    let table = nc().table(iron().chi_part()).unwrap();
+    assert!((table.chi_sphere() - CHI).abs() < 1e-12 * CHI);
+    // the two-sphere solutions at the nodes converged to 1e-10 (touching: the extrapolation)
+    assert!(table.node_error() < 1e-9, "{}", table.node_error());
+    let err = table.interpolation_error().unwrap();
+    eprintln!("interpolation error (chi 5.7, 32 intervals): {err:.2e}");
+    // observed 2.3e-8 (module docs: below 1e-6)
+    assert!(err < 1e-6, "{err}");
+    // halving the intervals raises it by about 2^4 (cubic Hermite): at least 4x
+    let coarse = nc()
+        .with_nodes(16)
+        .unwrap()
+        .table(iron().chi_part())
+        .unwrap();
+    let err16 = coarse.interpolation_error().unwrap();
+    eprintln!("interpolation error (16 intervals): {err16:.2e}");
+    assert!(err16 > 4.0 * err, "{err16} vs {err}");
+}
+
+/// Isolated pair, moments and forces against the exact solution, inside the exact range
+/// (gap <= 0.5 R for the cut-off 1 R with blend 1/2), along, across and oblique.
+#[test]
+fn isolated_pair_is_exact() {
+    let dirs = [
+        DVec3::Z,
+        DVec3::X,
+        DVec3::new(1.0, 0.0, 1.0).normalize(),
+        DVec3::new(0.3, -0.5, 0.8).normalize(),
+    ];
+    let mut worst_m: f64 = 0.0;
+    let mut worst_f: f64 = 0.0;
+    for g in [0.0, 0.003, 0.02, 0.1, 0.27, 0.5] {
+        for (k, e) in [DVec3::Z, DVec3::new(1.0, 2.0, 2.0) / 3.0]
+            .into_iter()
+            .enumerate()
+        {
+            let sep = e * (2.0 + g) * A;
+            let pos = [DVec3::new(1e-7, 0.0, 0.0), DVec3::new(1e-7, 0.0, 0.0) + sep];
+            for h in dirs {
+                let b = h * B_LIN;
+                let sys = solved(&pos, b, Some(nc()));
+                let ex = exact_pair(sep, b);
+                let ms = ex.moments[0].length();
+                for i in 0..2 {
+                    let dm = (sys.moments()[i] - ex.moments[i]).length() / ms;
+                    worst_m = worst_m.max(dm);
+                }
+                let fs = ex.force.length();
+                let df = (sys.forces()[1] - ex.force).length() / fs;
+                worst_f = worst_f.max(df);
+                // Newton's third law, to rounding of the sums
+                assert!(
+                    (sys.forces()[0] + sys.forces()[1]).length() < 1e-12 * fs,
+                    "g {g} line {k}"
+                );
+            }
+        }
+    }
+    eprintln!("isolated pair: worst moment error {worst_m:.2e}, force error {worst_f:.2e}");
+    // moments: the table's interpolation error (observed 1.6e-8; < 1e-6) plus the solver's
+    // 1e-12; forces carry the error of the interpolated derivative, one order of the node
+    // spacing less (observed 2.4e-5 at 32 intervals, 2.9e-6 at 64): 5e-5
+    assert!(worst_m < 1e-6, "{worst_m}");
+    assert!(worst_f < 5e-5, "{worst_f}");
+    // the plain dipole model misses by several percent at contact (issue 12: 1.268 vs 1.196)
+    let sep = DVec3::Z * 2.0 * A;
+    let plain = solved(&[DVec3::ZERO, sep], DVec3::Z * B_LIN, None);
+    let ex = exact_pair(sep, DVec3::Z * B_LIN);
+    assert!(plain.moments()[0].z < 0.95 * ex.moments[0].z);
+}
+
+/// Moments and forces are continuous at the cut-off (1 R) and at the inner blend edge
+/// (0.5 R); beyond the cut-off the correction adds exactly nothing.
+#[test]
+fn continuous_at_the_cutoff_and_bitwise_off_beyond_it() {
+    let b = DVec3::new(0.6, 0.0, 0.8) * B_LIN;
+    let at = |g: f64, near| solved(&[DVec3::ZERO, DVec3::Z * (2.0 + g) * A], b, near);
+    for edge in [1.0, 0.5] {
+        let eps = 1e-7;
+        let (inner, outer) = (at(edge - eps, Some(nc())), at(edge + eps, Some(nc())));
+        let dm = (inner.moments()[0] - outer.moments()[0]).length() / outer.moments()[0].length();
+        let df = (inner.forces()[1] - outer.forces()[1]).length() / outer.forces()[1].length();
+        // a 2e-7 R step changes a smooth curve by about 1e-7 of its slope scale: 1e-6
+        assert!(dm < 1e-6 && df < 1e-6, "edge {edge}: {dm} {df}");
+    }
+    // Just beyond the cut-off: bitwise the uncorrected results.
+    for g in [1.0 + 1e-9, 1.5, 3.0] {
+        let (on, off) = (at(g, Some(nc())), at(g, None));
+        assert_eq!(on.moments(), off.moments(), "g {g}");
+        assert_eq!(on.forces(), off.forces(), "g {g}");
+    }
+    // Off by default: the default builder does not wrap the operator.
+    let plain = at(0.1, None);
+    assert_eq!(plain.field_method_name(), "direct");
+    assert_eq!(
+        at(0.1, Some(nc())).field_method_name(),
+        "direct+near-contact"
+    );
+    // Inside the blend the correction is partial: between dipole and exact.
+    let (on, off) = (at(0.75, Some(nc())), at(0.75, None));
+    let ex = exact_pair(DVec3::Z * 2.75 * A, b);
+    let (m_on, m_off, m_ex) = (on.moments()[0].z, off.moments()[0].z, ex.moments[0].z);
+    assert!(m_off < m_on && m_on < m_ex, "{m_off} {m_on} {m_ex}");
+}
+
+/// Overlapping pair (soft contacts): the corrected tensor keeps its contact value, so the
+/// moments equal the touching ones (not inflated by overlap) and the radial force vanishes.
+#[test]
+fn overlap_uses_the_contact_value() {
+    let b = DVec3::Z * B_LIN;
+    let touching = solved(&[DVec3::ZERO, DVec3::Z * 2.0 * A], b, Some(nc()));
+    let mut sys = System::builder()
+        .magnetic_particles(&[DVec3::ZERO, DVec3::Z * 1.8 * A], A, iron())
+        .fluid_volume(1e-15)
+        .applied_field(b)
+        .dipoles(DipoleForce::new())
+        .allow_overlap(0.3)
+        .solver(Anderson::new(1e-12, 20, 200).unwrap())
+        .near_contact(nc())
+        .build()
+        .unwrap();
+    sys.update_forces().unwrap();
+    let rel = (sys.moments()[0] - touching.moments()[0]).length() / touching.moments()[0].length();
+    // same linear system: solver tolerance 1e-12
+    assert!(rel < 1e-10, "{rel}");
+    // field along the line: no transverse part either; rounding of dipole + correction
+    // (each ~ the touching force) cancels to ~1e-15 of it
+    let scale = touching.forces()[1].length();
+    assert!(
+        sys.forces()[1].length() < 1e-12 * scale,
+        "{:?}",
+        sys.forces()[1]
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// N spheres on one axis: converged multipole reference.
+
+/// Solves `a x = b` (row-major, n x n) by Gaussian elimination with partial pivoting.
+fn gauss(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Vec<f64> {
+    for c in 0..n {
+        let p = (c..n)
+            .max_by(|&i, &j| a[i * n + c].abs().total_cmp(&a[j * n + c].abs()))
+            .unwrap();
+        if p != c {
+            for k in 0..n {
+                a.swap(p * n + k, c * n + k);
+            }
+            b.swap(p, c);
+        }
+        for r in c + 1..n {
+            let f = a[r * n + c] / a[c * n + c];
+            if f != 0.0 {
+                for k in c..n {
+                    a[r * n + k] -= f * a[c * n + k];
+                }
+                b[r] -= f * b[c];
+            }
+        }
+    }
+    for r in (0..n).rev() {
+        let s: f64 = (r + 1..n).map(|k| a[r * n + k] * b[k]).sum();
+        b[r] = (b[r] - s) / a[r * n + r];
+    }
+    b
+}
+
+/// Moments per unit field (in units of the isolated sphere's) of equal spheres (radius 1,
+/// susceptibility `chi`) centred at `z` on one axis, field along the axis (`m = 0`) or
+/// across (`m = 1`), truncated at degree `order`.
+///
+/// Written independently of `src/two_sphere.rs`: with $A^{(k)}_l$ the degree-l exterior
+/// coefficient of sphere k, the boundary conditions give
+/// $A_l = -\kappa_l E_l$, $\kappa_l = \chi l/((\chi + 2) l + 1)$, where $E_l$ is the regular
+/// coefficient at centre k of the applied potential ($-H$ at degree 1 for both m) and of
+/// every other sphere's multipoles, re-expanded along the axis: a degree-n source q at
+/// signed offset $\delta = z_q - z_k$ contributes to degree l the coefficient
+/// $s\\,\frac{(n+l)!}{(n-m)!\\,(l+m)!}\\,|\delta|^{-(n+l+1)}$ with
+/// $s = (-1)^{n+m}$ for $\delta > 0$ and $(-1)^{l+m}$ for $\delta < 0$.
+fn axial_cluster(z: &[f64], chi: f64, m: usize, order: usize) -> Vec<f64> {
+    let ns = z.len();
+    let n = ns * order;
+    // ln k!
+    let mut lnf = vec![0.0f64; 2 * order + 3];
+    for k in 1..lnf.len() {
+        lnf[k] = lnf[k - 1] + (k as f64).ln();
+    }
+    let kappa = |l: usize| {
+        let l = l as f64;
+        chi * l / ((chi + 2.0) * l + 1.0)
+    };
+    let mut a = vec![0.0; n * n];
+    let mut b = vec![0.0; n];
+    for k in 0..ns {
+        for l in 1..=order {
+            let row = k * order + l - 1;
+            a[row * n + row] = 1.0;
+            if l == 1 {
+                b[row] = kappa(1); // A_1 = kappa H for H = 1
+            }
+            for q in 0..ns {
+                if q == k {
+                    continue;
+                }
+                let delta = z[q] - z[k];
+                let dist = delta.abs();
+                for nn in 1..=order {
+                    let c =
+                        (lnf[nn + l] - lnf[nn - m] - lnf[l + m] - (nn + l + 1) as f64 * dist.ln())
+                            .exp();
+                    let odd = if delta > 0.0 { nn + m } else { l + m };
+                    let s = if odd % 2 == 0 { 1.0 } else { -1.0 };
+                    a[row * n + q * order + nn - 1] += kappa(l) * s * c;
+                }
+            }
+        }
+    }
+    let x = gauss(a, b, n);
+    (0..ns).map(|k| x[k * order] / kappa(1)).collect()
+}
+
+/// The model's moments (units of the isolated sphere's) for the same chain, radius A.
+fn model_chain(z: &[f64], field_along: bool, near: Option<NearContact>) -> Vec<f64> {
+    let pos: Vec<DVec3> = z.iter().map(|&zi| DVec3::Z * zi * A).collect();
+    let h = if field_along { DVec3::Z } else { DVec3::X };
+    let sys = solved(&pos, h * B_LIN, near);
+    let iso = volume(A) * iron().chi_part() * B_LIN / MU0;
+    sys.moments().iter().map(|m| m.dot(h) / iso).collect()
+}
+
+#[test]
+fn axial_reference_reproduces_the_two_sphere_solver() {
+    // independent check of the test's own reference: two spheres at gap 0.1 R
+    let pair = TwoSpheres::new(1.0, 1.0, CHI, CHI).unwrap();
+    let iso = 4.0 * std::f64::consts::PI / 3.0 * iron().chi_part();
+    for (m, h) in [(0, DVec3::Z), (1, DVec3::X)] {
+        let ex = pair.solve_converged(DVec3::Z * 2.1, h, 1e-12).unwrap();
+        let ours = axial_cluster(&[0.0, 2.1], CHI, m, 96);
+        // both converged to ~1e-12; different summation: 1e-10
+        assert!(
+            (ours[0] - ex.moments[0].dot(h) / iso).abs() < 1e-10,
+            "m {m}"
+        );
+    }
+}
+
+/// Chains of 3, 4 and 5 spheres (gap 0.05 R and touching), along and across the field:
+/// the corrected moments are much closer to the exact ones than the dipole moments.
+#[test]
+fn chains_are_much_closer_to_the_multipole_solution() {
+    let mut report = String::new();
+    for gap in [0.0, 0.05] {
+        for ns in [3, 4, 5] {
+            let z: Vec<f64> = (0..ns).map(|k| k as f64 * (2.0 + gap)).collect();
+            for (m, along) in [(0, true), (1, false)] {
+                // reference at L = 64 and 128: converged to `conv`
+                let ref64 = axial_cluster(&z, CHI, m, 64);
+                let exact = axial_cluster(&z, CHI, m, 128);
+                let conv = ref64
+                    .iter()
+                    .zip(&exact)
+                    .map(|(a, b)| (a - b).abs() / b)
+                    .fold(0.0, f64::max);
+                assert!(conv < 1e-6, "reference not converged: {conv}");
+                let err = |v: &[f64]| {
+                    v.iter()
+                        .zip(&exact)
+                        .map(|(a, b)| (a - b).abs() / b)
+                        .fold(0.0, f64::max)
+                };
+                let e_dip = err(&model_chain(&z, along, None));
+                let e_nc = err(&model_chain(&z, along, Some(nc())));
+                report += &format!(
+                    "gap {gap} N {ns} {}: dipole {e_dip:.2e} corrected {e_nc:.2e}\n",
+                    if along { "along" } else { "across" }
+                );
+                // pairwise corrections are not exact for clusters (three-body terms), but
+                // must beat the dipoles by at least 2x (observed 2.6x to 8x; docs/validation.md)
+                assert!(e_nc < e_dip / 2.0, "{report}");
+            }
+        }
+    }
+    eprintln!("{report}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Forces, energy, tangent, threads.
+
+/// A small cluster with pairs in every regime: exact range, blend, beyond the cut-off.
+fn mixed_cluster() -> Vec<DVec3> {
+    vec![
+        DVec3::ZERO,
+        DVec3::new(0.0, 0.0, 2.1 * A),
+        DVec3::new(2.3 * A, 0.0, 0.4 * A),
+        DVec3::new(1.1 * A, 2.05 * A, 1.7 * A),
+        DVec3::new(-1.2 * A, -2.9 * A, 0.3 * A),
+        DVec3::new(4.6 * A, 0.5 * A, 1.2 * A),
+    ]
+}
+
+#[test]
+fn forces_are_minus_the_gradient_of_the_energy_at_fixed_moments() {
+    let pos = mixed_cluster();
+    let mut rng = Rng::new(5);
+    let moments: Vec<DVec3> = (0..pos.len()).map(|_| rng.in_cube(1e-15)).collect();
+    let mut op = nc()
+        .wrap(
+            Box::new(DirectSum::scalar()),
+            A,
+            iron().chi_part(),
+            SimBox::open(),
+        )
+        .unwrap();
+    let n = pos.len();
+    let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+    op.fields_and_forces(&pos, &moments, &mut b, &mut f);
+    assert!(op.corrected_pairs() >= 3, "{}", op.corrected_pairs());
+    // fields() gives the same fields bit for bit
+    let mut b2 = vec![DVec3::ZERO; n];
+    op.fields(&pos, &moments, &mut b2);
+    assert_eq!(b, b2);
+    let mut energy = |p: &[DVec3]| {
+        let mut bb = vec![DVec3::ZERO; n];
+        op.fields(p, &moments, &mut bb);
+        -0.5 * moments.iter().zip(&bb).map(|(m, x)| m.dot(*x)).sum::<f64>()
+    };
+    let h = 1e-6 * A;
+    let scale = f.iter().map(|v| v.length()).fold(0.0, f64::max);
+    for i in 0..n {
+        for axis in 0..3 {
+            let mut dp = DVec3::ZERO;
+            dp[axis] = h;
+            let (mut p1, mut p2) = (pos.clone(), pos.clone());
+            p1[i] += dp;
+            p2[i] -= dp;
+            let fd = -(energy(&p1) - energy(&p2)) / (2.0 * h);
+            // central difference: truncation (h/A)^2 ~ 1e-12, rounding eps E / h ~ 1e-10
+            // of the force scale: 1e-7
+            assert!(
+                (fd - f[i][axis]).abs() < 1e-7 * scale,
+                "particle {i} axis {axis}: {fd} vs {}",
+                f[i][axis]
+            );
+        }
+    }
+    // Newton's third law: the forces sum to zero (rounding of the largest pair force)
+    let total: DVec3 = f.iter().copied().sum();
+    assert!(total.length() < 1e-13 * scale * n as f64, "{total}");
+}
+
+/// The tangent solve (mu_r,dif, Eq. 28) sees the corrected operator: it matches a central
+/// difference of the magnetization curve, and differs from the uncorrected one.
+#[test]
+fn tangent_matches_a_central_difference() {
+    let pos = mixed_cluster();
+    let b0 = 0.3; // [T], into the nonlinear range of the tanh law
+    let mu = |b: f64, near| {
+        let mut s = system(&pos, DVec3::Z * b, near, iron());
+        s.solve_moments().unwrap();
+        (s.magnetization().z, s.differential_permeability().unwrap())
+    };
+    let db = 1e-4;
+    let (mp, _) = mu(b0 + db, Some(nc()));
+    let (mm, _) = mu(b0 - db, Some(nc()));
+    let (_, tangent) = mu(b0, Some(nc()));
+    let fd = 1.0 + MU0 * (mp - mm) / (2.0 * db);
+    // truncation (db/b)^2 ~ 1e-7 relative of the curve's curvature; solver 1e-12: 1e-6 of
+    // the susceptibility mu - 1
+    assert!(
+        ((tangent - 1.0) - (fd - 1.0)).abs() < 1e-6 * (fd - 1.0),
+        "{tangent} vs {fd}"
+    );
+    let (_, plain) = mu(b0, None);
+    assert!(
+        (plain - tangent).abs() > 1e-3 * (tangent - 1.0),
+        "{plain} {tangent}"
+    );
+}
+
+#[cfg(feature = "rayon")]
+#[test]
+fn threads_give_bitwise_equal_results() {
+    let mut rng = Rng::new(9);
+    let pos = dense_cluster(120, A, 0.4, &mut rng);
+    let run = |threads| {
+        let mut s = System::builder()
+            .magnetic_particles(&pos, A, iron())
+            .fluid_volume(1e-15)
+            .applied_field(DVec3::Z * 0.1)
+            .dipoles(DipoleForce::new())
+            .near_contact(nc())
+            .threads(threads)
+            .build()
+            .unwrap();
+        s.update_forces().unwrap();
+        (s.moments().to_vec(), s.forces().to_vec())
+    };
+    assert_eq!(run(1), run(2));
+}
+
+// ---------------------------------------------------------------------------------------
+// Hard cases (docs/reference.md section 5) with the correction.
+
+fn hard(
+    pos: &[DVec3],
+    chi: f64,
+    b: f64,
+    solver: Option<Picard>,
+) -> Result<mrfluid::SolveReport, String> {
+    let mut s = System::builder()
+        .magnetic_particles(pos, A, material(Law::Tanh, chi))
+        .fluid_volume(1e-15)
+        .applied_field(DVec3::Z * b)
+        .near_contact(nc())
+        .build()
+        .unwrap();
+    if let Some(p) = solver {
+        s.set_solver(p);
+    }
+    let r = s.solve_moments().map_err(|e| e.to_string())?;
+    assert!(s.moments().iter().all(|m| m.is_finite()));
+    Ok(r)
+}
+
+fn hard_scenes() -> Vec<(&'static str, Vec<DVec3>)> {
+    let mut rng = Rng::new(21);
+    vec![
+        ("bct", bct_bundle(4, 4, 8, A)),
+        ("hex", hex_monolayer(8, A)),
+        ("dense 0.5", dense_cluster(150, A, 0.5, &mut rng)),
+        ("chain along", chain(60, 2.0 * A, DVec3::Z)),
+        ("chain across", chain(60, 2.0 * A, DVec3::X)),
+    ]
+}
+
+/// The scenes of tests/scf_hard_cases.rs at chi_mat = 20 (beta = 0.87: the dipole
+/// coupling's most negative eigenvalue -1.27 of the BCT bundle already makes Picard
+/// diverge there): Anderson converges with the correction.
+#[test]
+fn hard_cases_converge_with_anderson() {
+    let mut report = String::new();
+    for (name, pos) in &hard_scenes() {
+        for b in [1e-4, 0.14] {
+            let r = hard(pos, 20.0, b, None).unwrap_or_else(|e| panic!("{name} {b}: {e}"));
+            assert!(r.residual <= 1e-8, "{name} {b}: {r:?}");
+            // uncorrected budget 25 evaluations (tests/scf_hard_cases.rs); allow 40
+            assert!(r.field_evaluations <= 40, "{name} {b}: {r:?}");
+            let picard = hard(pos, 20.0, b, Some(Picard::new(1e-2, 100).unwrap()));
+            report += &format!(
+                "{name} at {b} T: anderson {} evaluations; picard {}\n",
+                r.field_evaluations,
+                match picard {
+                    Ok(p) => format!("converged in {}", p.iterations),
+                    Err(_) => "fails".to_string(),
+                }
+            );
+        }
+    }
+    eprintln!("{report}");
+}
+
+/// The limit of a pairwise linear correction: at chi_mat = 100 the corrected coupling of a
+/// dense touching aggregate has an eigenvalue of V chi_p T above 1 (the quadratic energy
+/// is no longer bounded below), so the linear problem has no stable solution and the
+/// solve cannot converge in the linear range. Documented in src/near_contact.rs.
+#[test]
+fn at_chi_100_dense_aggregates_lose_stability() {
+    let pos = bct_bundle(4, 4, 8, A);
+    let cp = material(Law::Tanh, 100.0).chi_part();
+    let lambda = |near: bool| {
+        let inner: Box<dyn FieldOperator> = Box::new(DirectSum::new());
+        let mut op: Box<dyn FieldOperator> = if near {
+            Box::new(nc().wrap(inner, A, cp, SimBox::open()).unwrap())
+        } else {
+            inner
+        };
+        let n = pos.len();
+        let mut rng = Rng::new(3);
+        let mut x: Vec<DVec3> = (0..n).map(|_| rng.in_cube(1.0)).collect();
+        let mut y = vec![DVec3::ZERO; n];
+        let mut q = 0.0;
+        // power iteration on V chi_p T + 2 I (the shift makes the largest eigenvalue
+        // dominant); the Rayleigh quotient is a lower bound of lambda_max
+        for _ in 0..200 {
+            let nx = x.iter().map(|v| v.length_squared()).sum::<f64>().sqrt();
+            x.iter_mut().for_each(|v| *v /= nx);
+            op.fields(&pos, &x, &mut y);
+            let s = volume(A) * cp / MU0;
+            for (yy, xx) in y.iter_mut().zip(&x) {
+                *yy = *yy * s + 2.0 * *xx;
+            }
+            q = x.iter().zip(&y).map(|(a, b)| a.dot(*b)).sum::<f64>() - 2.0;
+            std::mem::swap(&mut x, &mut y);
+        }
+        q
+    };
+    // observed 0.656 (dipoles) and 1.261 (corrected)
+    let (plain, corrected) = (lambda(false), lambda(true));
+    assert!(plain < 1.0 && corrected > 1.1, "{plain} {corrected}");
+    assert!(hard(&pos, 100.0, 1e-4, None).is_err());
+}
+
+// ---------------------------------------------------------------------------------------
+// Bad input.
+
+#[test]
+fn bad_settings_are_typed_errors() {
+    for c in [0.0, -1.0, f64::NAN, 4.5] {
+        assert!(matches!(
+            NearContact::new(c),
+            Err(NearContactError::Parameter(_))
+        ));
+    }
+    assert!(nc().with_blend(0.0).is_err() && nc().with_blend(1.5).is_err());
+    assert!(nc().with_nodes(2).is_err());
+    let pos = [DVec3::ZERO, DVec3::Z * 2.0 * A];
+    let b = DVec3::Z * 0.1;
+    // two species of different radius
+    let err = System::builder()
+        .magnetic_particles(&pos[..1], A, iron())
+        .magnetic_particles(&pos[1..], 1.1 * A, iron())
+        .allow_overlap(0.2)
+        .fluid_volume(1e-15)
+        .applied_field(b)
+        .near_contact(nc())
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            BuildError::NearContact(NearContactError::MixedSpecies { .. })
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("one radius"), "{err}");
+    // alpha = 0 and chi = 5.7: chi_part = 5.7 >= 3 has no equivalent sphere
+    let mat = Material::new(Tanh::new(MS, CHI).unwrap(), 0.0).unwrap();
+    let err = System::builder()
+        .magnetic_particles(&pos, A, mat)
+        .fluid_volume(1e-15)
+        .applied_field(b)
+        .near_contact(nc())
+        .build()
+        .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            BuildError::NearContact(NearContactError::NoEquivalentSphere { .. })
+        ),
+        "{err}"
+    );
+    // a zero susceptibility
+    assert!(matches!(
+        nc().table(0.0),
+        Err(NearContactError::Susceptibility { .. })
+    ));
+}

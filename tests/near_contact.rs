@@ -616,3 +616,77 @@ fn bad_settings_are_typed_errors() {
         Err(NearContactError::Susceptibility { .. })
     ));
 }
+
+// ---------------------------------------------------------------------------------------
+// Periodic boxes and saturation.
+
+/// In a slab box (magnetic boundary `Slab`, exact Ewald sums) a touching pair that
+/// straddles the periodic x face is found by minimum image: its corrected moments equal
+/// those of the same pair in the middle of the box (translation invariance of the periodic
+/// system), and differ from the uncorrected ones by the correction.
+#[test]
+fn periodic_pairs_are_corrected_by_minimum_image() {
+    let (l, gap) = (8.0 * A, 4.0 * A);
+    let e = DVec3::new(1.0, 0.0, 1.0).normalize() * 2.0 * A;
+    let run = |centre: DVec3, near: bool| {
+        let pos = [centre - 0.5 * e, centre + 0.5 * e];
+        let pos: Vec<DVec3> = pos
+            .iter()
+            .map(|p| DVec3::new(p.x.rem_euclid(l), p.y, p.z))
+            .collect();
+        let builder = System::builder()
+            .sim_box(SimBox::slab(l, l, 0.0, gap).unwrap())
+            .magnetic_particles(&pos, A, iron())
+            .applied_field(DVec3::Z * B_LIN)
+            .field_method(mrfluid::FieldMethod::Direct)
+            .solver(Anderson::new(1e-12, 20, 200).unwrap());
+        let mut s = if near {
+            builder.near_contact(nc())
+        } else {
+            builder
+        }
+        .build()
+        .unwrap();
+        s.solve_moments().unwrap();
+        assert_eq!(s.magnetic_boundary(), mrfluid::MagneticBoundary::Slab);
+        s.moments()[0]
+    };
+    let mid = DVec3::new(0.5 * l, 0.5 * l, 0.5 * gap);
+    let face = DVec3::new(0.0, 0.5 * l, 0.5 * gap);
+    let (m_mid, m_face) = (run(mid, true), run(face, true));
+    let plain = run(face, false);
+    // the Ewald reference is translation invariant to ~1e-13; solver 1e-12: 1e-10
+    assert!(
+        (m_mid - m_face).length() < 1e-10 * m_mid.length(),
+        "{m_mid} {m_face}"
+    );
+    // the correction is several percent for a touching pair: applied across the face too
+    assert!((m_face - plain).length() > 1e-2 * plain.length());
+}
+
+/// Fixed-chi treatment of saturation: the table is the law's initial susceptibility
+/// (the same for every law with the same chi_part), and at high field the model's own
+/// saturation (Eq. 10) bounds the corrected moments by V M_S, so the relative effect of the
+/// correction shrinks as the field rises.
+#[test]
+fn saturation_bounds_the_corrected_moments() {
+    for law in Law::ALL {
+        assert_eq!(material(law, CHI).chi_part(), iron().chi_part());
+    }
+    let pos = [DVec3::ZERO, DVec3::Z * 2.0 * A];
+    let ratio = |b: f64| {
+        let (on, off) = (
+            solved(&pos, DVec3::Z * b, Some(nc())),
+            solved(&pos, DVec3::Z * b, None),
+        );
+        let m = on.moments()[0].z;
+        // V M_S bound (Eq. 10 saturates): rounding 1e-12
+        assert!(m <= volume(A) * MS * (1.0 + 1e-12), "{b} T: {m}");
+        m / off.moments()[0].z
+    };
+    let (low, mid, high) = (ratio(1e-4), ratio(0.5), ratio(3.0));
+    // exact linear ratio 1.26836 / 1.19584 at low field (module docs), then shrinking
+    assert!((low - 1.26836 / 1.19584).abs() < 1e-4, "{low}");
+    assert!(low > mid && mid > high && high >= 1.0, "{low} {mid} {high}");
+    eprintln!("m_corrected / m_dipole of a touching pair: {low:.4} (1e-4 T), {mid:.4} (0.5 T), {high:.4} (3 T)");
+}

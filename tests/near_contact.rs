@@ -336,7 +336,7 @@ fn chains_are_much_closer_to_the_multipole_solution() {
                     if along { "along" } else { "across" }
                 );
                 // pairwise corrections are not exact for clusters (three-body terms), but
-                // must beat the dipoles by at least 2x (observed 2.6x to 8x; docs/validation.md)
+                // must beat the dipoles by at least 2x (observed 2.5x to 7.6x; docs/validation.md)
                 assert!(e_nc < e_dip / 2.0, "{report}");
             }
         }

@@ -86,7 +86,9 @@
 //! the contact of the other two) are missing. Against a converged multipole solution of
 //! whole chains at $\chi = 5.7$ (`tests/near_contact.rs`) the largest moment error of
 //! touching 3- to 5-sphere chains falls from 10 % (dipoles) to 2.2-3.9 % along the field
-//! and from 1.3-1.7 % to 0.22-0.37 % across it. Because pair corrections add up, the
+//! and from 1.3-1.7 % to 0.22-0.37 % across it; for a 3-chain bent to 120 degrees (gaps
+//! 0.1 R) from 1.1-4.3 % to 0.08-0.43 %, but for an equilateral triangle (gaps 0.1 R,
+//! field in its plane) only from 2.7-2.9 % to 1.5-1.6 %. Because pair corrections add up, the
 //! corrected coupling of a dense aggregate can exceed what the exact solution allows: the
 //! largest eigenvalue of $V\chi_p\mathsf T^\mathrm{c}$ for a touching BCT bundle grows
 //! from 0.44 to 0.61 at $\chi = 5.7$, from 0.59 to 0.96 at $\chi = 20$, and from 0.66 to

@@ -690,3 +690,247 @@ fn saturation_bounds_the_corrected_moments() {
     assert!(low > mid && mid > high && high >= 1.0, "{low} {mid} {high}");
     eprintln!("m_corrected / m_dipole of a touching pair: {low:.4} (1e-4 T), {mid:.4} (0.5 T), {high:.4} (3 T)");
 }
+
+// ---------------------------------------------------------------------------------------
+// Spheres in general position: a full multipole reference.
+
+/// Associated Legendre functions $P_n^m(x)$, $0 \le m \le n \le L$, without the
+/// Condon-Shortley phase, as `p[n][m]`.
+fn legendre_table(l_max: usize, x: f64) -> Vec<Vec<f64>> {
+    let s = (1.0 - x * x).max(0.0).sqrt();
+    let mut p = vec![vec![0.0; l_max + 1]; l_max + 1];
+    let mut pmm = 1.0;
+    for m in 0..=l_max {
+        if m > 0 {
+            pmm *= (2 * m - 1) as f64 * s;
+        }
+        p[m][m] = pmm;
+        if m < l_max {
+            p[m + 1][m] = x * (2 * m + 1) as f64 * pmm;
+        }
+        for n in m + 2..=l_max {
+            p[n][m] = ((2 * n - 1) as f64 * x * p[n - 1][m] - (n + m - 1) as f64 * p[n - 2][m])
+                / (n - m) as f64;
+        }
+    }
+    p
+}
+
+/// The real angular basis of degrees 1..=L at direction (cos theta, phi), in the order
+/// (n, m, cos) for m = 0..=n, then (n, m, sin) for m = 1..=n; with the degree of each.
+fn angular_basis(l_max: usize, ct: f64, phi: f64, out: &mut Vec<(usize, f64)>) {
+    out.clear();
+    let p = legendre_table(l_max, ct);
+    for n in 1..=l_max {
+        for m in 0..=n {
+            out.push((n, p[n][m] * (m as f64 * phi).cos()));
+        }
+        for m in 1..=n {
+            out.push((n, p[n][m] * (m as f64 * phi).sin()));
+        }
+    }
+}
+
+/// Gauss-Legendre nodes and weights on [-1, 1] (Newton on the Legendre recurrence).
+fn gauss_legendre(n: usize) -> Vec<(f64, f64)> {
+    (0..n)
+        .map(|i| {
+            let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
+            let mut dp = 0.0;
+            for _ in 0..100 {
+                let (mut p0, mut p1) = (1.0, x);
+                for k in 2..=n {
+                    let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+                    p0 = p1;
+                    p1 = p2;
+                }
+                dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+                let dx = p1 / dp;
+                x -= dx;
+                if dx.abs() < 1e-16 {
+                    break;
+                }
+            }
+            (x, 2.0 / ((1.0 - x * x) * dp * dp))
+        })
+        .collect()
+}
+
+/// Moments (in units of the isolated sphere's, as vectors) of equal spheres of unit
+/// radius and susceptibility `chi` at `centres`, for each unit applied field of `fields`, by a
+/// multipole expansion to degree `order` on every sphere. The regular part of the
+/// potential at each sphere (the applied field and the other spheres' multipoles) is
+/// projected onto the real spherical harmonics by quadrature on its surface (Gauss-Legendre
+/// in cos theta times a uniform rule in phi, 3L x 6L points: exact to degree 6L - 1 for
+/// the products, so the aliasing of degrees above 5L is all that is left), and the
+/// boundary condition of each degree, $A_{nm} = -\kappa_n E_{nm}$ with
+/// $\kappa_n = \chi n/((\chi + 2)n + 1)$, closes a dense linear system for the exterior
+/// coefficients $A$. The dipole coefficients give $\mathbf m = 4\pi (A_{11c}, A_{11s}, A_{10})$.
+fn multipole_cluster(
+    centres: &[DVec3],
+    chi: f64,
+    fields: &[DVec3],
+    order: usize,
+) -> Vec<Vec<DVec3>> {
+    let nb = order * (order + 2);
+    let ns = centres.len();
+    let kappa = |n: usize| {
+        let n = n as f64;
+        chi * n / ((chi + 2.0) * n + 1.0)
+    };
+    let nodes = gauss_legendre(3 * order);
+    let n_phi = 6 * order;
+    let mut dirs = Vec::new(); // (unit vector, weight)
+    for &(ct, w) in &nodes {
+        let st = (1.0 - ct * ct).sqrt();
+        for j in 0..n_phi {
+            let phi = 2.0 * std::f64::consts::PI * j as f64 / n_phi as f64;
+            dirs.push((
+                DVec3::new(st * phi.cos(), st * phi.sin(), ct),
+                w * 2.0 * std::f64::consts::PI / n_phi as f64,
+            ));
+        }
+    }
+    let mut buf = Vec::new();
+    // projector rows: w Y / (a^n N) with a = 1, stored basis-major (`proj[b * np + p]`)
+    let np = dirs.len();
+    let mut proj = vec![0.0; np * nb];
+    let mut norms = vec![0.0; nb];
+    for (p, (u, w)) in dirs.iter().enumerate() {
+        angular_basis(order, u.z, u.y.atan2(u.x), &mut buf);
+        for (b, &(_, y)) in buf.iter().enumerate() {
+            proj[b * np + p] = w * y;
+            norms[b] += w * y * y;
+        }
+    }
+    for b in 0..nb {
+        for p in 0..np {
+            proj[b * np + p] /= norms[b];
+        }
+    }
+    let degree: Vec<usize> = {
+        angular_basis(order, 1.0, 0.0, &mut buf);
+        buf.iter().map(|&(n, _)| n).collect()
+    };
+    let n = ns * nb;
+    let mut a = vec![0.0; n * n];
+    let mut irr = vec![0.0; np * nb];
+    for k in 0..ns {
+        for b in 0..nb {
+            a[(k * nb + b) * n + k * nb + b] = 1.0;
+        }
+        for q in 0..ns {
+            if q == k {
+                continue;
+            }
+            // irregular basis of sphere q at the quadrature points of sphere k
+            for (p, (u, _)) in dirs.iter().enumerate() {
+                let x = centres[k] + *u - centres[q];
+                let r = x.length();
+                angular_basis(order, x.z / r, x.y.atan2(x.x), &mut buf);
+                for (b, &(nn, y)) in buf.iter().enumerate() {
+                    irr[b * np + p] = y / r.powi(nn as i32 + 1);
+                }
+            }
+            for row in 0..nb {
+                let kr = kappa(degree[row]);
+                let pr = &proj[row * np..(row + 1) * np];
+                for col in 0..nb {
+                    let ic = &irr[col * np..(col + 1) * np];
+                    let s: f64 = pr.iter().zip(ic).map(|(x, y)| x * y).sum();
+                    a[(k * nb + row) * n + q * nb + col] = kr * s;
+                }
+            }
+        }
+    }
+    let iso = kappa(1); // isolated sphere: A_1 = kappa_1 H
+    fields
+        .iter()
+        .map(|h| {
+            // applied field: E_{10c} = -H_z, E_{11c} = -H_x, E_{11s} = -H_y
+            let mut rhs = vec![0.0; n];
+            for k in 0..ns {
+                for (b, e) in [(0, -h.z), (1, -h.x), (2, -h.y)] {
+                    rhs[k * nb + b] = -kappa(1) * e;
+                }
+            }
+            let x = gauss(a.clone(), rhs, n);
+            (0..ns)
+                .map(|k| DVec3::new(x[k * nb + 1], x[k * nb + 2], x[k * nb]) / iso)
+                .collect()
+        })
+        .collect()
+}
+
+/// The model's moments as vectors in units of the isolated sphere's, radius A.
+fn model_cluster(centres: &[DVec3], h: DVec3, near: Option<NearContact>) -> Vec<DVec3> {
+    let pos: Vec<DVec3> = centres.iter().map(|&c| c * A).collect();
+    let sys = solved(&pos, h * B_LIN, near);
+    let iso = volume(A) * iron().chi_part() * B_LIN / MU0;
+    sys.moments().iter().map(|m| *m / iso).collect()
+}
+
+fn max_vec_err(a: &[DVec3], b: &[DVec3]) -> f64 {
+    let scale = b.iter().map(|v| v.length()).fold(0.0, f64::max);
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (*x - *y).length() / scale)
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn general_multipole_reference_reproduces_the_axial_one() {
+    // a tilted collinear 3-chain at gap 0.1: superpose the axial solutions along/across
+    let e = DVec3::new(1.0, 2.0, 2.0) / 3.0;
+    let centres: Vec<DVec3> = (0..3).map(|k| e * 2.1 * k as f64).collect();
+    let h = DVec3::new(0.3, -0.4, 0.866).normalize();
+    let z: Vec<f64> = (0..3).map(|k| 2.1 * k as f64).collect();
+    let (par, perp) = (axial_cluster(&z, CHI, 0, 64), axial_cluster(&z, CHI, 1, 64));
+    let hp = h.dot(e);
+    let want: Vec<DVec3> = (0..3)
+        .map(|k| par[k] * hp * e + perp[k] * (h - hp * e))
+        .collect();
+    let got = multipole_cluster(&centres, CHI, &[h], 12).remove(0);
+    let err = max_vec_err(&got, &want);
+    // truncation at L = 12 for gap 0.1 R: 5e-6 for a pair (two-sphere series); quadrature
+    // aliasing below that: 2e-5
+    assert!(err < 2e-5, "{err}");
+}
+
+/// A bent 3-chain (120 degrees between its bonds) and an equilateral triangle, gaps 0.1 R, fields in the
+/// plane and normal to it: the corrected moments beat the dipole ones.
+#[test]
+fn bent_and_triangular_clusters_are_closer_to_the_multipole_solution() {
+    let s = 2.1;
+    let bent = vec![
+        DVec3::new(-s, 0.0, 0.0),
+        DVec3::ZERO,
+        DVec3::new(s * 0.5, 0.0, s * 0.75f64.sqrt()),
+    ];
+    let tri = vec![
+        DVec3::ZERO,
+        DVec3::new(s, 0.0, 0.0),
+        DVec3::new(0.5 * s, 0.0, s * 0.75f64.sqrt()),
+    ];
+    let mut report = String::new();
+    let fields = [DVec3::Z, DVec3::X, DVec3::Y];
+    for (name, c) in [("bent", &bent), ("triangle", &tri)] {
+        let r12 = multipole_cluster(c, CHI, &fields, 12);
+        let r16 = multipole_cluster(c, CHI, &fields, 16);
+        for (f, h) in fields.into_iter().enumerate() {
+            let conv = max_vec_err(&r12[f], &r16[f]);
+            // the reference is converged far below the errors compared: 1e-5
+            assert!(conv < 1e-5, "{name} {h}: reference {conv}");
+            let e_dip = max_vec_err(&model_cluster(c, h, None), &r16[f]);
+            let e_nc = max_vec_err(&model_cluster(c, h, Some(nc())), &r16[f]);
+            report += &format!(
+                "{name} field {h}: dipole {e_dip:.2e} corrected {e_nc:.2e} (reference {conv:.1e})\n"
+            );
+            // bent chain: observed 7-13x better; the triangle of three mutually close
+            // spheres keeps a larger three-body residual (observed 1.7-2x better)
+            let factor = if name == "bent" { 4.0 } else { 1.4 };
+            assert!(e_nc < e_dip / factor, "{report}");
+        }
+    }
+    eprintln!("{report}");
+}

@@ -98,6 +98,16 @@
 //! docs/reference.md section 5 converge with it at $\chi = 20$, tested); at $\chi = 100$
 //! dense touching aggregates fail.
 //!
+//! ## Dynamics
+//! Forces follow the corrected coupling: a touching pair of iron spheres (linear range)
+//! attracts 3.2 times as strongly as in the dipole model (the exact two-sphere contact
+//! force). The builder's time-step estimate takes its contact load from point dipoles, so
+//! with the correction on the recommended Hertz step is optimistic: the Hertz stiffness
+//! grows as the load to the power $1/3$, so the collision time shrinks by about
+//! $3.2^{1/6} \approx 1.2$ and the overdamped contact relaxation time by
+//! $3.2^{1/3} \approx 1.5$; take a correspondingly smaller step. The pair list is rebuilt whenever a position changes (any
+//! bit), and reused while the positions are unchanged (every evaluation of one solve).
+//!
 //! ## What it does not touch
 //! The correction acts on the particles' moments and forces (through
 //! [`FieldOperator::fields`] and [`FieldOperator::fields_and_forces`]); the field at
@@ -320,6 +330,7 @@ impl NearContact {
             sim_box,
             list,
             cached: Vec::new(),
+            radii: Vec::new(),
             pairs: Vec::new(),
             valid: false,
         })
@@ -520,6 +531,8 @@ pub struct NearContactSum {
     sim_box: SimBox,
     list: NeighbourList,
     cached: Vec<DVec3>,
+    /// One radius per particle, for the cell list (kept between rebuilds).
+    radii: Vec<f64>,
     pairs: Vec<Pair>,
     valid: bool,
 }
@@ -596,8 +609,8 @@ impl NearContactSum {
         self.pairs.clear();
         let n = positions.len();
         if n >= 2 {
-            let radii = vec![self.radius; n];
-            self.list.rebuild(positions, &radii, n, &self.sim_box);
+            self.radii.resize(n, self.radius);
+            self.list.rebuild(positions, &self.radii, n, &self.sim_box);
             let mut pairs = std::mem::take(&mut self.pairs);
             for &(i, j) in self.list.pairs() {
                 let (i, j) = (i.min(j) as usize, i.max(j) as usize);

@@ -934,3 +934,51 @@ fn bent_and_triangular_clusters_are_closer_to_the_multipole_solution() {
     }
     eprintln!("{report}");
 }
+
+// ---------------------------------------------------------------------------------------
+// Dynamics and checkpoints.
+
+fn dem_system(pos: &[DVec3], near: bool) -> System {
+    let b = System::builder()
+        .magnetic_particles(pos, A, iron())
+        .applied_field(DVec3::new(0.0, 0.0, 0.14))
+        .fluid_volume(1e-15)
+        .dipoles(DipoleForce::new())
+        .contacts(mrfluid::Hertz::new(3e7, 0.3).unwrap())
+        .drag(mrfluid::Stokes::new(0.1).unwrap())
+        .integrator(mrfluid::Overdamped::new())
+        .solver(Anderson::new(1e-12, 20, 200).unwrap());
+    if near { b.near_contact(nc()) } else { b }.build().unwrap()
+}
+
+/// After DEM steps (positions change, so the pair cache must be rebuilt), the forces equal
+/// those of a system freshly built at the new positions; a checkpoint of a corrected
+/// system restores into a corrected one, and not into an uncorrected one.
+#[test]
+fn steps_rebuild_the_pair_cache_and_checkpoints_name_the_correction() {
+    let pos = mixed_cluster();
+    let mut sys = dem_system(&pos, true);
+    let dt = sys.time_step().unwrap().recommended();
+    for _ in 0..5 {
+        sys.step(dt).unwrap();
+    }
+    sys.update_forces().unwrap();
+    let moved = sys.positions()[..pos.len()].to_vec();
+    assert!(moved != pos);
+    let mut fresh = dem_system(&moved, true);
+    fresh.update_forces().unwrap();
+    let scale = fresh
+        .forces()
+        .iter()
+        .map(|f| f.length())
+        .fold(0.0, f64::max);
+    for (a, b) in sys.forces().iter().zip(fresh.forces()) {
+        // warm against cold solve, both to a relative residual 1e-12: 1e-9 of the force
+        assert!((*a - *b).length() < 1e-9 * scale, "{a} {b}");
+    }
+    let cp = sys.checkpoint();
+    assert!(dem_system(&pos, false).restore(&cp).is_err());
+    let mut again = dem_system(&pos, true);
+    again.restore(&cp).unwrap();
+    assert_eq!(again.moments(), sys.moments());
+}

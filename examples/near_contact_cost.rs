@@ -22,7 +22,30 @@ use std::time::Instant;
 use mrfluid::glam::DVec3;
 use mrfluid::near_contact::NearContact;
 use mrfluid::scene::random_suspension;
-use mrfluid::{MagneticBoundary, Material, SimBox, System, Tanh, MU0};
+use mrfluid::{FieldOperator, MagneticBoundary, Material, SimBox, System, Tanh, MU0};
+
+/// An operator that sums nothing: wrapped, it leaves the correction's own cost.
+#[derive(Debug)]
+struct Nothing;
+
+impl FieldOperator for Nothing {
+    fn fields(&mut self, _: &[DVec3], _: &[DVec3], fields: &mut [DVec3]) {
+        fields.fill(DVec3::ZERO);
+    }
+    fn fields_and_forces(
+        &mut self,
+        _: &[DVec3],
+        _: &[DVec3],
+        fields: &mut [DVec3],
+        forces: &mut [DVec3],
+    ) {
+        fields.fill(DVec3::ZERO);
+        forces.fill(DVec3::ZERO);
+    }
+    fn name(&self) -> &'static str {
+        "nothing"
+    }
+}
 
 #[path = "support/cputime.rs"]
 mod cputime;
@@ -132,6 +155,38 @@ fn main() -> Result<(), Box<dyn Error>> {
         "overhead: cpu {:+.1} %, wall {:+.1} % (medians of {rounds}); M_corrected / M_plain = {m_ratio:.4}",
         100.0 * (mcc / mcp - 1.0),
         100.0 * (mwc / mwp - 1.0)
+    );
+    // the correction's own pass: cached pairs (as inside a solve) and with a pair-list
+    // rebuild (positions changed, as in the first evaluation of a DEM step)
+    let mut alone = NearContact::new(1.0)?.wrap(Box::new(Nothing), RADIUS, iron.chi_part(), sb)?;
+    let moments = corrected.moments().to_vec();
+    let (mut out, mut forces) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+    alone.fields(&pos, &moments, &mut out);
+    let reps = 200;
+    let t = cpu_seconds();
+    for _ in 0..reps {
+        alone.fields(&pos, &moments, &mut out);
+    }
+    let cached = (cpu_seconds() - t) / reps as f64;
+    let t = cpu_seconds();
+    for _ in 0..reps {
+        alone.fields_and_forces(&pos, &moments, &mut out, &mut forces);
+    }
+    let cached_forces = (cpu_seconds() - t) / reps as f64;
+    let mut shifted = pos.clone();
+    let t = cpu_seconds();
+    for k in 0..reps {
+        shifted[0].x += 1e-12 * (k as f64 + 1.0);
+        alone.fields(&shifted, &moments, &mut out);
+    }
+    let rebuilt = (cpu_seconds() - t) / reps as f64;
+    println!(
+        "correction pass alone ({} pairs): fields {:.2e} s, fields + forces {:.2e} s (cached \
+         pairs), fields with the pair list rebuilt {:.2e} s; mean of {reps}; CPU",
+        alone.corrected_pairs(),
+        cached,
+        cached_forces,
+        rebuilt
     );
     Ok(())
 }

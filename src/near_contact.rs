@@ -67,9 +67,14 @@
 //! Tables are kept for the process (keyed by $\chi_p$, $g_c$ and the node count), so a
 //! second system with the same material does not solve again. Measured interpolation
 //! error ([`NearContactTable::interpolation_error`], against direct solves at the midpoints
-//! between nodes; `tests/near_contact.rs`): below $10^{-6}$ of the moment at $\chi = 5.7$.
-//! Building a table for $g_c = R$ costs about 0.3 s of one core at $\chi = 5.7$, a few
-//! seconds at $\chi = 100$ (slow convergence at contact).
+//! between nodes; `tests/near_contact.rs`), with the default 32 intervals and $g_c = R$:
+//! $3.4\cdot10^{-8}$ of the moment at $\chi = 5.7$ ($5.4\cdot10^{-7}$ with 16 intervals),
+//! $1.3\cdot10^{-6}$ at $\chi = 20$, $1.3\cdot10^{-3}$ at $\chi = 100$ (whose contact node
+//! itself is only good to $1.4\cdot10^{-4}$: the two-sphere series converge slowly at
+//! contact). Forces carry the error of the interpolated derivative, one power of the node
+//! spacing less: $2.4\cdot10^{-5}$ at $\chi = 5.7$ ($2.9\cdot10^{-6}$ with 64 intervals).
+//! Building a table costs 0.23 s of one core at $\chi = 5.7$, a few seconds at
+//! $\chi = 100$.
 //!
 //! ## Saturation
 //! The table is built at the law's initial susceptibility, and the correction is the same

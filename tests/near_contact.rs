@@ -65,7 +65,7 @@ fn table_interpolation_error_is_small() {
     assert!(table.node_error() < 1e-9, "{}", table.node_error());
     let err = table.interpolation_error().unwrap();
     eprintln!("interpolation error (chi 5.7, 32 intervals): {err:.2e}");
-    // observed 2.3e-8 (module docs: below 1e-6)
+    // observed 3.4e-8 (module docs); 1e-6 leaves room for other platforms
     assert!(err < 1e-6, "{err}");
     // halving the intervals raises it by about 2^4 (cubic Hermite): at least 4x
     let coarse = nc()
@@ -76,6 +76,33 @@ fn table_interpolation_error_is_small() {
     let err16 = coarse.interpolation_error().unwrap();
     eprintln!("interpolation error (16 intervals): {err16:.2e}");
     assert!(err16 > 4.0 * err, "{err16} vs {err}");
+    // chi_mat = 20 (the hard cases below): observed 1.3e-6, nodes converged to 1e-10
+    let t20 = nc().table(material(Law::Tanh, 20.0).chi_part()).unwrap();
+    assert!(t20.node_error() < 1e-9, "{}", t20.node_error());
+    let e20 = t20.interpolation_error().unwrap();
+    assert!(e20 < 1e-5, "{e20}");
+}
+
+/// The field at arbitrary points is the inner operator's, bit for bit (the correction acts
+/// on the particles' moments and forces only).
+#[test]
+fn field_at_points_is_the_inner_one() {
+    let pos = mixed_cluster();
+    let mut rng = Rng::new(8);
+    let moments: Vec<DVec3> = (0..pos.len()).map(|_| rng.in_cube(1e-15)).collect();
+    let points: Vec<DVec3> = (0..7).map(|_| rng.in_cube(4.0 * A) + 9.0 * A).collect();
+    let mut wrapped = nc()
+        .wrap(
+            Box::new(DirectSum::new()),
+            A,
+            iron().chi_part(),
+            SimBox::open(),
+        )
+        .unwrap();
+    let (mut a, mut b) = (vec![DVec3::ZERO; 7], vec![DVec3::ZERO; 7]);
+    wrapped.field_at_points(&pos, &moments, &points, &mut a);
+    DirectSum::new().field_at_points(&pos, &moments, &points, &mut b);
+    assert_eq!(a, b);
 }
 
 /// Isolated pair, moments and forces against the exact solution, inside the exact range

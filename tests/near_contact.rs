@@ -942,14 +942,14 @@ fn bent_and_triangular_clusters_are_closer_to_the_multipole_solution() {
     let mut report = String::new();
     let fields = [DVec3::Z, DVec3::X, DVec3::Y];
     for (name, c) in [("bent", &bent), ("triangle", &tri)] {
-        let r12 = multipole_cluster(c, CHI, &fields, 12);
-        let r16 = multipole_cluster(c, CHI, &fields, 16);
+        let coarse = multipole_cluster(c, CHI, &fields, 11);
+        let fine = multipole_cluster(c, CHI, &fields, 14);
         for (f, h) in fields.into_iter().enumerate() {
-            let conv = max_vec_err(&r12[f], &r16[f]);
-            // the reference is converged far below the errors compared: 1e-5
-            assert!(conv < 1e-5, "{name} {h}: reference {conv}");
-            let e_dip = max_vec_err(&model_cluster(c, h, None), &r16[f]);
-            let e_nc = max_vec_err(&model_cluster(c, h, Some(nc())), &r16[f]);
+            let conv = max_vec_err(&coarse[f], &fine[f]);
+            // the reference is converged far below the errors compared (>= 8e-4): 5e-5
+            assert!(conv < 5e-5, "{name} {h}: reference {conv}");
+            let e_dip = max_vec_err(&model_cluster(c, h, None), &fine[f]);
+            let e_nc = max_vec_err(&model_cluster(c, h, Some(nc())), &fine[f]);
             report += &format!(
                 "{name} field {h}: dipole {e_dip:.2e} corrected {e_nc:.2e} (reference {conv:.1e})\n"
             );

@@ -36,7 +36,7 @@
 //!   that report [`Progress`] and stop cleanly through `ControlFlow`.
 //! - [`inverse`]: the material susceptibility from a measured fluid susceptibility.
 //! - [`near_contact`]: the optional near-contact correction, pair couplings of close spheres
-//!   from the exact two-sphere solution inside the self-consistent solve and the forces;
+//!   from the exact two-sphere solution inside the self-consistent solve and the forces.
 //! - [`two_sphere`]: the exact linear two-sphere problem (moments, force, energy at any gap),
 //!   the reference for the point-dipole model near contact.
 //! - [`analysis`]: structure measures that read a state (contacts, clusters, chains,

@@ -390,7 +390,10 @@ impl SystemBuilder {
     /// Applied around the field method's operator or the one given by
     /// [`field_operator`](Self::field_operator). [`build`](Self::build) fails with
     /// [`BuildError::NearContact`] if the magnetic particles differ in radius or particle
-    /// susceptibility, or if the law's initial susceptibility is zero.
+    /// susceptibility, if the law's initial susceptibility is zero, or if the particle
+    /// susceptibility has no equivalent linear sphere ($\chi_p \ge 3$, only with
+    /// $\alpha > -1/3$). Builds (or reuses) the coupling table: 0.23 s of CPU at iron's
+    /// $\chi = 5.7$ on first use.
     ///
     /// ```
     /// use mrfluid::{glam::DVec3, near_contact::NearContact, Material, System, Tanh, MU0};

@@ -453,3 +453,48 @@ fn quick_stages_write_their_files() {
     assert!(diffs.iter().all(|d| d.abs() < 1.0), "{diffs:?}");
     assert!(summary.rows.iter().any(|r| r.stage == "table1"));
 }
+
+#[test]
+fn rigid_relaxation_keeps_overlaps_below_its_tolerance_and_lowers_chi() {
+    use paper::structure::{relaxed_sample, Contacts, RELAX_FIELD, RIGID_TOLERANCE};
+    // The quick mode's relaxation of a small cube, once per contact scheme, called directly
+    // (not through the example's global contact setting, which other tests share).
+    let [quick, _, _] = paper::structure::RELAX_STEPS;
+    let random = random_cube(150, 0.15, RADIUS, 3).expect("sample");
+    let relax = |c| {
+        relaxed_sample(
+            &random,
+            RELAX_FIELD,
+            quick,
+            mrfluid::MagneticBoundary::Open,
+            c,
+        )
+        .expect("relaxation")
+    };
+    let (soft, rigid) = (relax(Contacts::Soft), relax(Contacts::Rigid));
+    // Rigid: the projection leaves every overlap below its tolerance (1e-3 R) at the end of
+    // each step; the default-size runs measured 3.7e-4 to 8.4e-4 R. Asserted: the tolerance.
+    let rigid_overlap = rigid.largest_overlap(None);
+    assert!(
+        rigid_overlap < RIGID_TOLERANCE,
+        "rigid largest overlap {rigid_overlap} R"
+    );
+    // Soft Hertz at Y = 3e7 Pa overlaps by tenths of R in 0.42 T chains (0.18-0.25 R at the
+    // default size): asserted above 0.05 R, 50 times the rigid bound, so the two schemes are
+    // really different relaxations.
+    let soft_overlap = soft.largest_overlap(None);
+    assert!(soft_overlap > 0.05, "soft largest overlap {soft_overlap} R");
+    // Both chain up (the random start has almost no aligned contacts): the rigid scheme runs
+    // the same physical time.
+    assert!(rigid.aligned_fraction() > 0.3 && soft.aligned_fraction() > 0.3);
+    // Point dipoles couple as 1/r^3, so the soft overlaps inflate the low-field
+    // susceptibility: the rigid sample's chi_MRF is lower (by 6-10 % at the default size,
+    // docs/validation.md). Asserted: lower at all, which fails if the rigid contacts were
+    // not applied or the overlaps did not matter.
+    let chi = |s: &Sample| suspension::chi_mrf(s, suspension::iron().unwrap()).unwrap();
+    let (chi_soft, chi_rigid) = (chi(&soft), chi(&rigid));
+    assert!(
+        chi_rigid < chi_soft,
+        "chi_MRF soft {chi_soft}, rigid {chi_rigid}"
+    );
+}

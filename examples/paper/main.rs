@@ -12,7 +12,8 @@
 //! fluid as generated (`--structure random`); see [`Structure`].
 //!
 //! Stages: `fig1`, `table1`, `fig2` ... `fig8` (the paper's figures), `inverse` (Sec. 6),
-//! `carlson` (against Carlson 2005's B-H fit) and `contact` (exact two-sphere multipoles);
+//! `carlson` (against Carlson 2005's B-H fit), `gap` (soft against rigid contacts, against
+//! Carlson) and `contact` (exact two-sphere multipoles);
 //! `docs/validation.md` discusses their results. Run with `--help` for all flags. Each stage prints a progress line, writes its CSV and
 //! SVG files into the output directory (`out/` by default) and contributes rows to the
 //! summary table printed at the end (and written to `summary.md`).
@@ -32,6 +33,8 @@ use std::time::Instant;
 
 use mrfluid::MagneticBoundary;
 
+#[path = "../support/cputime.rs"]
+pub mod cputime;
 #[path = "../support/plot.rs"]
 pub mod plot;
 #[path = "../support/progress.rs"]
@@ -48,6 +51,7 @@ pub mod fig5;
 pub mod fig6;
 pub mod fig7;
 pub mod fig8;
+pub mod gap;
 pub mod inverse;
 pub mod structure;
 pub mod suspension;
@@ -122,6 +126,11 @@ pub const STAGES: &[Stage] = &[
         name: "carlson",
         about: "simulated curves vs Carlson (2005)'s empirical B-H fit at phi = 0.22, 0.32, 0.40",
         run: carlson::run,
+    },
+    Stage {
+        name: "gap",
+        about: "intrinsic chi_eff(phi), soft vs rigid contacts, against Carlson (2005)",
+        run: gap::run,
     },
     Stage {
         name: "contact",
@@ -562,14 +571,19 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
             stage.about
         );
         let t = Instant::now();
+        let cpu = cputime::cpu_seconds();
         let mut out = Output::new(stage.name, &cfg.out_dir);
         let result = (stage.run)(cfg, &mut out);
         let secs = t.elapsed().as_secs_f64();
+        let cpu = cputime::cpu_seconds() - cpu;
         match result {
             Ok(()) => {
                 let files: Vec<String> =
                     out.files.iter().map(|p| p.display().to_string()).collect();
-                println!("      done in {secs:.2} s; wrote {}", files.join(", "));
+                println!(
+                    "      done in {secs:.2} s (CPU {cpu:.1} s, all threads); wrote {}",
+                    files.join(", ")
+                );
             }
             Err(e) => {
                 println!("      FAILED after {secs:.2} s: {e}");
@@ -580,8 +594,11 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     }
     // Every relaxed-structure result carries the contact overlaps of its samples: one line
     // for all of them (each sample's own is on its progress line).
-    let seen = suspension::relaxed_overlaps();
-    if !seen.is_empty() {
+    for scheme in [structure::Contacts::Soft, structure::Contacts::Rigid] {
+        let seen = suspension::relaxed_overlaps(scheme);
+        if seen.is_empty() {
+            continue;
+        }
         let range = |f: fn(&(f64, f64)) -> f64| {
             let lo = seen.iter().map(f).fold(f64::INFINITY, f64::min);
             let hi = seen.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
@@ -592,7 +609,7 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
             quantity: format!(
                 "largest / mean contact overlap of the {} relaxed samples ({}, {} boundary)",
                 seen.len(),
-                cfg.contacts,
+                scheme,
                 cfg.boundary
             ),
             value: format!("{} / {} R", range(|o| o.0), range(|o| o.1)),

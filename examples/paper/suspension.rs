@@ -68,7 +68,7 @@ pub fn boundary() -> MagneticBoundary {
 
 /// An overlap (fraction of the radius) for a report line: three decimals from 0.01 up, two
 /// significant digits below (rigid contacts' overlaps are about 1e-4).
-fn overlap_text(x: f64) -> String {
+pub fn overlap_text(x: f64) -> String {
     if x.abs() >= 0.01 {
         format!("{x:.3}")
     } else {
@@ -76,15 +76,34 @@ fn overlap_text(x: f64) -> String {
     }
 }
 
-/// (largest, mean) contact overlap \[R\] of every relaxed sample made in this run, in the
-/// order they were made (the summary's overlap line, [`relaxed_overlaps`]).
-static OVERLAPS: Mutex<Vec<(f64, f64)>> = Mutex::new(Vec::new());
+/// (contact scheme, largest, mean) contact overlap \[R\] of every relaxed sample made in
+/// this run, in the order they were made (the summary's overlap lines,
+/// [`relaxed_overlaps`]).
+static OVERLAPS: Mutex<Vec<(Contacts, f64, f64)>> = Mutex::new(Vec::new());
 
 /// The (largest, mean) contact overlaps, as fractions of the radius, of the relaxed samples
-/// made so far in this process (as the stages' systems see them: minimum images in the
-/// periodic cell, plain distances in the open box).
-pub fn relaxed_overlaps() -> Vec<(f64, f64)> {
-    OVERLAPS.lock().map(|v| v.clone()).unwrap_or_default()
+/// made so far in this process with the contact scheme `scheme` (as the stages' systems see
+/// them: minimum images in the periodic cell, plain distances in the open box). The `gap`
+/// stage relaxes samples with both schemes in one run.
+pub fn relaxed_overlaps(scheme: Contacts) -> Vec<(f64, f64)> {
+    OVERLAPS
+        .lock()
+        .map(|v| {
+            v.iter()
+                .filter(|o| o.0 == scheme)
+                .map(|o| (o.1, o.2))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The (largest, mean) contact overlap of `sample` as the stages' systems see it under the
+/// current [`boundary`], fractions of the radius: plain distances in the open box, minimum
+/// images across the lateral faces of the periodic cell otherwise (the numbers of the
+/// progress line of [`sample`]).
+pub fn overlaps_seen(sample: &Sample) -> (f64, f64) {
+    let period = (boundary() != MagneticBoundary::Open).then(|| sample.volume.cbrt());
+    (sample.largest_overlap(period), sample.mean_overlap(period))
 }
 
 /// The contact scheme of the relaxations ([`set_contacts`]; default soft).
@@ -172,7 +191,7 @@ pub fn seed_count(cfg: &Config) -> u64 {
     cfg.pick(3, 3, 8)
 }
 
-type SampleKey = (Structure, usize, u64, u64, MagneticBoundary);
+type SampleKey = (Structure, usize, u64, u64, MagneticBoundary, Contacts);
 static RELAXED: Mutex<Vec<(SampleKey, Sample)>> = Mutex::new(Vec::new());
 
 /// A sample of `n` spheres at volume fraction `phi` in a cube, for `structure`. A relaxed
@@ -194,7 +213,8 @@ pub fn sample(
         return random_cube(n, phi, RADIUS, seed);
     };
     let boundary = boundary();
-    let key = (structure, n, phi.to_bits(), seed, boundary);
+    let scheme = contacts();
+    let key = (structure, n, phi.to_bits(), seed, boundary, scheme);
     let poisoned = || StructureError::Dem("relaxed-sample cache poisoned".into());
     if let Some((_, s)) = RELAXED
         .lock()
@@ -205,26 +225,24 @@ pub fn sample(
         return Ok(s.clone());
     }
     let t = Instant::now();
+    let cpu = super::cputime::cpu_seconds();
     let random = match boundary {
         MagneticBoundary::Open => random_cube(n, phi, RADIUS, seed)?,
         _ => random_cube_walls(n, phi, RADIUS, seed)?,
     };
-    let scheme = contacts();
     let relaxed = relaxed_sample(&random, RELAX_FIELD, steps, boundary, scheme)?;
     let seconds = t.elapsed().as_secs_f64();
+    let cpu = super::cputime::cpu_seconds() - cpu;
     // The overlaps as the stage's system sees them: minimum images across the lateral faces
     // in the periodic cell; for an open-box sample also as wrapped into the cube's cell (the
     // periodic boundaries' view of an open-relaxed sample, docs/validation.md).
     let l = relaxed.volume.cbrt();
     let period = (boundary != MagneticBoundary::Open).then_some(l);
-    let seen = match boundary {
-        MagneticBoundary::Open => (relaxed.largest_overlap(None), relaxed.mean_overlap(None)),
-        _ => (
-            relaxed.largest_overlap(Some(l)),
-            relaxed.mean_overlap(Some(l)),
-        ),
-    };
-    OVERLAPS.lock().map_err(|_| poisoned())?.push(seen);
+    let seen = overlaps_seen(&relaxed);
+    OVERLAPS
+        .lock()
+        .map_err(|_| poisoned())?
+        .push((scheme, seen.0, seen.1));
     let overlaps = match boundary {
         MagneticBoundary::Open => format!(
             "{scheme}: largest overlap {} R, mean {} R (wrapped into the periodic cell of the \
@@ -243,7 +261,7 @@ pub fn sample(
     };
     println!(
         "      relaxed phi = {phi:.2}, seed {seed}: N = {n}, {} DEM steps in {RELAX_FIELD} T \
-         ({}), aligned-contact fraction {:.3} -> {:.3}, {overlaps}, {seconds:.1} s",
+         ({}), aligned-contact fraction {:.3} -> {:.3}, {overlaps}, {seconds:.1} s (CPU {cpu:.1} s)",
         relaxed.relax_steps - random.relax_steps,
         match boundary {
             MagneticBoundary::Open => "open box".to_string(),

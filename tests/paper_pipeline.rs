@@ -498,3 +498,39 @@ fn rigid_relaxation_keeps_overlaps_below_its_tolerance_and_lowers_chi() {
         "chi_MRF soft {chi_soft}, rigid {chi_rigid}"
     );
 }
+
+#[test]
+fn cli_sets_the_rigid_tolerance_and_rejects_bad_values() {
+    use paper::structure::{Contacts, RIGID_TOLERANCE};
+    let opts = |args: &[&str]| match parse_args(args.iter().copied()) {
+        Ok(Command::Run(o)) => o,
+        other => panic!("{other:?}"),
+    };
+    // Default: the documented 1e-3 R, soft contacts.
+    let o = opts(&["--quick"]);
+    assert_eq!(o.config.rigid_tolerance, RIGID_TOLERANCE);
+    assert_eq!(o.config.contacts, Contacts::Soft);
+    // Both spellings; parsed exactly (1e-4 is the decimal literal's double).
+    for args in [
+        ["--contacts", "rigid", "--rigid-tolerance", "1e-4"].as_slice(),
+        ["--contacts=rigid", "--rigid-tolerance=1e-4"].as_slice(),
+    ] {
+        let o = opts(args);
+        assert_eq!(o.config.rigid_tolerance, 1e-4);
+        assert_eq!(o.config.contacts, Contacts::Rigid);
+    }
+    // Out of (0, 0.1), not a number, or missing: a usage error naming the flag.
+    for bad in [
+        ["--rigid-tolerance", "0"].as_slice(),
+        ["--rigid-tolerance", "0.5"].as_slice(),
+        ["--rigid-tolerance", "-1e-3"].as_slice(),
+        ["--rigid-tolerance", "tight"].as_slice(),
+        ["--rigid-tolerance", "NaN"].as_slice(),
+        ["--rigid-tolerance"].as_slice(),
+    ] {
+        match parse_args(bad.iter().copied()) {
+            Err(e) => assert!(e.0.contains("--rigid-tolerance"), "{bad:?}: {e}"),
+            other => panic!("{bad:?} accepted: {other:?}"),
+        }
+    }
+}

@@ -3,7 +3,8 @@
 //!
 //! Fig. 7's low-field susceptibility (Eq. 29) measured twice on relaxed samples: once
 //! relaxed with the softened Hertz contacts ([`Contacts::Soft`], overlaps of 0.2-0.3 R) and
-//! once with rigid contacts ([`Contacts::Rigid`], overlaps below $10^{-3}$ R), whatever
+//! once with rigid contacts ([`Contacts::Rigid`], overlaps below the tolerance, $10^{-3}$ R
+//! unless `--rigid-tolerance` says otherwise), whatever
 //! `--contacts` says; both converted to the intrinsic
 //! $\chi_\mathrm{eff} = \chi_\mathrm{MRF}/(1 - N_d\chi_\mathrm{MRF})$ of the run's magnetic
 //! boundary ($N_d$ from [`super::suspension::demag`]: 1/3 open cube, 0 between ideal poles)
@@ -29,7 +30,7 @@ use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Contacts;
 use super::suspension::{
     beta, boundary, chi_mrf, contacts, demag, intrinsic, iron, material, maxwell_garnett, mean_std,
-    overlap_text, overlaps_seen, sample, seed_count, set_contacts, PHIS,
+    overlap_text, overlaps_seen, rigid_tolerance, sample, seed_count, set_contacts, PHIS,
 };
 use super::{Config, Output, Structure};
 use mrfluid::io::CsvWriter;
@@ -302,7 +303,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 overlap_text(ro.0),
                 overlap_text(ro.1)
             ),
-            "rigid: below 1e-3 R",
+            format!("rigid: below {:.0e} R", rigid_tolerance()),
         );
     }
     Ok(())

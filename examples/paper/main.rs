@@ -226,6 +226,9 @@ pub struct Config {
     pub boundary: MagneticBoundary,
     /// Contacts of the DEM relaxations (`--contacts soft|rigid`, default soft).
     pub contacts: structure::Contacts,
+    /// Overlap tolerance of rigid relaxations, a fraction of the radius
+    /// (`--rigid-tolerance`, default [`structure::RIGID_TOLERANCE`]).
+    pub rigid_tolerance: f64,
 }
 
 impl Config {
@@ -355,6 +358,8 @@ pub fn usage() -> String {
            --contacts soft|rigid      contacts of the DEM relaxations: soft (default, Hertz\n                             \
            softened to Y = 30 MPa, overlaps of 0.2-0.3 R) or rigid\n                             \
            (overlaps projected below 1e-3 R, same physical time)\n  \
+           --rigid-tolerance TOL      overlap tolerance of rigid contacts, a fraction of\n                             \
+           the radius (default 1e-3; 0 < TOL < 0.1)\n  \
            --out DIR                  output directory (default: out)\n  \
            --only NAME[,NAME...]      run only these stages\n  \
            -h, --help                 this text\n\nStages:\n"
@@ -379,6 +384,7 @@ where
     let mut relaxed = true;
     let mut boundary = MagneticBoundary::Open;
     let mut contact_scheme = structure::Contacts::Soft;
+    let mut rigid_tolerance = structure::RIGID_TOLERANCE;
     let mut out_dir = PathBuf::from("out");
     let mut only = None;
     let mut args = args.into_iter().map(Into::into);
@@ -453,6 +459,18 @@ where
                     }
                 };
             }
+            "--rigid-tolerance" => {
+                let v = value("--rigid-tolerance")?;
+                rigid_tolerance = match v.to_str().and_then(|t| t.parse::<f64>().ok()) {
+                    Some(t) if t > 0.0 && t < 0.1 => t,
+                    _ => {
+                        return Err(UsageError(format!(
+                            "--rigid-tolerance must be a number between 0 and 0.1 (a fraction \
+                             of the radius, e.g. 1e-4), got {v:?}"
+                        )))
+                    }
+                };
+            }
             "--out" => {
                 let v = value("--out")?;
                 if v.is_empty() {
@@ -500,6 +518,7 @@ where
             out_dir,
             boundary,
             contacts: contact_scheme,
+            rigid_tolerance,
         },
         only,
     }))
@@ -524,10 +543,16 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     let cfg = &opts.config;
     suspension::set_boundary(cfg.boundary);
     suspension::set_contacts(cfg.contacts);
+    suspension::set_rigid_tolerance(cfg.rigid_tolerance);
     println!(
         "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open); DEM \
-         relaxations with {}",
-        cfg.boundary, cfg.contacts
+         relaxations with {}{}",
+        cfg.boundary,
+        cfg.contacts,
+        match cfg.contacts {
+            structure::Contacts::Rigid => format!(" (tolerance {:.0e} R)", cfg.rigid_tolerance),
+            structure::Contacts::Soft => String::new(),
+        }
     );
     std::fs::create_dir_all(&cfg.out_dir).map_err(|e| {
         format!(
@@ -613,7 +638,10 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
                 cfg.boundary
             ),
             value: format!("{} / {} R", range(|o| o.0), range(|o| o.1)),
-            reference: "rigid contacts (--contacts rigid): below 1e-3 R".into(),
+            reference: format!(
+                "rigid contacts (--contacts rigid): below {:.0e} R",
+                cfg.rigid_tolerance
+            ),
         });
     }
     let table = summary_table(&summary.rows);

@@ -482,7 +482,8 @@ impl fmt::Display for Contacts {
     }
 }
 
-/// Overlap tolerance of [`Contacts::Rigid`], a fraction of the radius.
+/// Default overlap tolerance of [`Contacts::Rigid`], a fraction of the radius (the
+/// `--rigid-tolerance` flag sets another, [`super::suspension::set_rigid_tolerance`]).
 pub const RIGID_TOLERANCE: f64 = 1e-3;
 
 /// Requested relative field error of the periodic sums ([`mrfluid::PeriodicSum`]) during a
@@ -544,7 +545,9 @@ pub fn relaxed_sample(
         .drag(Stokes::new(eta).map_err(|e| dem(&e))?)
         .integrator(match scheme {
             Contacts::Soft => Overdamped::new(),
-            Contacts::Rigid => Overdamped::rigid(RIGID_TOLERANCE).map_err(|e| dem(&e))?,
+            Contacts::Rigid => {
+                Overdamped::rigid(super::suspension::rigid_tolerance()).map_err(|e| dem(&e))?
+            }
         })
         .solver(mrfluid::Anderson::new(1e-6, 20, 200).map_err(|e| dem(&e))?)
         // Between ideal poles, gap-spanning chains carry about 1.3 times the contact load of

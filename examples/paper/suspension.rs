@@ -24,7 +24,7 @@ use mrfluid::glam::DVec3;
 use mrfluid::{CurveRow, Material, ParameterError, System, Tanh, MU0};
 
 use super::fig1::{ALPHA, CHI_MAT, MU0_MS};
-use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicU8, Ordering};
 
 use mrfluid::{MagneticBoundary, SimBox};
 
@@ -109,6 +109,25 @@ pub fn overlaps_seen(sample: &Sample) -> (f64, f64) {
 /// The contact scheme of the relaxations ([`set_contacts`]; default soft).
 static CONTACTS: AtomicU8 = AtomicU8::new(0);
 
+/// The bits of the rigid scheme's overlap tolerance ([`set_rigid_tolerance`]); 0 means
+/// [`super::structure::RIGID_TOLERANCE`].
+static RIGID_TOL_BITS: AtomicU64 = AtomicU64::new(0);
+
+/// Sets the overlap tolerance of [`Contacts::Rigid`] relaxations (`--rigid-tolerance`), a
+/// fraction of the radius; the relaxed-sample cache is keyed by it.
+pub fn set_rigid_tolerance(tolerance: f64) {
+    RIGID_TOL_BITS.store(tolerance.to_bits(), Ordering::Relaxed);
+}
+
+/// The overlap tolerance of [`Contacts::Rigid`] relaxations, a fraction of the radius
+/// (default [`super::structure::RIGID_TOLERANCE`]).
+pub fn rigid_tolerance() -> f64 {
+    match RIGID_TOL_BITS.load(Ordering::Relaxed) {
+        0 => super::structure::RIGID_TOLERANCE,
+        bits => f64::from_bits(bits),
+    }
+}
+
 /// Sets the contact scheme of the DEM relaxations (`--contacts`).
 pub fn set_contacts(c: Contacts) {
     CONTACTS.store(u8::from(c == Contacts::Rigid), Ordering::Relaxed);
@@ -191,7 +210,7 @@ pub fn seed_count(cfg: &Config) -> u64 {
     cfg.pick(3, 3, 8)
 }
 
-type SampleKey = (Structure, usize, u64, u64, MagneticBoundary, Contacts);
+type SampleKey = (Structure, usize, u64, u64, MagneticBoundary, Contacts, u64);
 static RELAXED: Mutex<Vec<(SampleKey, Sample)>> = Mutex::new(Vec::new());
 
 /// A sample of `n` spheres at volume fraction `phi` in a cube, for `structure`. A relaxed
@@ -214,7 +233,12 @@ pub fn sample(
     };
     let boundary = boundary();
     let scheme = contacts();
-    let key = (structure, n, phi.to_bits(), seed, boundary, scheme);
+    // The tolerance matters only to rigid relaxations; soft samples share one key.
+    let tol = match scheme {
+        Contacts::Rigid => rigid_tolerance().to_bits(),
+        Contacts::Soft => 0,
+    };
+    let key = (structure, n, phi.to_bits(), seed, boundary, scheme, tol);
     let poisoned = || StructureError::Dem("relaxed-sample cache poisoned".into());
     if let Some((_, s)) = RELAXED
         .lock()

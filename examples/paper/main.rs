@@ -12,7 +12,8 @@
 //! fluid as generated (`--structure random`); see [`Structure`].
 //!
 //! Stages: `fig1`, `table1`, `fig2` ... `fig8` (the paper's figures), `inverse` (Sec. 6),
-//! `carlson` (against Carlson 2005's B-H fit) and `contact` (exact two-sphere multipoles);
+//! `carlson` (against Carlson 2005's B-H fit), `gap` (soft against rigid contacts, against
+//! Carlson) and `contact` (exact two-sphere multipoles);
 //! `docs/validation.md` discusses their results. Run with `--help` for all flags. Each stage prints a progress line, writes its CSV and
 //! SVG files into the output directory (`out/` by default) and contributes rows to the
 //! summary table printed at the end (and written to `summary.md`).
@@ -32,6 +33,8 @@ use std::time::Instant;
 
 use mrfluid::MagneticBoundary;
 
+#[path = "../support/cputime.rs"]
+pub mod cputime;
 #[path = "../support/plot.rs"]
 pub mod plot;
 #[path = "../support/progress.rs"]
@@ -48,6 +51,7 @@ pub mod fig5;
 pub mod fig6;
 pub mod fig7;
 pub mod fig8;
+pub mod gap;
 pub mod inverse;
 pub mod structure;
 pub mod suspension;
@@ -122,6 +126,11 @@ pub const STAGES: &[Stage] = &[
         name: "carlson",
         about: "simulated curves vs Carlson (2005)'s empirical B-H fit at phi = 0.22, 0.32, 0.40",
         run: carlson::run,
+    },
+    Stage {
+        name: "gap",
+        about: "intrinsic chi_eff(phi), soft vs rigid contacts, against Carlson (2005)",
+        run: gap::run,
     },
     Stage {
         name: "contact",
@@ -217,6 +226,9 @@ pub struct Config {
     pub boundary: MagneticBoundary,
     /// Contacts of the DEM relaxations (`--contacts soft|rigid`, default soft).
     pub contacts: structure::Contacts,
+    /// Overlap tolerance of rigid relaxations, a fraction of the radius
+    /// (`--rigid-tolerance`, default [`structure::RIGID_TOLERANCE`]).
+    pub rigid_tolerance: f64,
 }
 
 impl Config {
@@ -346,6 +358,8 @@ pub fn usage() -> String {
            --contacts soft|rigid      contacts of the DEM relaxations: soft (default, Hertz\n                             \
            softened to Y = 30 MPa, overlaps of 0.2-0.3 R) or rigid\n                             \
            (overlaps projected below 1e-3 R, same physical time)\n  \
+           --rigid-tolerance TOL      overlap tolerance of rigid contacts, a fraction of\n                             \
+           the radius (default 1e-3; 0 < TOL < 0.1)\n  \
            --out DIR                  output directory (default: out)\n  \
            --only NAME[,NAME...]      run only these stages\n  \
            -h, --help                 this text\n\nStages:\n"
@@ -370,6 +384,7 @@ where
     let mut relaxed = true;
     let mut boundary = MagneticBoundary::Open;
     let mut contact_scheme = structure::Contacts::Soft;
+    let mut rigid_tolerance = structure::RIGID_TOLERANCE;
     let mut out_dir = PathBuf::from("out");
     let mut only = None;
     let mut args = args.into_iter().map(Into::into);
@@ -444,6 +459,18 @@ where
                     }
                 };
             }
+            "--rigid-tolerance" => {
+                let v = value("--rigid-tolerance")?;
+                rigid_tolerance = match v.to_str().and_then(|t| t.parse::<f64>().ok()) {
+                    Some(t) if t > 0.0 && t < 0.1 => t,
+                    _ => {
+                        return Err(UsageError(format!(
+                            "--rigid-tolerance must be a number between 0 and 0.1 (a fraction \
+                             of the radius, e.g. 1e-4), got {v:?}"
+                        )))
+                    }
+                };
+            }
             "--out" => {
                 let v = value("--out")?;
                 if v.is_empty() {
@@ -491,6 +518,7 @@ where
             out_dir,
             boundary,
             contacts: contact_scheme,
+            rigid_tolerance,
         },
         only,
     }))
@@ -515,10 +543,16 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     let cfg = &opts.config;
     suspension::set_boundary(cfg.boundary);
     suspension::set_contacts(cfg.contacts);
+    suspension::set_rigid_tolerance(cfg.rigid_tolerance);
     println!(
         "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open); DEM \
-         relaxations with {}",
-        cfg.boundary, cfg.contacts
+         relaxations with {}{}",
+        cfg.boundary,
+        cfg.contacts,
+        match cfg.contacts {
+            structure::Contacts::Rigid => format!(" (tolerance {:.0e} R)", cfg.rigid_tolerance),
+            structure::Contacts::Soft => String::new(),
+        }
     );
     std::fs::create_dir_all(&cfg.out_dir).map_err(|e| {
         format!(
@@ -562,14 +596,19 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
             stage.about
         );
         let t = Instant::now();
+        let cpu = cputime::cpu_seconds();
         let mut out = Output::new(stage.name, &cfg.out_dir);
         let result = (stage.run)(cfg, &mut out);
         let secs = t.elapsed().as_secs_f64();
+        let cpu = cputime::cpu_seconds() - cpu;
         match result {
             Ok(()) => {
                 let files: Vec<String> =
                     out.files.iter().map(|p| p.display().to_string()).collect();
-                println!("      done in {secs:.2} s; wrote {}", files.join(", "));
+                println!(
+                    "      done in {secs:.2} s (CPU {cpu:.1} s, all threads); wrote {}",
+                    files.join(", ")
+                );
             }
             Err(e) => {
                 println!("      FAILED after {secs:.2} s: {e}");
@@ -580,8 +619,11 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     }
     // Every relaxed-structure result carries the contact overlaps of its samples: one line
     // for all of them (each sample's own is on its progress line).
-    let seen = suspension::relaxed_overlaps();
-    if !seen.is_empty() {
+    for scheme in [structure::Contacts::Soft, structure::Contacts::Rigid] {
+        let seen = suspension::relaxed_overlaps(scheme);
+        if seen.is_empty() {
+            continue;
+        }
         let range = |f: fn(&(f64, f64)) -> f64| {
             let lo = seen.iter().map(f).fold(f64::INFINITY, f64::min);
             let hi = seen.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
@@ -592,11 +634,14 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
             quantity: format!(
                 "largest / mean contact overlap of the {} relaxed samples ({}, {} boundary)",
                 seen.len(),
-                cfg.contacts,
+                scheme,
                 cfg.boundary
             ),
             value: format!("{} / {} R", range(|o| o.0), range(|o| o.1)),
-            reference: "rigid contacts (--contacts rigid): below 1e-3 R".into(),
+            reference: format!(
+                "rigid contacts (--contacts rigid): below {:.0e} R",
+                cfg.rigid_tolerance
+            ),
         });
     }
     let table = summary_table(&summary.rows);

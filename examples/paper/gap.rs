@@ -29,11 +29,13 @@ use super::inverse::{carlson_chi, BRACKET, PHI as PHI_INVERSE};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Contacts;
 use super::suspension::{
-    beta, boundary, chi_mrf, contacts, demag, intrinsic, iron, material, maxwell_garnett, mean_std,
-    overlap_text, overlaps_seen, rigid_tolerance, sample, seed_count, set_contacts, PHIS,
+    beta, boundary, chi_mrf, chi_mrf_near, contacts, demag, intrinsic, iron, material,
+    maxwell_garnett, mean_std, overlap_text, overlaps_seen, rigid_tolerance, sample, seed_count,
+    set_contacts, PHIS,
 };
 use super::{Config, Output, Structure};
 use mrfluid::io::CsvWriter;
+use mrfluid::near_contact::NearContact;
 use mrfluid::MagneticBoundary;
 
 /// $\chi$ of one volume fraction and contact scheme over its seeds.
@@ -53,7 +55,17 @@ pub struct GapPoint {
     pub overlaps: Vec<(f64, f64)>,
     /// Aligned-contact fraction per seed.
     pub aligned: Vec<f64>,
+    /// Apparent $\chi_\mathrm{MRF}$ per seed with the near-contact correction
+    /// ([`NEAR_CUTOFF`]) in the solve, same samples.
+    pub chi_near: Vec<f64>,
+    /// Mean and standard deviation over seeds of the intrinsic $\chi_\mathrm{eff}$ with
+    /// the correction.
+    pub eff_near: (f64, f64),
 }
+
+/// Gap cut-off of the near-contact correction in the stage, in radii (exact two-sphere
+/// coupling up to half of it, blended to the dipole coupling beyond).
+pub const NEAR_CUTOFF: f64 = 1.0;
 
 /// The volume fractions of the stage with their seeds: Fig. 7's [`PHIS`] with seeds
 /// `0..k`, and the inverse fit's [`PHI_INVERSE`] with seeds `1..=k`, `k` seeds each.
@@ -97,10 +109,17 @@ fn points_now(structure: Structure, n: usize, k: u64) -> Result<Vec<GapPoint>, B
             ceiling: f64::NAN,
             overlaps: Vec::new(),
             aligned: Vec::new(),
+            chi_near: Vec::new(),
+            eff_near: (0.0, 0.0),
         };
         for (i, &seed) in seeds.iter().enumerate() {
             let s = sample(structure, n, phi, seed)?;
             p.chi.push(chi_mrf(&s, iron.clone())?);
+            p.chi_near.push(chi_mrf_near(
+                &s,
+                iron.clone(),
+                NearContact::new(NEAR_CUTOFF)?,
+            )?);
             p.overlaps.push(overlaps_seen(&s));
             p.aligned.push(s.aligned_fraction_in(period(&s)));
             if i == 0 {
@@ -109,6 +128,8 @@ fn points_now(structure: Structure, n: usize, k: u64) -> Result<Vec<GapPoint>, B
         }
         let eff: Vec<f64> = p.chi.iter().map(|&c| intrinsic(c, demag())).collect();
         p.eff = mean_std(&eff);
+        let eff: Vec<f64> = p.chi_near.iter().map(|&c| intrinsic(c, demag())).collect();
+        p.eff_near = mean_std(&eff);
         out.push(p);
     }
     Ok(out)
@@ -171,6 +192,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         "mean overlap rigid [R]".into(),
         "aligned-contact fraction soft".into(),
         "aligned-contact fraction rigid".into(),
+        "chi_eff soft with near-contact correction mean".into(),
+        "chi_eff rigid with near-contact correction mean".into(),
+        "chi_eff rigid with near-contact correction std".into(),
     ];
     let header: Vec<&str> = header.iter().map(String::as_str).collect();
     let mut csv = CsvWriter::create(out.path("gap_chi_vs_phi.csv"), &header)?;
@@ -195,6 +219,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             ro.1,
             mean_std(&s.aligned).0,
             mean_std(&r.aligned).0,
+            s.eff_near.0,
+            r.eff_near.0,
+            r.eff_near.1,
         ])?;
     }
     csv.flush()?;
@@ -252,6 +279,18 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         .color(1),
     )
     .series(
+        Series::scatter(
+            format!("relaxed, rigid contacts, near-contact correction (gap < {NEAR_CUTOFF} R)"),
+            rigid
+                .iter()
+                .map(|p| (p.phi, p.eff_near.0))
+                .collect::<Vec<_>>(),
+        )
+        .y_errors(rigid.iter().map(|p| p.eff_near.1).collect::<Vec<_>>())
+        .marker(Marker::Triangle)
+        .color(2),
+    )
+    .series(
         Series::line("ceiling χ_mat = 10⁵, soft (first seed)", ceiling(soft))
             .marker(Marker::Triangle)
             .style(LineStyle::Dotted)
@@ -293,6 +332,19 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
                 r.ceiling
             ),
             format!("Carlson (2005) {c:.2}"),
+        );
+        out.row(
+            format!(
+                "phi = {:.2}: chi_eff with the near-contact correction, soft / rigid (Carlson / rigid)",
+                s.phi
+            ),
+            format!(
+                "{:.3} / {:.3} ({:.2})",
+                s.eff_near.0,
+                r.eff_near.0,
+                c / r.eff_near.0
+            ),
+            format!("gap cut-off {NEAR_CUTOFF} R"),
         );
         out.row(
             format!("phi = {:.2}: largest / mean overlap soft; rigid [R]", s.phi),

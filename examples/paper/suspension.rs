@@ -307,12 +307,30 @@ pub fn sample(
 /// # Errors
 /// [`mrfluid::BuildError`] (e.g. overlapping spheres).
 pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfluid::BuildError> {
+    build_with(sample, material, b, None)
+}
+
+/// As [`build`], with the near-contact correction `near` (`mrfluid::near_contact`) in the
+/// magnetic solve where given.
+///
+/// # Errors
+/// [`mrfluid::BuildError`] (e.g. overlapping spheres, a material the correction rejects).
+pub fn build_with(
+    sample: &Sample,
+    material: Material,
+    b: f64,
+    near: Option<mrfluid::near_contact::NearContact>,
+) -> Result<System, mrfluid::BuildError> {
     let builder = System::builder()
         .magnetic_particles(&sample.positions, sample.radius, material)
         .applied_field(DVec3::new(0.0, 0.0, b))
         // Relaxed samples keep Hertz overlaps of 0.2-0.3 R (docs/validation.md); the
         // relaxation's own limit.
         .allow_overlap(MAX_OVERLAP);
+    let builder = match near {
+        Some(nc) => builder.near_contact(nc),
+        None => builder,
+    };
     match boundary() {
         MagneticBoundary::Open => builder.fluid_volume(sample.volume).build(),
         periodic => {
@@ -350,6 +368,19 @@ pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfl
 /// Building or the tangent solve failed.
 pub fn chi_mrf(sample: &Sample, material: Material) -> Result<f64, Box<dyn Error>> {
     let sys = build(sample, material, 0.0)?;
+    Ok(sys.low_field_susceptibility()?)
+}
+
+/// [`chi_mrf`] with the near-contact correction `near` in the solve.
+///
+/// # Errors
+/// Building or the tangent solve failed.
+pub fn chi_mrf_near(
+    sample: &Sample,
+    material: Material,
+    near: mrfluid::near_contact::NearContact,
+) -> Result<f64, Box<dyn Error>> {
+    let sys = build_with(sample, material, 0.0, Some(near))?;
     Ok(sys.low_field_susceptibility()?)
 }
 

@@ -1233,6 +1233,24 @@ impl Geometry {
     }
 }
 
+/// Whether the AVX2 copies of the spreading and interpolation kernels run: where the CPU
+/// has AVX2 (tests can keep their own thread on the baseline copies, `BASELINE_ONLY`).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn use_avx2() -> bool {
+    #[cfg(test)]
+    if BASELINE_ONLY.with(std::cell::Cell::get) {
+        return false;
+    }
+    std::arch::is_x86_feature_detected!("avx2")
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Keeps the calling thread on the baseline copies of the mesh kernels (tests only).
+    static BASELINE_ONLY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
 /// Forward pass: spreading of the source density, real-to-complex FFT along $x$, FFT along
 /// $y$ per $z$ plane.
 struct Forward<'a> {
@@ -1261,32 +1279,15 @@ struct Forward<'a> {
 impl Forward<'_> {
     /// Processes the planes from `z0` held in `real` and `half`.
     fn run(&self, z0: usize, real: &mut [f64], half: &mut [Complex64], s: &mut Scratch) {
-        let [k1, k2, k3] = self.pme_mesh;
+        let [k1, k2, _] = self.pme_mesh;
         let kh = self.kh;
-        let p = self.order;
         let comp = k1 * k2;
         let hcomp = kh * k2;
         let nz = real.len() / comp;
         for b0 in (0..nz).step_by(SPREAD_BLOCK) {
             let b1 = (b0 + SPREAD_BLOCK).min(nz);
             real[b0 * comp..b1 * comp].fill(0.0);
-            // Spread rho = sum_j m_j . grad W_j: on every plane z the particles whose support
-            // covers it, in a fixed order: by first row, then by first plane, then by index,
-            // so that the rows being written stay in cache however large the plane. A block
-            // of planes is spread row by row, so that a row's particles (contiguous in the
-            // sorted order) are read once for all planes of the block while in cache.
-            for c in 0..k2 {
-                for dz in b0..b1 {
-                    let z = z0 + dz;
-                    let rp = &mut real[dz * comp..(dz + 1) * comp];
-                    for t in 0..p {
-                        let bucket = (z + k3 * p - t) % k3;
-                        let key = cell_key(c, bucket, k3);
-                        let range = self.z_start[key] as usize..self.z_start[key + 1] as usize;
-                        self.spread_bucket(range, t, rp);
-                    }
-                }
-            }
+            self.spread_block(z0, b0..b1, real);
             for dz in b0..b1 {
                 let rp = &mut real[dz * comp..(dz + 1) * comp];
                 let hp = &mut half[dz * hcomp..(dz + 1) * hcomp];
@@ -1306,9 +1307,54 @@ impl Forward<'_> {
         }
     }
 
+    /// Spreads the sources onto the planes `block` (of those from `z0` held in `real`), in
+    /// the best copy for this CPU: compiled with AVX2 where the CPU has it (the same IEEE
+    /// operations in the same order, no fused multiply-adds, so the same bits as the
+    /// baseline copy).
+    fn spread_block(&self, z0: usize, block: std::ops::Range<usize>, real: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if use_avx2() {
+            // SAFETY: `use_avx2` is true only where the CPU reported AVX2.
+            unsafe { self.spread_block_avx2(z0, block, real) };
+            return;
+        }
+        self.spread_block_inline(z0, block, real);
+    }
+
+    /// [`spread_block_inline`](Self::spread_block_inline) compiled with AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn spread_block_avx2(&self, z0: usize, block: std::ops::Range<usize>, real: &mut [f64]) {
+        self.spread_block_inline(z0, block, real);
+    }
+
+    /// Spread rho = sum_j m_j . grad W_j: on every plane z the particles whose support
+    /// covers it, in a fixed order: by first row, then by first plane, then by index, so
+    /// that the rows being written stay in cache however large the plane. A block of
+    /// planes is spread row by row, so that a row's particles (contiguous in the sorted
+    /// order) are read once for all planes of the block while in cache.
+    #[inline(always)]
+    fn spread_block_inline(&self, z0: usize, block: std::ops::Range<usize>, real: &mut [f64]) {
+        let [k1, k2, k3] = self.pme_mesh;
+        let p = self.order;
+        let comp = k1 * k2;
+        for c in 0..k2 {
+            for dz in block.clone() {
+                let z = z0 + dz;
+                let rp = &mut real[dz * comp..(dz + 1) * comp];
+                for t in 0..p {
+                    let bucket = (z + k3 * p - t) % k3;
+                    let key = cell_key(c, bucket, k3);
+                    let range = self.z_start[key] as usize..self.z_start[key + 1] as usize;
+                    self.spread_bucket(range, t, rp);
+                }
+            }
+        }
+    }
+
     /// Adds the source density of the sorted slots `range` on the plane `t` of their support
     /// to the plane `rp`.
-    #[inline]
+    #[inline(always)]
     fn spread_bucket(&self, range: std::ops::Range<usize>, t: usize, rp: &mut [f64]) {
         macro_rules! by_order {
             ($($p:literal)*) => {
@@ -1698,7 +1744,9 @@ impl Gather<'_> {
         (h, g)
     }
 
-    /// Field at the cached particles of sorted slots `start..start + h.len()` (mesh units).
+    /// Field at the cached particles of sorted slots `start..start + h.len()` (mesh units),
+    /// in the best copy for this CPU (AVX2 where the CPU has it: the same operations, so the
+    /// same bits as the baseline copy).
     fn gather_cached(
         &self,
         cache: &Cached<'_>,
@@ -1706,30 +1754,67 @@ impl Gather<'_> {
         h: &mut [DVec3],
         g: Option<&mut [DVec3]>,
     ) {
+        #[cfg(target_arch = "x86_64")]
+        if use_avx2() {
+            // SAFETY: `use_avx2` is true only where the CPU reported AVX2.
+            unsafe { self.gather_cached_avx2(cache, start, h, g) };
+            return;
+        }
+        self.gather_cached_inline(cache, start, h, g);
+    }
+
+    /// [`gather_cached_inline`](Self::gather_cached_inline) compiled with AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn gather_cached_avx2(
+        &self,
+        cache: &Cached<'_>,
+        start: usize,
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
+        self.gather_cached_inline(cache, start, h, g);
+    }
+
+    /// The body of [`gather_cached`](Self::gather_cached) (no closures: a closure is not
+    /// reliably compiled with the target features of the function it is written in).
+    #[inline(always)]
+    fn gather_cached_inline(
+        &self,
+        cache: &Cached<'_>,
+        start: usize,
+        h: &mut [DVec3],
+        g: Option<&mut [DVec3]>,
+    ) {
         let q = 3 * self.geometry.order;
-        let at = |j: usize, m: Option<DVec3>| {
-            self.interpolate(
-                cache.base[j],
-                &cache.weights[j * q..(j + 1) * q],
-                &cache.dweights[j * q..(j + 1) * q],
-                &cache.ddweights[j * q..(j + 1) * q],
-                m,
-            )
-        };
-        let skip = |j: usize| cache.index[j] as usize >= cache.targets;
         match g {
             Some(g) => {
                 for (k, (hi, gi)) in h.iter_mut().zip(g.iter_mut()).enumerate() {
                     let j = start + k;
-                    if !skip(j) {
-                        (*hi, *gi) = at(j, Some(cache.moments[j]));
+                    if (cache.index[j] as usize) < cache.targets {
+                        (*hi, *gi) = self.interpolate(
+                            cache.base[j],
+                            &cache.weights[j * q..(j + 1) * q],
+                            &cache.dweights[j * q..(j + 1) * q],
+                            &cache.ddweights[j * q..(j + 1) * q],
+                            Some(cache.moments[j]),
+                        );
                     }
                 }
             }
             None => {
                 for (k, hi) in h.iter_mut().enumerate() {
-                    if !skip(start + k) {
-                        *hi = at(start + k, None).0;
+                    let j = start + k;
+                    if (cache.index[j] as usize) < cache.targets {
+                        *hi = self
+                            .interpolate(
+                                cache.base[j],
+                                &cache.weights[j * q..(j + 1) * q],
+                                &cache.dweights[j * q..(j + 1) * q],
+                                &cache.ddweights[j * q..(j + 1) * q],
+                                None,
+                            )
+                            .0;
                     }
                 }
             }
@@ -2172,6 +2257,40 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The AVX2 copies of the spreading and interpolation kernels give the same bits as the
+    /// baseline copies (the same IEEE operations in the same order, no fused multiply-adds):
+    /// fields and force quantities, one thread (the switch is per thread). Where the CPU has
+    /// no AVX2 both runs take the baseline copies and the test holds trivially.
+    #[test]
+    fn avx2_and_baseline_mesh_kernels_agree_bitwise() {
+        let case = random_case();
+        let n = case.positions.len();
+        let run = |baseline: bool| {
+            BASELINE_ONLY.with(|b| b.set(baseline));
+            let mut pme = Pme::new(case.lo, case.lengths, case.alpha, [25, 18, 32], 7);
+            pme.set_threads(1);
+            let (mut h, mut g) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+            pme.apply(&case.positions, &case.moments, &mut h, Some(&mut g));
+            let mut h2 = vec![DVec3::ZERO; n];
+            pme.apply(&case.positions, &case.moments, &mut h2, None);
+            BASELINE_ONLY.with(|b| b.set(false));
+            (h, g, h2)
+        };
+        let (fast, base) = (run(false), run(true));
+        let bits = |v: &[DVec3]| {
+            v.iter()
+                .flat_map(|x| x.to_array().map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        assert!(bits(&fast.0) == bits(&base.0), "fields differ");
+        assert!(bits(&fast.1) == bits(&base.1), "force quantities differ");
+        assert!(bits(&fast.2) == bits(&base.2), "field-only call differs");
+        assert!(
+            fast.0.iter().any(|h| h.length() > 0.0),
+            "the case has a field"
+        );
     }
 
     /// Particles in a thin layer of a tall box: the transforms skip the empty planes and the

@@ -288,9 +288,9 @@ fn fast_method_meets_the_requested_accuracy() {
                 );
                 // The field-only call agrees with the field of the combined call to
                 // rounding, and both (served by the real-space pair cache) agree with an
-                // operator without the cache, whose pair terms are computed per call: the
-                // same terms summed in the same order, so only the rounding of the cached
-                // 1/(4 pi) factors differs (1e-12 is far above it and far below eps).
+                // operator without the cache, whose pair terms are computed per call with
+                // the same block kernels on a scratch list: the same terms summed in the
+                // same order, so bit for bit (checked below), and 1e-12 in any case.
                 let mut b2 = vec![DVec3::ZERO; n];
                 op.fields(&pos, &mom, &mut b2);
                 assert!(rms_rel(&b2, &b) < 1e-12);
@@ -299,6 +299,13 @@ fn fast_method_meets_the_requested_accuracy() {
                 uncached.fields_and_forces(&pos, &mom, &mut b3, &mut f3);
                 assert!(rms_rel(&b3, &b) < 1e-12, "{name} {geo:?}: cached field");
                 assert!(rms_rel(&f3, &f) < 1e-12, "{name} {geo:?}: cached forces");
+                let bits = |v: &[DVec3]| -> Vec<[u64; 3]> {
+                    v.iter().map(|x| x.to_array().map(f64::to_bits)).collect()
+                };
+                assert!(
+                    bits(&b3) == bits(&b) && bits(&f3) == bits(&f),
+                    "{name} {geo:?}: cached and per-call sums differ in their bits"
+                );
             }
         }
     }

@@ -858,7 +858,10 @@ impl PeriodicSum {
                     (p.real.cached_field(k), DVec3::ZERO)
                 }
             } else {
-                p.real.at(pt, m, skip, grad)
+                match skip {
+                    Some(i) => p.real.at_particle(pt, m, i, grad),
+                    None => p.real.at(pt, m, None, grad),
+                }
             };
             match &p.recip {
                 Recip::Exact(k) => {

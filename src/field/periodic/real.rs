@@ -217,6 +217,19 @@ impl CachePart {
     }
 }
 
+/// One part's build job: the target slots `k0..k0 + spans.len()`, their pairs into
+/// `part`, their spans, and the fused evaluation into `hs` (and `gs` with `moments`, the
+/// targets' moments by source index); `per_target` is the expected pairs per target.
+struct PartBuild<'a> {
+    k0: usize,
+    part: &'a mut CachePart,
+    spans: &'a mut [[usize; 2]],
+    hs: &'a mut [DVec3],
+    gs: &'a mut [DVec3],
+    moments: Option<&'a [DVec3]>,
+    per_target: f64,
+}
+
 /// Pairs per block of the cache's evaluation (four `f64` lanes: one AVX2 register).
 const LANES: usize = 4;
 
@@ -479,6 +492,64 @@ impl RealSpace {
         (h / (4.0 * PI), g / (4.0 * PI))
     }
 
+    /// The real-space $\mathbf H$ \[A/m\] (and, with `grad`, $\nabla(\mathbf m\cdot\mathbf H)$)
+    /// at source `i` at `p` with moment `m`, without the cache: the cache's block kernels
+    /// on a per-thread scratch part (the same pairs, order and arithmetic as a cached
+    /// evaluation, so the same bits), or [`at`](Self::at) where an image shift does not
+    /// fit the compact form.
+    pub(crate) fn at_particle(&self, p: DVec3, m: DVec3, i: usize, grad: bool) -> (DVec3, DVec3) {
+        thread_local! {
+            static SCRATCH: std::cell::RefCell<CachePart> =
+                std::cell::RefCell::new(CachePart::default());
+        }
+        let pw = self.wrap(p);
+        let r = SCRATCH.with(|c| {
+            let mut part = c.borrow_mut();
+            part.len = 0;
+            #[cfg(target_arch = "x86_64")]
+            if self.avx2 {
+                // SAFETY: `avx2` is only set by `detect_avx2`, after the CPU reported AVX2.
+                return unsafe { self.scratch_eval_avx2(pw, &mut part, m, grad) };
+            }
+            self.scratch_eval(pw, &mut part, m, grad)
+        });
+        r.unwrap_or_else(|| self.at(p, m, Some(i), grad))
+    }
+
+    /// The pairs of the target at `pw` into `part`, then their sums (`None` if a shift does
+    /// not fit the compact form).
+    #[inline(always)]
+    fn scratch_eval(
+        &self,
+        pw: DVec3,
+        part: &mut CachePart,
+        m: DVec3,
+        grad: bool,
+    ) -> Option<(DVec3, DVec3)> {
+        if !self.search_target(pw, part) {
+            return None;
+        }
+        let n = part.len;
+        Some(if grad {
+            self.eval_span::<true>(pw, part, 0, n, m)
+        } else {
+            (self.eval_span::<false>(pw, part, 0, n, m).0, DVec3::ZERO)
+        })
+    }
+
+    /// [`scratch_eval`](Self::scratch_eval) compiled with AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn scratch_eval_avx2(
+        &self,
+        pw: DVec3,
+        part: &mut CachePart,
+        m: DVec3,
+        grad: bool,
+    ) -> Option<(DVec3, DVec3)> {
+        self.scratch_eval(pw, part, m, grad)
+    }
+
     /// The point `pw` moved back by the image shift `shift` (period multiples): the origin
     /// from which the separations to the sources of that image are taken. The cache
     /// evaluation recomputes the separations with this same arithmetic (bitwise the same).
@@ -694,20 +765,19 @@ impl RealSpace {
         self.eval_span::<GRAD>(pw, part, a, b, mi)
     }
 
-    /// Builds the cache part of the target slots `k0..k0 + spans.len()`: their pairs into
-    /// `part`, their spans, and the fused evaluation into `hs` (and `gs` with `moments`).
+    /// Builds one cache part (see [`PartBuild`]): the pairs of its targets, their spans and
+    /// the fused evaluation.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    fn build_part_inline(
-        &self,
-        k0: usize,
-        part: &mut CachePart,
-        spans: &mut [[usize; 2]],
-        hs: &mut [DVec3],
-        gs: &mut [DVec3],
-        moments: Option<&[DVec3]>,
-        per_target: f64,
-    ) -> bool {
+    fn build_part_inline(&self, job: PartBuild<'_>) -> bool {
+        let PartBuild {
+            k0,
+            part,
+            spans,
+            hs,
+            gs,
+            moments,
+            per_target,
+        } = job;
         part.len = 0;
         part.room((1.1 * per_target * spans.len() as f64) as usize + 16);
         let mut fits = true;
@@ -735,38 +805,18 @@ impl RealSpace {
     /// [`build_part_inline`](Self::build_part_inline) compiled with AVX2.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    fn build_part_avx2(
-        &self,
-        k0: usize,
-        part: &mut CachePart,
-        spans: &mut [[usize; 2]],
-        hs: &mut [DVec3],
-        gs: &mut [DVec3],
-        moments: Option<&[DVec3]>,
-        per_target: f64,
-    ) -> bool {
-        self.build_part_inline(k0, part, spans, hs, gs, moments, per_target)
+    fn build_part_avx2(&self, job: PartBuild<'_>) -> bool {
+        self.build_part_inline(job)
     }
 
     /// [`build_part_inline`](Self::build_part_inline) in the best copy for this CPU.
-    #[allow(clippy::too_many_arguments)]
-    fn build_part(
-        &self,
-        k0: usize,
-        part: &mut CachePart,
-        spans: &mut [[usize; 2]],
-        hs: &mut [DVec3],
-        gs: &mut [DVec3],
-        moments: Option<&[DVec3]>,
-        per_target: f64,
-    ) -> bool {
+    fn build_part(&self, job: PartBuild<'_>) -> bool {
         #[cfg(target_arch = "x86_64")]
         if self.avx2 {
             // SAFETY: `avx2` is only set by `detect_avx2`, after the CPU reported AVX2.
-            return unsafe { self.build_part_avx2(k0, part, spans, hs, gs, moments, per_target) };
+            return unsafe { self.build_part_avx2(job) };
         }
-        self.build_part_inline(k0, part, spans, hs, gs, moments, per_target)
+        self.build_part_inline(job)
     }
 
     /// Builds (or keeps, if the sources are unchanged) the pair cache of the first
@@ -860,31 +910,39 @@ impl RealSpace {
                 .zip(fused_h.par_chunks_mut(chunk))
                 .zip(g_parts.par_iter_mut())
                 .enumerate()
-                .map(|(c, (((part, sp), hs), gs))| {
-                    this.build_part(c * chunk, part, sp, hs, gs, moments, per_target)
+                .map(|(c, (((part, spans), hs), gs))| {
+                    this.build_part(PartBuild {
+                        k0: c * chunk,
+                        part,
+                        spans,
+                        hs,
+                        gs,
+                        moments,
+                        per_target,
+                    })
                 })
                 .reduce(|| true, |a, b| a && b)
         } else {
-            this.build_part(
-                0,
-                &mut cache[0],
-                &mut spans,
-                &mut fused_h,
-                &mut fused_g,
+            this.build_part(PartBuild {
+                k0: 0,
+                part: &mut cache[0],
+                spans: &mut spans,
+                hs: &mut fused_h,
+                gs: &mut fused_g,
                 moments,
                 per_target,
-            )
+            })
         };
         #[cfg(not(feature = "rayon"))]
-        let fits = this.build_part(
-            0,
-            &mut cache[0],
-            &mut spans,
-            &mut fused_h,
-            &mut fused_g,
+        let fits = this.build_part(PartBuild {
+            k0: 0,
+            part: &mut cache[0],
+            spans: &mut spans,
+            hs: &mut fused_h,
+            gs: &mut fused_g,
             moments,
             per_target,
-        );
+        });
         self.cache = cache;
         self.cache_span = spans;
         self.fused_h = fused_h;

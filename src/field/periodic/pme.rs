@@ -1242,7 +1242,7 @@ fn use_avx2() -> bool {
     if BASELINE_ONLY.with(std::cell::Cell::get) {
         return false;
     }
-    std::arch::is_x86_feature_detected!("avx2")
+    super::real::detect_avx2()
 }
 
 #[cfg(test)]

@@ -1059,8 +1059,9 @@ fn compact(
     len
 }
 
-/// Whether the CPU runs AVX2 (always `false` off x86-64).
-fn detect_avx2() -> bool {
+/// Whether the CPU runs AVX2 (always `false` off x86-64): the one detection of the
+/// periodic sums' AVX2 kernel copies (real space here, the mesh in `pme`).
+pub(super) fn detect_avx2() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::arch::is_x86_feature_detected!("avx2")

@@ -534,3 +534,35 @@ fn cli_sets_the_rigid_tolerance_and_rejects_bad_values() {
         }
     }
 }
+
+#[test]
+fn cli_sets_the_near_contact_cutoff_and_rejects_bad_values() {
+    let opts = |args: &[&str]| match parse_args(args.iter().copied()) {
+        Ok(Command::Run(o)) => o,
+        other => panic!("{other:?}"),
+    };
+    // Default: point dipoles.
+    assert_eq!(opts(&["--quick"]).config.near_contact, None);
+    // Both spellings, parsed exactly.
+    for args in [
+        ["--near-contact", "1"].as_slice(),
+        ["--near-contact=1.0"].as_slice(),
+    ] {
+        assert_eq!(opts(args).config.near_contact, Some(1.0));
+    }
+    // A cut-off NearContact::new refuses (not positive, not finite), not a number, or
+    // missing: a usage error naming the flag.
+    for bad in [
+        ["--near-contact", "0"].as_slice(),
+        ["--near-contact", "-1"].as_slice(),
+        ["--near-contact", "inf"].as_slice(),
+        ["--near-contact", "NaN"].as_slice(),
+        ["--near-contact", "wide"].as_slice(),
+        ["--near-contact"].as_slice(),
+    ] {
+        match parse_args(bad.iter().copied()) {
+            Err(e) => assert!(e.0.contains("--near-contact"), "{bad:?}: {e}"),
+            other => panic!("{bad:?} accepted: {other:?}"),
+        }
+    }
+}

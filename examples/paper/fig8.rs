@@ -8,6 +8,10 @@
 //! cannot produce an arbitrarily large fluid susceptibility (see the `inverse` stage). The
 //! dashed lines are $3\phi\beta(\chi_\mathrm{mat})$ (Maxwell-Garnett in a sphere).
 //!
+//! With the near-contact correction on (`--near-contact`) the grid stops at
+//! [`super::suspension::NEAR_CHI_MAX`]: above it the corrected coupling of dense touching
+//! aggregates has no stable solution.
+//!
 //! Files: `fig8_chi_vs_chi_mat.csv`, `fig8_chi_vs_chi_mat.svg`.
 
 use std::error::Error;
@@ -15,7 +19,7 @@ use std::time::Instant;
 
 use super::disc::log_space;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
-use super::suspension::{beta, chi_mrf, material, sample};
+use super::suspension::{beta, chi_mat_max, chi_mrf, coupling_text, material, sample};
 use super::{Config, Output, Structure};
 use mrfluid::io::CsvWriter;
 
@@ -43,7 +47,11 @@ pub fn chi_vs_chi_mat(
 /// The stage.
 pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let n = cfg.pick(800, 2_000, 20_000);
-    let chi_mats = log_space(1.0, 1000.0, cfg.pick(7, 13, 19));
+    let chi_mats: Vec<f64> = log_space(1.0, 1000.0, cfg.pick(7, 13, 19))
+        .into_iter()
+        .filter(|&c| c <= chi_mat_max() * (1.0 + 1e-12))
+        .collect();
+    let top = chi_mats.last().copied().unwrap_or(1.0);
     let t = Instant::now();
     let mut curves = Vec::with_capacity(PHIS.len());
     for &phi in &PHIS {
@@ -75,8 +83,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
 
     let mut plot = Plot::new(
         format!(
-            "Fig. 8: χ_MRF vs material susceptibility (N = {n}, {})",
-            cfg.structure
+            "Fig. 8: χ_MRF vs material susceptibility (N = {n}, {}, {})",
+            cfg.structure,
+            coupling_text()
         ),
         Axis::log("χ_mat"),
         Axis::linear("χ_MRF (Eq. 29)"),
@@ -115,12 +124,15 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
         let first = curves[k].first().copied().unwrap_or(f64::NAN);
         let last = curves[k].last().copied().unwrap_or(f64::NAN);
         out.row(
-            format!("phi = {phi:.2}: chi_MRF at chi_mat = 1 / 1000"),
+            format!(
+                "phi = {phi:.2}: chi_MRF at chi_mat = 1 / {}",
+                (top * 100.0).round() / 100.0
+            ),
             format!("{first:.4} / {last:.4}"),
             format!(
                 "3 phi beta = {:.4} / {:.4}; paper: chi_MRF grows with chi_mat",
                 3.0 * phi * beta(1.0),
-                3.0 * phi * beta(1000.0)
+                3.0 * phi * beta(top)
             ),
         );
     }

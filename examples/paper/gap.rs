@@ -29,9 +29,8 @@ use super::inverse::{carlson_chi, BRACKET, PHI as PHI_INVERSE};
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Contacts;
 use super::suspension::{
-    beta, boundary, chi_mrf, chi_mrf_near, contacts, demag, intrinsic, iron, material,
-    maxwell_garnett, mean_std, overlap_text, overlaps_seen, rigid_tolerance, sample, seed_count,
-    set_contacts, PHIS,
+    beta, boundary, chi_mrf_with, contacts, demag, intrinsic, iron, material, maxwell_garnett,
+    mean_std, overlap_text, overlaps_seen, rigid_tolerance, sample, seed_count, set_contacts, PHIS,
 };
 use super::{Config, Output, Structure};
 use mrfluid::io::CsvWriter;
@@ -114,16 +113,16 @@ fn points_now(structure: Structure, n: usize, k: u64) -> Result<Vec<GapPoint>, B
         };
         for (i, &seed) in seeds.iter().enumerate() {
             let s = sample(structure, n, phi, seed)?;
-            p.chi.push(chi_mrf(&s, iron.clone())?);
-            p.chi_near.push(chi_mrf_near(
+            p.chi.push(chi_mrf_with(&s, iron.clone(), None)?);
+            p.chi_near.push(chi_mrf_with(
                 &s,
                 iron.clone(),
-                NearContact::new(NEAR_CUTOFF)?,
+                Some(NearContact::new(NEAR_CUTOFF)?),
             )?);
             p.overlaps.push(overlaps_seen(&s));
             p.aligned.push(s.aligned_fraction_in(period(&s)));
             if i == 0 {
-                p.ceiling = intrinsic(chi_mrf(&s, material(BRACKET.1)?)?, demag());
+                p.ceiling = intrinsic(chi_mrf_with(&s, material(BRACKET.1)?, None)?, demag());
             }
         }
         let eff: Vec<f64> = p.chi.iter().map(|&c| intrinsic(c, demag())).collect();

@@ -35,7 +35,9 @@ use mrfluid::inverse::{fit_chi_mat, InverseError, InverseFit};
 use super::disc::log_space;
 use super::plot::{Axis, Legend, LineStyle, Marker, Plot, Series};
 use super::structure::Sample;
-use super::suspension::{chi_mrf, demag, intrinsic, material, sample, seed_count};
+use super::suspension::{
+    chi_mat_max, chi_mrf, coupling_text, demag, intrinsic, material, sample, seed_count,
+};
 use super::{Config, Output, Structure};
 use mrfluid::io::CsvWriter;
 
@@ -47,6 +49,23 @@ pub const CHI_TRUE: f64 = 5.7;
 pub const MEASURED_SEED: u64 = 1000;
 /// Bracket of the fit in $\chi_\mathrm{mat}$.
 pub const BRACKET: (f64, f64) = (0.5, 1.0e5);
+/// The bracket the stage fits in: [`BRACKET`], its upper end lowered to
+/// [`super::suspension::NEAR_CHI_MAX`] when the near-contact correction is on (above it the
+/// corrected coupling of touching aggregates is unstable), which is then also the
+/// $\chi_\mathrm{mat}$ of the reported "ceiling".
+pub fn bracket() -> (f64, f64) {
+    (BRACKET.0, BRACKET.1.min(chi_mat_max()))
+}
+
+/// A $\chi_\mathrm{mat}$ for a report line: `1e5`, or `20` below a thousand.
+pub fn chi_text(chi: f64) -> String {
+    if chi >= 1e3 {
+        format!("{chi:.0e}")
+    } else {
+        format!("{chi}")
+    }
+}
+
 /// Relative tolerance of the fit in $\chi_\mathrm{mat}$.
 pub const REL_TOL: f64 = 1e-4;
 
@@ -95,7 +114,7 @@ pub fn samples(
 /// [`InverseError`] (not bracketed, or a simulation failed).
 pub fn fit(target: f64, samples: &[Sample]) -> Result<InverseFit, InverseError<Box<dyn Error>>> {
     let seeds: Vec<u64> = (0..samples.len() as u64).collect();
-    fit_chi_mat(target, &seeds, BRACKET, REL_TOL, |chi, seed| {
+    fit_chi_mat(target, &seeds, bracket(), REL_TOL, |chi, seed| {
         chi_mrf(&samples[seed as usize], material(chi)?)
     })
 }
@@ -127,10 +146,11 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     let measured = sample(cfg.structure, n, PHI, MEASURED_SEED)?;
 
     // The published value and the model's ceiling.
+    let upper = bracket().1;
     let published = carlson_chi(PHI);
     let ceiling: Vec<f64> = samples
         .iter()
-        .map(|s| chi_mrf(s, material(BRACKET.1)?).map(|c| intrinsic(c, demag())))
+        .map(|s| chi_mrf(s, material(upper)?).map(|c| intrinsic(c, demag())))
         .collect::<Result<_, _>>()?;
     let ceiling_max = ceiling.iter().copied().fold(0.0, f64::max);
     // The fit works in the apparent chi_MRF of the cube sample.
@@ -143,8 +163,9 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     };
     println!(
         "      published chi_eff = {published:.3} at phi = {PHI} (Carlson 2005); model maximum \
-         chi_eff = {ceiling_max:.3} at chi_mat = {:.0e}: {}",
-        BRACKET.1,
+         chi_eff = {ceiling_max:.3} at chi_mat = {} ({}): {}",
+        chi_text(upper),
+        coupling_text(),
         if unreachable {
             "NOT reachable by the point-dipole model"
         } else {
@@ -170,7 +191,7 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
             "seed",
             "chi_MRF at chi_mat = 5.7",
             "fitted chi_mat",
-            "chi_eff at chi_mat = 1e5 (model ceiling)",
+            &format!("chi_eff at chi_mat = {} (model ceiling)", chi_text(upper)),
         ],
     )?;
     for (k, s) in seeds.iter().enumerate() {
@@ -179,13 +200,13 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     csv.flush()?;
 
     // chi_eff(chi_mat) of the first fit sample, the targets and the fitted value.
-    let grid = log_space(1.0, BRACKET.1, cfg.pick(7, 11, 16));
+    let grid = log_space(1.0, upper, cfg.pick(7, 11, 16));
     let curve: Vec<(f64, f64)> = grid
         .iter()
         .map(|&c| chi_mrf(&samples[0], material(c)?).map(|v| (c, intrinsic(v, demag()))))
         .collect::<Result<_, _>>()?;
     let target_eff = intrinsic(d.target, demag());
-    let hline = |y: f64| vec![(1.0, y), (BRACKET.1, y)];
+    let hline = |y: f64| vec![(1.0, y), (upper, y)];
     Plot::new(
         format!(
             "Inverse problem at φ = {PHI}: χ_eff(χ_mat), N = {n}, {}",
@@ -228,7 +249,11 @@ pub fn run(cfg: &Config, out: &mut Output) -> Result<(), Box<dyn Error>> {
     .save_svg(&out.path("inverse_fit.svg"))?;
 
     out.row(
-        format!("published chi_eff at phi = {PHI} vs model maximum (chi_mat = 1e5)"),
+        format!(
+            "published chi_eff at phi = {PHI} vs model maximum (chi_mat = {}; {})",
+            chi_text(upper),
+            coupling_text()
+        ),
         format!(
             "{published:.3} vs {ceiling_max:.3}: {}",
             if unreachable {

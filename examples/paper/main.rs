@@ -229,6 +229,10 @@ pub struct Config {
     /// Overlap tolerance of rigid relaxations, a fraction of the radius
     /// (`--rigid-tolerance`, default [`structure::RIGID_TOLERANCE`]).
     pub rigid_tolerance: f64,
+    /// Gap cut-off in radii of the near-contact correction in the suspension stages'
+    /// magnetic solves (`--near-contact GC`; `None`, the default: point dipoles). See
+    /// [`suspension::set_near_contact`].
+    pub near_contact: Option<f64>,
 }
 
 impl Config {
@@ -360,6 +364,11 @@ pub fn usage() -> String {
            (overlaps projected below 1e-3 R, same physical time)\n  \
            --rigid-tolerance TOL      overlap tolerance of rigid contacts, a fraction of\n                             \
            the radius (default 1e-3; 0 < TOL < 0.1)\n  \
+           --near-contact GC          solve the suspension stages' moments with the\n                             \
+           near-contact correction (mrfluid::near_contact; exact two-\n                             \
+           sphere coupling for gaps below GC/2 radii, blended out by GC;\n                             \
+           e.g. 1); chi_mat is then capped at 20 (Fig. 8, inverse fit).\n                             \
+           Relaxations stay point-dipole. Default: point dipoles\n  \
            --out DIR                  output directory (default: out)\n  \
            --only NAME[,NAME...]      run only these stages\n  \
            -h, --help                 this text\n\nStages:\n"
@@ -385,6 +394,7 @@ where
     let mut boundary = MagneticBoundary::Open;
     let mut contact_scheme = structure::Contacts::Soft;
     let mut rigid_tolerance = structure::RIGID_TOLERANCE;
+    let mut near_contact = None;
     let mut out_dir = PathBuf::from("out");
     let mut only = None;
     let mut args = args.into_iter().map(Into::into);
@@ -471,6 +481,22 @@ where
                     }
                 };
             }
+            "--near-contact" => {
+                let v = value("--near-contact")?;
+                let gc = v.to_str().and_then(|t| t.parse::<f64>().ok());
+                match gc.map(mrfluid::near_contact::NearContact::new) {
+                    Some(Ok(_)) => near_contact = gc,
+                    Some(Err(e)) => {
+                        return Err(UsageError(format!("--near-contact {v:?}: {e}")));
+                    }
+                    None => {
+                        return Err(UsageError(format!(
+                            "--near-contact needs a gap cut-off in radii (a number, e.g. 1), \
+                             got {v:?}"
+                        )))
+                    }
+                }
+            }
             "--out" => {
                 let v = value("--out")?;
                 if v.is_empty() {
@@ -519,6 +545,7 @@ where
             boundary,
             contacts: contact_scheme,
             rigid_tolerance,
+            near_contact,
         },
         only,
     }))
@@ -544,10 +571,12 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
     suspension::set_boundary(cfg.boundary);
     suspension::set_contacts(cfg.contacts);
     suspension::set_rigid_tolerance(cfg.rigid_tolerance);
+    suspension::set_near_contact(cfg.near_contact);
     println!(
-        "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open); DEM \
-         relaxations with {}{}",
+        "magnetic boundary of the suspension stages: {} (Table 1 and Figs. 2-3: open), moments \
+         of {}; DEM relaxations with {}{}",
         cfg.boundary,
+        suspension::coupling_text(),
         cfg.contacts,
         match cfg.contacts {
             structure::Contacts::Rigid => format!(" (tolerance {:.0e} R)", cfg.rigid_tolerance),
@@ -642,6 +671,19 @@ pub fn run(opts: &Options) -> Result<Summary, Box<dyn Error>> {
                 "rigid contacts (--contacts rigid): below {:.0e} R",
                 cfg.rigid_tolerance
             ),
+        });
+    }
+    if cfg.near_contact.is_some() {
+        summary.rows.push(Row {
+            stage: "solve",
+            quantity: format!(
+                "moments of the suspension stages ({} boundary)",
+                cfg.boundary
+            ),
+            value: suspension::coupling_text(),
+            reference: "mrfluid::near_contact; relaxations point-dipole; linear tensor at every \
+                        field (an upper estimate of the contact coupling near saturation)"
+                .into(),
         });
     }
     let table = summary_table(&summary.rows);

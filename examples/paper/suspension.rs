@@ -106,6 +106,67 @@ pub fn overlaps_seen(sample: &Sample) -> (f64, f64) {
     (sample.largest_overlap(period), sample.mean_overlap(period))
 }
 
+/// The bits of the near-contact correction's gap cut-off in radii ([`set_near_contact`]);
+/// 0 means off.
+static NEAR_BITS: AtomicU64 = AtomicU64::new(0);
+
+/// Largest $\chi_\mathrm{mat}$ the suspension stages solve with the near-contact
+/// correction on. Pair corrections add up, and for dense touching aggregates the corrected
+/// coupling becomes unstable above $\chi$ of a few tens (`mrfluid::near_contact`, "Clusters
+/// and the stability limit"; the hard cases converge at 20, tested). Fig. 8 and the inverse
+/// fit stop here when the correction is on, and the "ceiling" becomes $\chi_\mathrm{eff}$
+/// at this $\chi_\mathrm{mat}$.
+pub const NEAR_CHI_MAX: f64 = 20.0;
+
+/// Switches the near-contact correction (`--near-contact`) on in every magnetic solve of
+/// the suspension stages, with the gap cut-off `cutoff` in radii, or off (`None`). The DEM
+/// relaxations are not affected (their structures stay the dipole-relaxed ones); the `gap`
+/// stage solves with and without the correction whatever is set here.
+pub fn set_near_contact(cutoff: Option<f64>) {
+    NEAR_BITS.store(cutoff.map_or(0, f64::to_bits), Ordering::Relaxed);
+}
+
+/// The gap cut-off of the near-contact correction in radii, if it is on
+/// ([`set_near_contact`]).
+pub fn near_cutoff() -> Option<f64> {
+    match NEAR_BITS.load(Ordering::Relaxed) {
+        0 => None,
+        bits => Some(f64::from_bits(bits)),
+    }
+}
+
+/// The near-contact correction of the suspension stages' solves, if it is on.
+///
+/// # Errors
+/// The cut-off set is not one `NearContact::new` accepts (the command line checks it).
+pub fn near_contact(
+) -> Result<Option<mrfluid::near_contact::NearContact>, mrfluid::near_contact::NearContactError> {
+    near_cutoff()
+        .map(mrfluid::near_contact::NearContact::new)
+        .transpose()
+}
+
+/// The largest $\chi_\mathrm{mat}$ the stages solve: [`NEAR_CHI_MAX`] with the
+/// near-contact correction on, unbounded without.
+pub fn chi_mat_max() -> f64 {
+    if near_cutoff().is_some() {
+        NEAR_CHI_MAX
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// How the magnetic solves of the suspension stages couple the spheres, for report lines.
+pub fn coupling_text() -> String {
+    match near_cutoff() {
+        None => "point dipoles".into(),
+        Some(gc) => format!(
+            "point dipoles with the near-contact correction (gap cut-off {gc} R, chi_mat <= \
+             {NEAR_CHI_MAX})"
+        ),
+    }
+}
+
 /// The contact scheme of the relaxations ([`set_contacts`]; default soft).
 static CONTACTS: AtomicU8 = AtomicU8::new(0);
 
@@ -302,12 +363,13 @@ pub fn sample(
 }
 
 /// A [`System`] of `sample` with `material` in the applied field `b` \[T\] along z; the fluid
-/// volume is the sample's.
+/// volume is the sample's; with the near-contact correction if it is on
+/// ([`set_near_contact`]).
 ///
 /// # Errors
-/// [`mrfluid::BuildError`] (e.g. overlapping spheres).
-pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, mrfluid::BuildError> {
-    build_with(sample, material, b, None)
+/// [`mrfluid::BuildError`] (e.g. overlapping spheres), a bad near-contact cut-off.
+pub fn build(sample: &Sample, material: Material, b: f64) -> Result<System, Box<dyn Error>> {
+    Ok(build_with(sample, material, b, near_contact()?)?)
 }
 
 /// As [`build`], with the near-contact correction `near` (`mrfluid::near_contact`) in the
@@ -371,16 +433,17 @@ pub fn chi_mrf(sample: &Sample, material: Material) -> Result<f64, Box<dyn Error
     Ok(sys.low_field_susceptibility()?)
 }
 
-/// [`chi_mrf`] with the near-contact correction `near` in the solve.
+/// [`chi_mrf`] with the near-contact correction `near` in the solve, or without any
+/// (`None`), whatever [`set_near_contact`] set.
 ///
 /// # Errors
 /// Building or the tangent solve failed.
-pub fn chi_mrf_near(
+pub fn chi_mrf_with(
     sample: &Sample,
     material: Material,
-    near: mrfluid::near_contact::NearContact,
+    near: Option<mrfluid::near_contact::NearContact>,
 ) -> Result<f64, Box<dyn Error>> {
-    let sys = build_with(sample, material, 0.0, Some(near))?;
+    let sys = build_with(sample, material, 0.0, near)?;
     Ok(sys.low_field_susceptibility()?)
 }
 

@@ -118,9 +118,35 @@
 //! [`FieldOperator::fields`] and [`FieldOperator::fields_and_forces`]); the field at
 //! arbitrary points ([`FieldOperator::field_at_points`]) stays the point-dipole field of
 //! the inner operator. In a periodic magnetic boundary pairs are found by minimum image
-//! (the correction is local, so it does not depend on the boundary); pole images of a
-//! [`MagneticBoundary::Poles`](crate::MagneticBoundary::Poles) box are not corrected. All
-//! magnetic particles must share one radius and one particle susceptibility.
+//! (the correction is local, so it does not depend on the boundary). All magnetic
+//! particles must share one radius and one particle susceptibility.
+//!
+//! ## Ideal poles
+//! Between ideal poles ([`MagneticBoundary::Poles`](crate::MagneticBoundary::Poles); the
+//! system builder switches this on, [`NearContactSum::with_ideal_poles`]) a sphere near a
+//! pole interacts with the mirror images of itself and of its neighbours, which the inner
+//! operator sums as point dipoles $(-m_x, -m_y, m_z)$ at the mirrored centres. The
+//! correction treats each (particle, image) pair like a pair of particles at the image's
+//! centre distance, with the image's moment, and gives the particle the whole pair force
+//! (the image is not a particle; the pole takes the reaction). Two facts make this right:
+//! - **A sphere and its own image are exact.** In a field normal to the pole, the mid plane
+//!   of an axial pair of equal spheres is an equipotential (the potential is odd under the
+//!   reflection), which is the boundary condition of an ideal pole. So a sphere at height
+//!   $h$ above the pole has exactly the moment and the pull of one sphere of an axial pair
+//!   at centre distance $2h$, and the correction, exact for that pair, is exact for it
+//!   (`tests/near_contact.rs`: moments to $6\cdot10^{-7}$, forces to $1.2\cdot10^{-5}$).
+//! - **Energy and symmetry.** The reflection maps the pair (particle $i$, image of $j$) onto
+//!   (particle $j$, image of $i$), so the image couplings form a symmetric operator, the
+//!   forces are the gradient of $-\tfrac12\sum_i \mathbf m_i\cdot\mathbf B_i$ at fixed
+//!   moments, and the lateral image forces cancel (an ideal pole takes no lateral force);
+//!   all tested.
+//!
+//! The transverse part of the pair with its own image ($m_x$, $m_y$, mirrored with the
+//! opposite sign) is corrected with the table of equal transverse moments, which is not the
+//! exact antisymmetric two-sphere coupling: an approximation of the same kind as the
+//! pairwise treatment of clusters. Only the first image in each pole is corrected; images
+//! of images lie at least two gaps away, beyond the cut-off unless the gap is below
+//! $(1 + g_c/2)R$.
 
 use std::sync::{Arc, Mutex, OnceLock};
 
@@ -338,6 +364,12 @@ impl NearContact {
             radii: Vec::new(),
             pairs: Vec::new(),
             valid: false,
+            poles: None,
+            image_list: NeighbourList::new(self.cutoff * radius)?,
+            image_points: Vec::new(),
+            image_radii: Vec::new(),
+            image_source: Vec::new(),
+            image_pairs: Vec::new(),
         })
     }
 }
@@ -540,6 +572,18 @@ pub struct NearContactSum {
     radii: Vec<f64>,
     pairs: Vec<Pair>,
     valid: bool,
+    /// The planes $z_\mathrm{lo}$, $z_\mathrm{hi}$ \[m\] of ideal poles, whose mirror images
+    /// are corrected too ([`NearContactSum::with_ideal_poles`]).
+    poles: Option<(f64, f64)>,
+    image_list: NeighbourList,
+    /// Scratch of the image search: the particles near one pole, then their mirror images.
+    image_points: Vec<DVec3>,
+    image_radii: Vec<f64>,
+    /// Particle index of each entry of `image_points` (real ones first).
+    image_source: Vec<usize>,
+    /// Close (particle, mirror image) pairs: `i` the particle, `j` the particle whose image
+    /// it is, `e` from `i` to the image.
+    image_pairs: Vec<Pair>,
 }
 
 /// The quintic switch $S(t)$ (1 at $t \le 0$, 0 at $t \ge 1$) and $\mathrm dS/\mathrm dt$.
@@ -571,6 +615,41 @@ impl NearContactSum {
     /// Number of corrected pairs at the last evaluation.
     pub fn corrected_pairs(&self) -> usize {
         self.pairs.len()
+    }
+
+    /// Number of corrected (particle, pole image) pairs at the last evaluation (zero
+    /// unless [`with_ideal_poles`](Self::with_ideal_poles)); a particle near a pole and
+    /// its own image count as one.
+    pub fn corrected_image_pairs(&self) -> usize {
+        self.image_pairs.len()
+    }
+
+    /// Corrects also the pairs of a particle and the mirror image of a particle (itself
+    /// included) in the ideal poles at `z_lo` and `z_hi` \[m\] (the planes of a
+    /// [`MagneticBoundary::Poles`](crate::MagneticBoundary::Poles) box; the system builder
+    /// sets this). See "Ideal poles" in the [module docs](self).
+    ///
+    /// # Errors
+    /// [`NearContactError::Parameter`] unless `z_lo < z_hi`, both finite.
+    pub fn with_ideal_poles(mut self, z_lo: f64, z_hi: f64) -> Result<Self, NearContactError> {
+        if !(z_lo.is_finite() && z_hi.is_finite()) {
+            return Err(ParameterError::NotFinite {
+                name: "pole plane z [m]",
+                value: if z_lo.is_finite() { z_hi } else { z_lo },
+            }
+            .into());
+        }
+        if !(z_lo < z_hi) {
+            return Err(ParameterError::OutOfRange {
+                name: "upper pole plane z_hi [m] (must exceed z_lo)",
+                value: z_hi,
+                range: "(z_lo, inf)",
+            }
+            .into());
+        }
+        self.poles = Some((z_lo, z_hi));
+        self.valid = false;
+        Ok(self)
     }
 
     /// The correction of one pair at centre distance `d` \[m\]: $(a, b, a^\prime, b^\prime)$.
@@ -641,7 +720,76 @@ impl NearContactSum {
             pairs.sort_unstable_by_key(|p| (p.i, p.j));
             self.pairs = pairs;
         }
+        self.update_images(positions);
         self.valid = true;
+    }
+
+    /// Rebuilds the (particle, pole image) pairs for `positions`.
+    fn update_images(&mut self, positions: &[DVec3]) {
+        self.image_pairs.clear();
+        let Some((z_lo, z_hi)) = self.poles else {
+            return;
+        };
+        // A particle and the image of another in the plane z0 are closer than the cut-off
+        // distance (2 + g_c) R only if both centres lie within it of the plane.
+        let reach = (2.0 + self.settings.cutoff) * self.radius;
+        let mut pairs = std::mem::take(&mut self.image_pairs);
+        for (pole, z0) in [z_lo, z_hi].into_iter().enumerate() {
+            self.image_points.clear();
+            self.image_source.clear();
+            for (k, p) in positions.iter().enumerate() {
+                if (p.z - z0).abs() < reach {
+                    self.image_points.push(*p);
+                    self.image_source.push(k);
+                }
+            }
+            let n_real = self.image_points.len();
+            if n_real == 0 {
+                continue;
+            }
+            for k in 0..n_real {
+                let p = self.image_points[k];
+                self.image_points.push(DVec3::new(p.x, p.y, 2.0 * z0 - p.z));
+                self.image_source.push(self.image_source[k]);
+            }
+            self.image_radii.clear();
+            self.image_radii.resize(2 * n_real, self.radius);
+            // the images are listed as fixed particles: only (particle, image) pairs and the
+            // particles' own pairs (skipped here) come out
+            self.image_list
+                .rebuild(&self.image_points, &self.image_radii, n_real, &self.sim_box);
+            for &(a, b) in self.image_list.pairs() {
+                let (a, b) = (a.min(b) as usize, a.max(b) as usize);
+                if a >= n_real || b < n_real {
+                    continue;
+                }
+                let (i, j) = (self.image_source[a], self.image_source[b]);
+                let r = self
+                    .sim_box
+                    .minimum_image(self.image_points[b] - positions[i]);
+                let d = r.length();
+                if !(d > 0.0) {
+                    continue; // a centre on the pole plane: its own image coincides
+                }
+                if let Some([a, b, da, db]) = self.correction(d) {
+                    pairs.push(Pair {
+                        i,
+                        j: j + pole * positions.len(),
+                        e: r / d,
+                        d,
+                        a,
+                        b,
+                        da,
+                        db,
+                    });
+                }
+            }
+        }
+        pairs.sort_unstable_by_key(|p| (p.i, p.j));
+        for p in &mut pairs {
+            p.j %= positions.len();
+        }
+        self.image_pairs = pairs;
     }
 
     fn add_fields(&self, moments: &[DVec3], fields: &mut [DVec3]) {
@@ -651,19 +799,36 @@ impl NearContactSum {
             fields[p.i] += MU0 * (p.b * mj + ab * p.e.dot(mj) * p.e);
             fields[p.j] += MU0 * (p.b * mi + ab * p.e.dot(mi) * p.e);
         }
+        for p in &self.image_pairs {
+            let mj = pole_image(moments[p.j]);
+            fields[p.i] += MU0 * (p.b * mj + (p.a - p.b) * p.e.dot(mj) * p.e);
+        }
     }
 
     fn add_forces(&self, moments: &[DVec3], forces: &mut [DVec3]) {
         for p in &self.pairs {
-            let (mi, mj) = (moments[p.i], moments[p.j]);
-            let (ei, ej) = (mi.dot(p.e), mj.dot(p.e));
-            let radial = p.db * mi.dot(mj) + (p.da - p.db) * ei * ej;
-            let f = MU0
-                * (radial * p.e + (p.a - p.b) / p.d * (ej * mi + ei * mj - 2.0 * ei * ej * p.e));
+            let f = pair_force(p, moments[p.i], moments[p.j]);
             forces[p.j] += f;
             forces[p.i] -= f;
         }
+        // the image is not a particle: the particle takes the whole pair force
+        for p in &self.image_pairs {
+            forces[p.i] -= pair_force(p, moments[p.i], pole_image(moments[p.j]));
+        }
     }
+}
+
+/// The moment of the mirror image of `m` in an ideal pole, $(-m_x, -m_y, m_z)$.
+fn pole_image(m: DVec3) -> DVec3 {
+    DVec3::new(-m.x, -m.y, m.z)
+}
+
+/// The corrected-minus-dipole force \[N\] on the second member of pair `p` with moments
+/// `mi`, `mj` \[A m²\] (the first feels the opposite).
+fn pair_force(p: &Pair, mi: DVec3, mj: DVec3) -> DVec3 {
+    let (ei, ej) = (mi.dot(p.e), mj.dot(p.e));
+    let radial = p.db * mi.dot(mj) + (p.da - p.db) * ei * ej;
+    MU0 * (radial * p.e + (p.a - p.b) / p.d * (ej * mi + ei * mj - 2.0 * ei * ej * p.e))
 }
 
 impl FieldOperator for NearContactSum {

@@ -1009,3 +1009,159 @@ fn steps_rebuild_the_pair_cache_and_checkpoints_name_the_correction() {
     again.restore(&cp).unwrap();
     assert_eq!(again.moments(), sys.moments());
 }
+
+/// Between ideal poles (`MagneticBoundary::Poles`) a sphere at height `a` above a pole
+/// couples to its mirror image as to a twin at distance `2a`: in a normal field the mid
+/// plane of an axial sphere pair is an equipotential, i.e. exactly an ideal pole, so the
+/// sphere's exact moment and the pole's pull are the axial two-sphere solution at
+/// separation `2a` (sphere 2 of the pair is the real sphere). Box 200 R wide and high, so
+/// the lateral copies and the far pole change the moment by ~1e-6 (lattice sum of the
+/// copies' fields, estimated as 9.03 V chi_p / (4 pi L^3), doubled for their images).
+#[test]
+fn a_sphere_near_an_ideal_pole_couples_to_its_image_exactly() {
+    let (l, h) = (200.0 * A, 200.0 * A);
+    let run = |a: f64, near: bool| {
+        let builder = System::builder()
+            .sim_box(SimBox::slab(l, l, 0.0, h).unwrap())
+            .magnetic_boundary(mrfluid::MagneticBoundary::Poles)
+            .magnetic_particles(&[DVec3::new(0.5 * l, 0.5 * l, a)], A, iron())
+            .applied_field(DVec3::Z * B_LIN)
+            .field_method(mrfluid::FieldMethod::Direct)
+            .dipoles(DipoleForce::new())
+            .solver(Anderson::new(1e-12, 20, 200).unwrap());
+        let mut s = if near {
+            builder.near_contact(nc())
+        } else {
+            builder
+        }
+        .build()
+        .unwrap();
+        s.update_forces().unwrap();
+        (s.moments()[0], s.forces()[0])
+    };
+    for g in [0.0, 0.02, 0.1, 0.3, 0.5] {
+        // gap to the image g R: the height above the pole is (1 + g/2) R
+        let a = (1.0 + 0.5 * g) * A;
+        let (m, f) = run(a, true);
+        let ex = exact_pair(DVec3::Z * 2.0 * a, DVec3::Z * B_LIN);
+        let (me, fe) = (ex.moments[1], ex.force);
+        eprintln!(
+            "pole image, gap {g}: moment error {:.1e}, force error {:.1e}",
+            (m - me).length() / me.length(),
+            (f - fe).length() / fe.length()
+        );
+        // moment: the table (3.4e-8) plus the far environment (~1.5e-6): 1e-5
+        assert!(
+            (m - me).length() < 1e-5 * me.length(),
+            "g {g}: moment {m} vs exact {me}"
+        );
+        // force: the interpolated derivative (2.4e-5 of the pair force) and the
+        // environment: 1e-4; the pull is towards the pole
+        assert!(fe.z < 0.0);
+        assert!(
+            (f - fe).length() < 1e-4 * fe.length(),
+            "g {g}: force {f} vs exact {fe}"
+        );
+        if g == 0.0 {
+            // without the correction the touching sphere misses by several percent
+            let (m0, f0) = run(a, false);
+            assert!(m0.z < 0.95 * me.z, "{m0} vs {me}");
+            assert!(f0.z.abs() < 0.7 * fe.z.abs(), "{f0} vs {fe}");
+        }
+    }
+}
+
+/// A field operator that adds nothing, so that a wrapped correction is tested alone.
+#[derive(Debug)]
+struct Nothing;
+
+impl FieldOperator for Nothing {
+    fn fields(&mut self, _: &[DVec3], _: &[DVec3], _: &mut [DVec3]) {}
+    fn fields_and_forces(&mut self, _: &[DVec3], _: &[DVec3], _: &mut [DVec3], _: &mut [DVec3]) {}
+    fn field_at_points(&mut self, _: &[DVec3], _: &[DVec3], _: &[DVec3], _: &mut [DVec3]) {}
+    fn name(&self) -> &'static str {
+        "nothing"
+    }
+}
+
+/// The pole-image part of the correction is the gradient of the energy
+/// -1/2 sum m_i . B_i at fixed moments (each particle takes the whole force of its pairs
+/// with images, which is what the energy's derivative gives: a particle's own image moves
+/// with it at twice the rate, and the pair (i, image of j) has the same energy as
+/// (j, image of i)); the lateral forces of the images cancel (mirror symmetry: an ideal pole
+/// takes no lateral force). Spheres near both poles of a thin periodic cell, some
+/// overlapping the pole plane (whose image pair keeps its contact value, no radial force),
+/// some pairs across the periodic faces, random moments.
+#[test]
+fn pole_image_corrections_are_the_energy_gradient_and_carry_no_lateral_force() {
+    let (l, h) = (8.0 * A, 6.0 * A);
+    let pos = vec![
+        // 0.02 R above the lower pole (at exactly touching the radial force jumps)
+        DVec3::new(1.0 * A, 1.0 * A, 1.01 * A),
+        DVec3::new(3.05 * A, 1.2 * A, 1.15 * A), // beside it, its image in the blend
+        DVec3::new(7.6 * A, 1.1 * A, 0.97 * A),  // across the x face, into the pole
+        DVec3::new(4.0 * A, 5.0 * A, 1.4 * A),   // alone near the lower pole
+        DVec3::new(2.0 * A, 6.0 * A, 4.9 * A),   // near the upper pole
+        DVec3::new(2.2 * A, 7.9 * A, 5.05 * A),  // beside it across the y face
+        DVec3::new(5.0 * A, 3.0 * A, 3.0 * A),   // mid gap: no image pairs
+    ];
+    let n = pos.len();
+    let mut rng = Rng::new(11);
+    let moments: Vec<DVec3> = (0..n).map(|_| rng.in_cube(1e-15)).collect();
+    let mut op = nc()
+        .wrap(
+            Box::new(Nothing),
+            A,
+            iron().chi_part(),
+            SimBox::slab(l, l, 0.0, h).unwrap(),
+        )
+        .unwrap()
+        .with_ideal_poles(0.0, h)
+        .unwrap();
+    let (mut b, mut f) = (vec![DVec3::ZERO; n], vec![DVec3::ZERO; n]);
+    op.fields_and_forces(&pos, &moments, &mut b, &mut f);
+    // five particles near a pole have their own image within the cut-off, plus pairs
+    // with neighbours' images
+    assert!(
+        op.corrected_image_pairs() >= 7,
+        "{}",
+        op.corrected_image_pairs()
+    );
+    let mut energy = |p: &[DVec3]| {
+        let mut bb = vec![DVec3::ZERO; n];
+        op.fields(p, &moments, &mut bb);
+        -0.5 * moments.iter().zip(&bb).map(|(m, x)| m.dot(*x)).sum::<f64>()
+    };
+    let dh = 1e-6 * A;
+    let scale = f.iter().map(|v| v.length()).fold(0.0, f64::max);
+    for i in 0..n {
+        for axis in 0..3 {
+            let mut dp = DVec3::ZERO;
+            dp[axis] = dh;
+            let (mut p1, mut p2) = (pos.clone(), pos.clone());
+            p1[i] += dp;
+            p2[i] -= dp;
+            let fd = -(energy(&p1) - energy(&p2)) / (2.0 * dh);
+            // central difference as in the free-space test: 1e-7 of the force scale
+            assert!(
+                (fd - f[i][axis]).abs() < 1e-7 * scale,
+                "particle {i} axis {axis}: {fd} vs {}",
+                f[i][axis]
+            );
+        }
+    }
+    let total: DVec3 = f.iter().copied().sum();
+    assert!(
+        total.x.abs() < 1e-13 * scale * n as f64 && total.y.abs() < 1e-13 * scale * n as f64,
+        "{total}"
+    );
+    // the normal force does not cancel: the poles pull
+    assert!(total.z.abs() > 1e-3 * scale, "{total}");
+    // bad planes are typed errors
+    let wrap = || {
+        nc().wrap(Box::new(Nothing), A, iron().chi_part(), SimBox::open())
+            .unwrap()
+    };
+    assert!(wrap().with_ideal_poles(1.0, 1.0).is_err());
+    assert!(wrap().with_ideal_poles(f64::NAN, 1.0).is_err());
+}

@@ -738,7 +738,14 @@ impl SystemBuilder {
                 } else {
                     SimBox::open()
                 };
-                Box::new(nc.wrap(field_op, r0, chi0, images)?)
+                let sum = nc.wrap(field_op, r0, chi0, images)?;
+                // between ideal poles a sphere near a pole couples to its mirror image
+                match magnetic_boundary {
+                    MagneticBoundary::Poles => {
+                        Box::new(sum.with_ideal_poles(self.sim_box.z_lo(), self.sim_box.z_hi())?)
+                    }
+                    _ => Box::new(sum),
+                }
             }
             _ => field_op,
         };

@@ -106,11 +106,12 @@
 //! ## Dynamics
 //! Forces follow the corrected coupling: a touching pair of iron spheres (linear range)
 //! attracts 3.2 times as strongly as in the dipole model (the exact two-sphere contact
-//! force). The builder's time-step estimate takes its contact load from point dipoles, so
-//! with the correction on the recommended Hertz step is optimistic: the Hertz stiffness
-//! grows as the load to the power $1/3$, so the collision time shrinks by about
-//! $3.2^{1/6} \approx 1.2$ and the overdamped contact relaxation time by
-//! $3.2^{1/3} \approx 1.5$; take a correspondingly smaller step. The pair list is rebuilt whenever a position changes (any
+//! force). The builder's time-step estimate scales its magnetic contact load by this ratio
+//! ([`NearContactTable::contact_force_ratio`]), so the recommended Hertz step shrinks with
+//! the correction on (the Hertz stiffness grows as the load to the power $1/3$: the
+//! collision time by about $3.2^{1/6} \approx 1.2$, the overdamped contact relaxation time
+//! by $3.2^{1/3} \approx 1.5$). The ratio is the linear one; near saturation the real
+//! contact force grows less, and the step is then conservative. The pair list is rebuilt whenever a position changes (any
 //! bit), and reused while the positions are unchanged (every evaluation of one solve).
 //!
 //! ## What it does not touch
@@ -461,6 +462,22 @@ impl NearContactTable {
     /// The equivalent sphere's material susceptibility $\chi = 3\chi_p/(3 - \chi_p)$.
     pub fn chi_sphere(&self) -> f64 {
         self.chi_sphere
+    }
+
+    /// The ratio of the exact attraction of two touching spheres in a field along their
+    /// line of centres (linear range) to the point-dipole model's for the same spheres and
+    /// field: $(p^\mathrm{c}/p^\mathrm{d})^2\\,K^{\mathrm c\prime}\_\parallel/K^\prime\_\parallel$ at
+    /// contact, with the moments per unit field $p = V\chi_p/(1 - V\chi_p K)$ of the
+    /// corrected and the dipole coupling. 3.2 for iron ($\chi = 5.7$); the system's
+    /// time-step estimate scales its magnetic contact load by it.
+    pub fn contact_force_ratio(&self) -> f64 {
+        let c = 1.0 / (4.0 * std::f64::consts::PI);
+        let v = 4.0 / 3.0 * std::f64::consts::PI; // unit radius
+        let vchi = v * self.chi_part;
+        let (k_d, dk_d) = (2.0 * c / 8.0, -6.0 * c / 16.0); // at d = 2
+        let k = self.coupling(0.0);
+        let (p_c, p_d) = (vchi / (1.0 - vchi * k[0]), vchi / (1.0 - vchi * k_d));
+        (p_c / p_d).powi(2) * k[1] / dk_d
     }
 
     /// The largest error estimate of the two-sphere solutions at the nodes (relative).

@@ -1165,3 +1165,59 @@ fn pole_image_corrections_are_the_energy_gradient_and_carry_no_lateral_force() {
     assert!(wrap().with_ideal_poles(1.0, 1.0).is_err());
     assert!(wrap().with_ideal_poles(f64::NAN, 1.0).is_err());
 }
+
+/// The time-step estimate sees the correction's stronger contact pull: the table's
+/// exact-to-dipole force ratio of a touching pair equals the two-sphere solver's contact
+/// force over the point-dipole pair force computed by hand, and the recommended overdamped
+/// Hertz step shrinks by that ratio to the power 1/3 (contact stiffness grows as the load to
+/// the 1/3).
+#[test]
+fn time_step_estimate_takes_the_exact_contact_force() {
+    let ratio = nc().table(iron().chi_part()).unwrap().contact_force_ratio();
+    // by hand: linear dipole pair along the field, touching (d = 2A)
+    let h0 = B_LIN / MU0;
+    let v = 4.0 / 3.0 * std::f64::consts::PI * A.powi(3);
+    let chi_p = iron().chi_part();
+    let k = 2.0 / (4.0 * std::f64::consts::PI * (2.0 * A).powi(3));
+    let m = v * chi_p * h0 / (1.0 - v * chi_p * k);
+    let f_dip = 3.0 * MU0 * m * m / (2.0 * std::f64::consts::PI * (2.0 * A).powi(4));
+    let f_exact = exact_pair(DVec3::Z * 2.0 * A, DVec3::Z * B_LIN)
+        .force
+        .z
+        .abs();
+    // the table's contact node is good to ~1e-8 and its derivative to ~2e-5: 1e-4
+    assert!(
+        (ratio - f_exact / f_dip).abs() < 1e-4 * ratio,
+        "{ratio} vs {}",
+        f_exact / f_dip
+    );
+    assert!(ratio > 3.0 && ratio < 3.5, "{ratio}");
+    let dt = |near: bool| {
+        let pos = [DVec3::ZERO, DVec3::Z * 2.0 * A];
+        let b = System::builder()
+            .magnetic_particles(&pos, A, iron())
+            .fluid_volume(1e-15)
+            .applied_field(DVec3::Z * 0.1)
+            .dipoles(DipoleForce::new())
+            .contacts(mrfluid::Hertz::new(3e7, 0.3).unwrap())
+            .drag(mrfluid::Stokes::new(0.1).unwrap())
+            .integrator(mrfluid::Overdamped::new());
+        match near {
+            true => b.near_contact(nc()),
+            false => b,
+        }
+        .build()
+        .unwrap()
+        .time_step()
+        .unwrap()
+        .recommended()
+    };
+    let (plain, near) = (dt(false), dt(true));
+    eprintln!("recommended dt: {plain:e} without, {near:e} with the correction");
+    // the contact relaxation bounds the overdamped step here; cube root to rounding
+    assert!(
+        (plain / near - ratio.cbrt()).abs() < 1e-9 * ratio.cbrt(),
+        "{plain} / {near} vs {}",
+        ratio.cbrt()
+    );
+}

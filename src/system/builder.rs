@@ -717,6 +717,7 @@ impl SystemBuilder {
                 .field_method
                 .operator(n_magnetic, self.threads, periodicity)?,
         };
+        let mut contact_load_factor = 1.0f64;
         let field_op = match (self.near_contact, n_magnetic) {
             (Some(nc), n) if n > 0 => {
                 let (r0, chi0) = (radii[0], materials[species[0] as usize].chi_part());
@@ -739,6 +740,7 @@ impl SystemBuilder {
                     SimBox::open()
                 };
                 let sum = nc.wrap(field_op, r0, chi0, images)?;
+                contact_load_factor = sum.table().contact_force_ratio().max(1.0);
                 // between ideal poles a sphere near a pole couples to its mirror image
                 match magnetic_boundary {
                     MagneticBoundary::Poles => {
@@ -784,6 +786,7 @@ impl SystemBuilder {
             upper_wall,
             density: self.density,
             allow_overlap: self.allow_overlap,
+            contact_load_factor,
         };
         let time_step = if self.run.check_time_step {
             models.time_step()

@@ -91,6 +91,10 @@ pub(crate) struct Models {
     pub density: f64,
     /// The builder's `allow_overlap`, for `System::set_positions`.
     pub allow_overlap: f64,
+    /// Factor on the magnetic contact load of the time-step estimate: the exact over the
+    /// point-dipole force of a touching pair with the near-contact correction
+    /// ([`crate::near_contact::NearContactTable::contact_force_ratio`]), 1 without it.
+    pub contact_load_factor: f64,
 }
 
 impl Models {
@@ -110,7 +114,8 @@ impl Models {
     /// The stability limit of the scene's integrator, from the smallest mobile radius, the
     /// contact law, the drag and the load on the contacts: the dipole force between touching
     /// particles at the applied field (isolated-sphere moments enhanced 1.5 times, a touching
-    /// pair's upper range) or a user force's [`ForceField::contact_load`], the larger.
+    /// pair's upper range; times the exact-to-dipole force ratio of a touching pair with the
+    /// near-contact correction) or a user force's [`ForceField::contact_load`], the larger.
     /// Every input comes from a slot's trait methods, so user laws count as the shipped ones.
     pub fn time_step(&self) -> Option<TimeStep> {
         let radii = &self.radii[..self.n_mobile];
@@ -135,8 +140,10 @@ impl Models {
                     1.5 * mat.magnetization(h.max(1e-3 * mat.saturation())) * sphere_volume(r)
                 })
                 .fold(0.0, f64::max);
-            // Head-to-tail force of touching dipoles: 3 mu0 m^2 / (2 pi d^4), d = 2 r.
-            load = 3.0 * MU0 * m * m / (2.0 * std::f64::consts::PI * (2.0 * r).powi(4));
+            // Head-to-tail force of touching dipoles: 3 mu0 m^2 / (2 pi d^4), d = 2 r; with
+            // the near-contact correction the exact pair pulls harder.
+            load = self.contact_load_factor * 3.0 * MU0 * m * m
+                / (2.0 * std::f64::consts::PI * (2.0 * r).powi(4));
         }
         for f in &self.user_forces {
             if let Some(l) = f.contact_load(r, self.b_applied) {

@@ -7,6 +7,10 @@
 //! a step far above iron's Hertz limit; the rigid result equals soft Hertz extrapolated to
 //! zero overlap; the constraint step never raises the fixed-moment dipole energy and its
 //! forces do no work; typed errors and rollback; bitwise parity across thread counts.
+//! Rigid flat walls (`RigidContacts::with_box_walls`, laterally periodic slabs, ideal poles
+//! and non-magnetic walls): chains pressed onto the planes keep every overlap below the
+//! tolerance; a pushed sphere rests on a plane in static balance, with the analytic contact
+//! stress, and leaves it when pulled; typed build errors; bitwise parity across threads.
 
 mod dem_common;
 
@@ -492,4 +496,326 @@ fn one_and_two_threads_give_identical_bits() {
     assert_eq!(bits(&a.0), bits(&b.0));
     assert_eq!(bits(&a.1), bits(&b.1));
     assert_eq!(bits(&a.2), bits(&b.2));
+}
+
+// ---------------------------------------------------------------------------------------
+// Rigid flat walls (`RigidContacts::with_box_walls`): the z faces of a slab as planes.
+
+/// The rigid scheme with the box's z faces as rigid planes, tolerance `TOL`.
+fn rigid_walls() -> Overdamped {
+    Overdamped::with_rigid_contacts(RigidContacts::new(TOL).unwrap().with_box_walls(true))
+}
+
+/// Largest sphere-pair overlap (minimum image laterally, period `l`) and largest
+/// sphere-plane overlap, both relative to R, computed here from the positions.
+fn pair_and_plane_overlaps(pos: &[DVec3], l: f64, z_lo: f64, z_hi: f64) -> (f64, f64) {
+    let mut pair = f64::NEG_INFINITY;
+    for i in 0..pos.len() {
+        for j in 0..i {
+            let mut d = pos[i] - pos[j];
+            d.x -= l * (d.x / l).round();
+            d.y -= l * (d.y / l).round();
+            pair = pair.max((2.0 * R - d.length()) / R);
+        }
+    }
+    let plane = pos
+        .iter()
+        .map(|p| (R - (p.z - z_lo)).max(R - (z_hi - p.z)) / R)
+        .fold(f64::NEG_INFINITY, f64::max);
+    (pair, plane)
+}
+
+/// A chain of five iron spheres in a laterally periodic slab at 1.4 T with rigid planes.
+/// `Poles`: gap 10.2 R, the chain along z with gaps of 0.04 R and 0.02 R to each plane; the
+/// spheres attract their pole images, so the end spheres are pressed onto the planes.
+/// `Slab`: gap 9 R, the chain tilted (its centres span 8.16 R > 7 R along it); the field
+/// turns it towards z and presses both ends into the non-magnetic planes.
+fn chain_in_slab(boundary: mrfluid::MagneticBoundary, threads: usize) -> (System, f64, f64) {
+    use mrfluid::MagneticBoundary;
+    let (gap, l, dir) = match boundary {
+        MagneticBoundary::Poles => (10.2 * R, 8.0 * R, DVec3::Z),
+        _ => {
+            let c: f64 = 6.9 / 8.16;
+            (9.0 * R, 12.0 * R, DVec3::new((1.0 - c * c).sqrt(), 0.0, c))
+        }
+    };
+    let (z_lo, z_hi) = (-0.5 * gap, 0.5 * gap);
+    let first = DVec3::new(0.0, 0.0, z_lo + 1.02 * R);
+    let pos: Vec<DVec3> = (0..5)
+        .map(|k| {
+            let zig = if k % 2 == 0 { 0.05 * R } else { -0.05 * R };
+            first + (2.04 * R * k as f64) * dir + DVec3::new(0.0, zig, 0.0)
+        })
+        .collect();
+    let mut builder = System::builder()
+        .magnetic_particles(&pos, R, iron())
+        .applied_field(DVec3::new(0.0, 0.0, B_STRONG))
+        .sim_box(mrfluid::SimBox::slab(l, l, z_lo, z_hi).unwrap())
+        .magnetic_boundary(boundary)
+        .dipoles(DipoleForce::new())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(rigid_walls());
+    if threads > 0 {
+        builder = builder.threads(threads);
+    }
+    (builder.build().unwrap(), z_lo, z_hi)
+}
+
+/// Chains pressed onto rigid planes at 1.4 T, between ideal poles and between non-magnetic
+/// walls: over 200 steps at the rigid scheme's recommended step every sphere-pair and
+/// sphere-plane overlap (computed here from the positions) stays below 3 TOL = 0.3 % of R,
+/// well inside the issue's 1 %. (The projection stops when every constraint it meets in a
+/// sweep is within TOL; the corrections later in that sweep move a sphere by at most TOL R
+/// each and a chain sphere has at most two other constraints, hence 3 TOL.) The planes
+/// carry load at the end (the ends touch them, within 1 % of R, and the spheres push the
+/// lower plane down and the upper one up), the sum of all constraint forces on the
+/// spheres equals minus the planes' reactions (pair constraints cancel in pairs; rounding,
+/// 1e-9 of the largest force), and `System::stress` reports the same largest overlap.
+#[test]
+fn chains_pressed_onto_rigid_planes_keep_overlaps_below_tolerance() {
+    use mrfluid::MagneticBoundary;
+    for boundary in [MagneticBoundary::Poles, MagneticBoundary::Slab] {
+        let (mut sys, z_lo, z_hi) = chain_in_slab(boundary, 0);
+        let l = sys.sim_box().lengths().x;
+        let dt = sys
+            .time_step()
+            .expect("a drift time bounds the step")
+            .recommended();
+        let (mut worst_pair, mut worst_plane) = (0.0f64, 0.0f64);
+        let mut plane_steps = 0;
+        for _ in 0..200 {
+            let report = sys.step(dt).unwrap();
+            let p = report.projection.unwrap();
+            assert!(p.converged && p.residual <= TOL, "{p:?}");
+            let (pair, plane) = pair_and_plane_overlaps(sys.positions(), l, z_lo, z_hi);
+            worst_pair = worst_pair.max(pair);
+            worst_plane = worst_plane.max(plane);
+            assert!(
+                pair < 3.0 * TOL && plane < 3.0 * TOL,
+                "{boundary:?} step {}: pair {pair} R, plane {plane} R",
+                report.step
+            );
+            let s = sys.stress();
+            assert_eq!(s.magnetic_boundary, boundary);
+            assert!(
+                (s.max_relative_overlap - pair.max(plane).max(0.0)).abs() < 1e-12,
+                "{} vs {pair}, {plane}",
+                s.max_relative_overlap
+            );
+            if sys.rigid_wall_forces().lower != DVec3::ZERO {
+                plane_steps += 1;
+            }
+        }
+        let w = sys.rigid_wall_forces();
+        let (_, plane) = pair_and_plane_overlaps(sys.positions(), l, z_lo, z_hi);
+        eprintln!(
+            "{boundary:?}: largest pair overlap {worst_pair:.2e} R, plane {worst_plane:.2e} R; \
+             final plane overlap {plane:.2e} R; plane forces {:.3e} / {:.3e} N; \
+             lower plane loaded in {plane_steps} of 200 steps",
+            w.lower.z, w.upper.z
+        );
+        assert!(plane > -0.01, "the chain left the planes: {plane} R");
+        assert!(w.lower.z < 0.0 && w.upper.z > 0.0, "{w:?}");
+        assert!(w.lower.x == 0.0 && w.lower.y == 0.0 && w.upper.truncate() == glam_zero());
+        let total: DVec3 = sys.constraint_forces().iter().copied().sum();
+        let scale = sys
+            .constraint_forces()
+            .iter()
+            .map(|f| f.length())
+            .fold(0.0, f64::max);
+        assert!(
+            (total + w.lower + w.upper).length() <= 1e-9 * scale,
+            "{total} vs {w:?}"
+        );
+    }
+}
+
+fn glam_zero() -> mrfluid::glam::DVec2 {
+    mrfluid::glam::DVec2::ZERO
+}
+
+/// A constant push along z on each of two spheres, switched at `t_flip` \[s\]: sphere 0 is
+/// pushed down with `push` \[N\] (towards the lower plane), sphere 1 up (towards the upper
+/// one); after `t_flip` both pushes reverse (away from the planes).
+#[derive(Debug)]
+struct Push {
+    push: f64,
+    t_flip: f64,
+}
+
+impl mrfluid::ForceField for Push {
+    fn name(&self) -> &'static str {
+        "push"
+    }
+    fn add_forces(&mut self, ctx: &mut mrfluid::ForceContext<'_>, forces: &mut [DVec3]) {
+        let s = if ctx.time() < self.t_flip { 1.0 } else { -1.0 };
+        forces[0].z -= s * self.push;
+        forces[1].z += s * self.push;
+    }
+}
+
+/// One sphere pushed onto each rigid plane by a constant force P = 1e-9 N (no magnetism),
+/// started 0.33 R from it: the drift moves a sphere P dt / gamma = R/20 per step (dt =
+/// t_d/20, t_d = gamma R / P). Once on the plane, at every later step: the constraint force is exactly minus the push (static
+/// balance; tolerance 1e-9 relative, the rounding of a correction of R/20 computed from
+/// positions of order R), the sphere sits R from the plane (1e-9 R; the projection of one
+/// constraint is exact, far inside the tolerance TOL), its velocity is zero (1e-9 of
+/// P/gamma), the planes feel -P and +P, and the contact stress is the analytic virial of
+/// the two plane contacts, sigma_zz = -2 P R / V with V = L^2 h (force times lever R; 1e-9
+/// relative), every other component zero. When the pushes reverse the spheres leave the
+/// planes at once, moving R/20 per step with no constraint force (no sticking).
+#[test]
+fn a_pushed_sphere_rests_on_the_rigid_plane_and_leaves_it_when_pulled() {
+    let (l, h) = (10.0 * R, 6.0 * R);
+    let (z_lo, z_hi) = (0.0, h);
+    let p = 1e-9;
+    let gamma = dem_common::gamma(ETA, R);
+    let dt = gamma * R / p / 20.0;
+    let n_on = 20;
+    let pos = [
+        DVec3::new(0.0, 0.0, z_lo + 1.33 * R),
+        DVec3::new(5.0 * R, 0.0, z_hi - 1.33 * R),
+    ];
+    let mut sys = System::builder()
+        .non_magnetic_particles(&pos, R)
+        .sim_box(mrfluid::SimBox::slab(l, l, z_lo, z_hi).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(rigid_walls())
+        .force(Push {
+            push: p,
+            t_flip: (n_on as f64 - 0.5) * dt,
+        })
+        .build()
+        .unwrap();
+    let v = l * l * h;
+    let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-9 * scale;
+    let mut resting = 0;
+    let on_planes = |x: &[DVec3]| x[0].z - z_lo <= 1.000001 * R && z_hi - x[1].z <= 1.000001 * R;
+    for _ in 0..n_on {
+        // resting: on the planes already before this step (not the step that lands)
+        let was_on = on_planes(sys.positions());
+        sys.step(dt).unwrap();
+        let x = sys.positions();
+        if !on_planes(x) {
+            assert_eq!(sys.constraint_forces(), &[DVec3::ZERO; 2][..]);
+            continue;
+        }
+        if !was_on {
+            continue;
+        }
+        resting += 1;
+        let f = sys.constraint_forces();
+        assert!(close(f[0].z, p, p) && close(f[1].z, -p, p), "{f:?}");
+        assert!(f[0].truncate() == glam_zero() && f[1].truncate() == glam_zero());
+        assert!(
+            close(x[0].z - z_lo, R, R) && close(z_hi - x[1].z, R, R),
+            "{x:?}"
+        );
+        let vel = sys.velocities();
+        assert!(vel[0].length() <= 1e-9 * p / gamma && vel[1].length() <= 1e-9 * p / gamma);
+        let w = sys.rigid_wall_forces();
+        assert!(close(w.lower.z, -p, p) && close(w.upper.z, p, p), "{w:?}");
+        // the wall-particle report has no wall particles here: the planes are not in it
+        assert_eq!(sys.walls().force.lower, DVec3::ZERO);
+        let s = sys.stress();
+        let szz = -2.0 * p * R / v;
+        assert!(
+            close(s.contact.z_axis.z, szz, szz.abs()),
+            "{} vs {szz}",
+            s.contact
+        );
+        for (r, c) in [
+            (0, 0),
+            (1, 1),
+            (0, 1),
+            (1, 0),
+            (0, 2),
+            (2, 0),
+            (1, 2),
+            (2, 1),
+        ] {
+            assert_eq!(s.contact.col(c)[r], 0.0, "sigma_{r}{c}");
+        }
+        assert!(s.max_relative_overlap <= 1e-9, "{}", s.max_relative_overlap);
+    }
+    // 0.33 R at R/20 per step: landing in step 7, resting in steps 8 to 20
+    assert_eq!(resting, n_on - 7, "rested in {resting} steps");
+    // reversed: both leave their planes, R/20 per step, with no constraint force
+    for k in 1..=5 {
+        sys.step(dt).unwrap();
+        let x = sys.positions();
+        assert_eq!(sys.constraint_forces(), &[DVec3::ZERO; 2][..]);
+        assert_eq!(sys.rigid_wall_forces().lower, DVec3::ZERO);
+        let lift = k as f64 * R / 20.0;
+        assert!(close(x[0].z - z_lo, R + lift, R), "{}", x[0].z);
+        assert!(close(z_hi - x[1].z, R + lift, R), "{}", x[1].z);
+        assert_eq!(sys.stress().contact, mrfluid::glam::DMat3::ZERO);
+    }
+}
+
+/// Rigid planes need a box with walls, and a gap that holds the largest mobile sphere:
+/// both are typed build errors; without the option the planes do nothing.
+#[test]
+fn rigid_planes_without_a_walled_box_are_a_typed_error() {
+    let pos = chain_positions(2, 0.5, 0.0);
+    let err = System::builder()
+        .non_magnetic_particles(&pos, R)
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(rigid_walls())
+        .build()
+        .unwrap_err();
+    assert!(matches!(err, BuildError::Inconsistent { .. }), "{err}");
+    eprintln!("{err}");
+    // a sphere of radius R in a gap of 1.5 R: no position satisfies both planes
+    let err = System::builder()
+        .non_magnetic_particles(&[DVec3::new(0.0, 0.0, 0.75 * R)], 0.5 * R)
+        .non_magnetic_particles(&[DVec3::new(4.0 * R, 0.0, 0.75 * R)], R)
+        .sim_box(mrfluid::SimBox::slab(10.0 * R, 10.0 * R, 0.0, 1.5 * R).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(rigid_walls())
+        .allow_overlap(0.4)
+        .build();
+    assert!(
+        matches!(err, Err(BuildError::Parameter(_))),
+        "{:?}",
+        err.map(|_| ())
+    );
+}
+
+/// The Poles chain of the wall test with the periodic dipole sums on 1 and on 2 threads:
+/// positions, velocities, constraint forces and plane reactions bitwise equal over 60
+/// steps (the projection sweeps pairs and planes in a fixed order on one thread).
+#[cfg(feature = "rayon")]
+#[test]
+fn rigid_planes_give_identical_bits_on_one_and_two_threads() {
+    let go = |threads: usize| {
+        let (mut sys, _, _) = chain_in_slab(mrfluid::MagneticBoundary::Poles, threads);
+        let dt = sys.time_step().unwrap().recommended();
+        let mut loaded = 0;
+        for _ in 0..60 {
+            sys.step(dt).unwrap();
+            if sys.rigid_wall_forces().lower != DVec3::ZERO {
+                loaded += 1;
+            }
+        }
+        let w = sys.rigid_wall_forces();
+        (
+            sys.positions().to_vec(),
+            sys.velocities().to_vec(),
+            sys.constraint_forces().to_vec(),
+            vec![w.lower, w.upper],
+            loaded,
+        )
+    };
+    let (a, b) = (go(1), go(2));
+    assert!(a.4 > 10, "the lower plane was loaded in {} steps", a.4);
+    let bits = |v: &[DVec3]| -> Vec<[u64; 3]> {
+        v.iter()
+            .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+            .collect()
+    };
+    assert_eq!(bits(&a.0), bits(&b.0));
+    assert_eq!(bits(&a.1), bits(&b.1));
+    assert_eq!(bits(&a.2), bits(&b.2));
+    assert_eq!(bits(&a.3), bits(&b.3));
 }

@@ -49,6 +49,36 @@
 //! $\mathbf F\Delta t/\gamma$ and the projection again removes it. In a steady contact the
 //! constraint force therefore balances the other forces, as a rigid contact does.
 //!
+//! # Rigid flat walls
+//! With [`RigidContacts::with_box_walls`] the faces $z = z_\mathrm{lo}$ and $z =
+//! z_\mathrm{hi}$ of a box with walls are rigid planes for every mobile sphere $i$ (wall
+//! particles, if any, are not constrained by them):
+//!
+//! $$ C_i^\mathrm{lo} = R_i - (z_i - z_\mathrm{lo}) \le 0,\qquad
+//!    C_i^\mathrm{hi} = R_i - (z_\mathrm{hi} - z_i) \le 0. $$
+//!
+//! The plane does not move (its mobility is zero), so the metric projection of one such
+//! constraint moves the sphere alone, along the plane's inward normal $\hat{\mathbf n} =
+//! \pm\hat{\mathbf z}$ (up from the lower plane, down from the upper one), by the whole
+//! overlap: $\delta z_i = \pm C_i$, an impulse $\lambda_i = \sum C_i/w_i \ge 0$. The plane
+//! constraints are corrected in the same sweeps as the pairs (after the pairs in a forward
+//! sweep, in sphere order, lower plane first; in the reverse order in a backward sweep), with
+//! the same accumulated, repulsive impulse, the same complementarity and the same stopping
+//! rule (an overlap or a held gap above $\varepsilon R_i$). Their constraint force on the
+//! sphere, $\pm\delta\lambda_i\hat{\mathbf z}/\Delta t$ summed over the corrections, is
+//! part of `System::constraint_forces` and of `System::forces` like a pair's.
+//!
+//! The reaction $-\mathbf F^\mathrm c_i$ acts on the plane, which is not a particle: it is
+//! not in `System::walls` (the forces on wall particles) but in
+//! `System::rigid_wall_forces` (the total per plane). `System::stress` counts each plane
+//! constraint in the contact part as a pair of the sphere with its contact point on the
+//! plane, $(x_i, y_i, z_\mathrm{lo})$ or $(x_i, y_i, z_\mathrm{hi})$: the term
+//! $\mathbf F^\mathrm c_i\otimes(z_i - z_\mathrm{lo})\hat{\mathbf z}$ (lower) or
+//! $\mathbf F^\mathrm c_i\otimes(z_i - z_\mathrm{hi})\hat{\mathbf z}$ (upper), as a
+//! wall-particle pair counts the force on the sphere times its lever to the wall particle.
+//! For a sphere pressed onto the lower plane with the force $P$ this is
+//! $\sigma^\mathrm c_{zz} = -P R_i/V$.
+//!
 //! # What the constraint step does with energy
 //! The positions before the step, $\mathbf r^n$, satisfy the constraints (to the
 //! tolerance). The constraint step moves only along normals of pairs in contact, with
@@ -94,7 +124,14 @@ use crate::geometry::SimBox;
 pub struct RigidContacts {
     tolerance: f64,
     max_iterations: u32,
+    box_walls: bool,
 }
+
+/// The partner index of a sphere's constraint against the lower rigid plane $z =
+/// z_\mathrm{lo}$ in the per-pair constraint forces (`Scratch::constraint_pairs`).
+pub(crate) const LOWER_PLANE: u32 = u32::MAX;
+/// The same for the upper rigid plane $z = z_\mathrm{hi}$.
+pub(crate) const UPPER_PLANE: u32 = u32::MAX - 1;
 
 /// Default iteration cap of the projection (forward plus backward sweep each).
 pub const DEFAULT_MAX_ITERATIONS: u32 = 200;
@@ -123,6 +160,7 @@ impl RigidContacts {
         Ok(Self {
             tolerance,
             max_iterations: DEFAULT_MAX_ITERATIONS,
+            box_walls: false,
         })
     }
 
@@ -141,6 +179,31 @@ impl RigidContacts {
         Ok(self)
     }
 
+    /// The same with the z faces of the box rigid planes for the mobile spheres (`true`)
+    /// or not (`false`, the default): the constraints $C_i^\mathrm{lo} \le 0$ and
+    /// $C_i^\mathrm{hi} \le 0$ of the [module docs](self#rigid-flat-walls), projected in
+    /// the same sweeps as the pairs. The system must have a box with walls
+    /// ([`SimBox::has_walls`], e.g. [`SimBox::slab`]) whose gap holds the largest mobile
+    /// sphere; `SystemBuilder::build` refuses it otherwise
+    /// ([`BuildError::Inconsistent`](crate::BuildError)).
+    ///
+    /// ```
+    /// use mrfluid::integrate::RigidContacts;
+    /// let rigid = RigidContacts::new(1e-3)?.with_box_walls(true);
+    /// assert!(rigid.box_walls() && !RigidContacts::new(1e-3)?.box_walls());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    #[must_use]
+    pub fn with_box_walls(mut self, on: bool) -> Self {
+        self.box_walls = on;
+        self
+    }
+
+    /// Whether the z faces of the box are rigid planes ([`with_box_walls`](Self::with_box_walls)).
+    pub fn box_walls(&self) -> bool {
+        self.box_walls
+    }
+
     /// Overlap tolerance, a fraction of the smaller radius of a pair.
     pub fn tolerance(&self) -> f64 {
         self.tolerance
@@ -153,12 +216,15 @@ impl RigidContacts {
 
     /// Projects `positions` \[m\] (all particles; the first `mobility.len()` are mobile with
     /// mobilities $1/\gamma_i$ [s/kg], the rest immobile) onto the non-overlap set of the
-    /// candidate `pairs` (radii `radii` \[m\], minimum image of `sim_box`), adding the
-    /// constraint forces $\gamma_i\delta\mathbf r_i/\Delta t$ \[N\] of a step `dt` \[s\] to
-    /// `forces` (all particles). Returns what the iteration did; the positions are left at
-    /// the last sweep also when it did not converge. `impulses` is scratch (one per pair);
-    /// `pair_forces` receives each pair's constraint force \[N\] on its first particle (the
-    /// second feels the opposite), for the contact virial of [`crate::System::stress`].
+    /// candidate `pairs` (radii `radii` \[m\], minimum image of `sim_box`), and with
+    /// [`box_walls`](Self::box_walls) of the rigid planes at the z faces of `sim_box`, adding
+    /// the constraint forces $\gamma_i\delta\mathbf r_i/\Delta t$ \[N\] of a step `dt` \[s\]
+    /// to `forces` (all particles). Returns what the iteration did; the positions are left
+    /// at the last sweep also when it did not converge. `impulses` is scratch (one per
+    /// constraint); `pair_forces` receives each constraint's force \[N\] on its first
+    /// particle (the second feels the opposite), for the contact virial of
+    /// [`crate::System::stress`]: first the pairs in list order, then, with the planes, two
+    /// per mobile sphere $i$ (index `pairs.len() + 2 i` the lower plane, `+ 1` the upper).
     pub(crate) fn project(
         &self,
         input: ProjectionInput<'_>,
@@ -176,11 +242,43 @@ impl RigidContacts {
         } = input;
         let nm = mobility.len();
         let inv_dt = 1.0 / dt;
+        let np = pairs.len();
+        let planes = self.box_walls && sim_box.has_walls();
+        let (z_lo, z_hi) = (sim_box.z_lo(), sim_box.z_hi());
+        let n_constraints = if planes { np + 2 * nm } else { np };
         impulses.clear();
-        impulses.resize(pairs.len(), 0.0);
+        impulses.resize(n_constraints, 0.0);
         pair_forces.clear();
-        pair_forces.resize(pairs.len(), DVec3::ZERO);
+        pair_forces.resize(n_constraints, DVec3::ZERO);
         let mut correct = |k: usize, worst: &mut f64, moved: &mut bool| {
+            if k >= np {
+                // a sphere against an immobile plane: the sphere takes the whole correction
+                let (i, upper) = ((k - np) / 2, (k - np) % 2 == 1);
+                let (gap, sign) = if upper {
+                    (z_hi - positions[i].z, -1.0)
+                } else {
+                    (positions[i].z - z_lo, 1.0)
+                };
+                let c = radii[i] - gap;
+                let held = impulses[k];
+                if !(c > 0.0) && held == 0.0 {
+                    return;
+                }
+                let w = mobility[i];
+                *worst = worst.max(c.abs() / radii[i]);
+                let total = (held + c / w).max(0.0);
+                let s = total - held;
+                if s == 0.0 {
+                    return;
+                }
+                impulses[k] = total;
+                positions[i].z += sign * (w * s);
+                let f = sign * (s * inv_dt);
+                forces[i].z += f;
+                pair_forces[k].z += f;
+                *moved = true;
+                return;
+            }
             let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
             let d = sim_box.minimum_image(positions[i] - positions[j]);
             let dist = d.length();
@@ -221,7 +319,7 @@ impl RigidContacts {
         let mut residual = 0.0;
         for it in 1..=self.max_iterations {
             let (mut worst, mut moved) = (0.0f64, false);
-            for k in 0..pairs.len() {
+            for k in 0..n_constraints {
                 correct(k, &mut worst, &mut moved);
             }
             if first.is_none() {
@@ -237,7 +335,7 @@ impl RigidContacts {
                 };
             }
             let mut back = 0.0f64;
-            for k in (0..pairs.len()).rev() {
+            for k in (0..n_constraints).rev() {
                 correct(k, &mut back, &mut moved);
             }
             residual = back;
@@ -276,11 +374,12 @@ pub struct ProjectionReport {
     /// Iterations taken (a forward and a backward sweep each; the last may be a forward
     /// sweep only).
     pub iterations: u32,
-    /// Largest overlap met in the first sweep, relative to the smaller radius of its pair:
-    /// what the drift pressed into the contacts.
+    /// Largest overlap met in the first sweep, relative to the smaller radius of its pair
+    /// (to the sphere's radius for a rigid plane): what the drift pressed into the contacts.
     pub initial_overlap: f64,
     /// Largest overlap, or gap held open by a pushing impulse, met in the last sweep,
-    /// relative to the smaller radius (at most the tolerance when converged).
+    /// relative to the smaller radius (the sphere's for a rigid plane; at most the
+    /// tolerance when converged).
     pub residual: f64,
     /// Whether the residual reached the tolerance.
     pub converged: bool,

@@ -634,6 +634,25 @@ impl SystemBuilder {
                          Overdamped::new() with it",
             });
         }
+        if integrator.rigid_contacts().is_some_and(|r| r.box_walls()) {
+            if !self.sim_box.has_walls() {
+                return Err(BuildError::Inconsistent {
+                    reason: "rigid box walls (RigidContacts::with_box_walls(true)) need a box \
+                             with walls: give .sim_box(SimBox::slab(..)), or drop \
+                             with_box_walls",
+                });
+            }
+            let gap = self.sim_box.z_hi() - self.sim_box.z_lo();
+            let r_max = radii[..n_mobile].iter().cloned().fold(0.0, f64::max);
+            if gap < 2.0 * r_max {
+                return Err(BuildError::Parameter(ParameterError::OutOfRange {
+                    name: "gap z_hi - z_lo [m] between rigid box walls",
+                    value: gap,
+                    range: "at least the largest mobile sphere's diameter: widen the gap or \
+                            use smaller particles",
+                }));
+            }
+        }
         let needs_contacts = rigid
             || self.contacts.is_some()
             || self.forces.iter().any(|f| f.requirements().contacts);

@@ -8,6 +8,7 @@ use glam::DVec3;
 
 use super::params::MomentPolicy;
 use super::System;
+use crate::integrate::rigid::{LOWER_PLANE, UPPER_PLANE};
 use crate::integrate::{
     check_finite, Integrator, MobileParticles, ProjectionInput, ProjectionReport, RigidContacts,
     StepError, TimeStep,
@@ -308,7 +309,9 @@ impl System {
     /// exert on each, and that force per wall area $L_x L_y$ \[Pa\] (`z` the normal stress,
     /// `x` and `y` the shear stresses), the solvent's viscous traction and the sum of both
     /// ([`WallReport::fluid_stress`]: the sample's stress read at the walls). Empty ranges
-    /// and zeros without walls.
+    /// and zeros without walls. Only wall *particles* are counted: the reactions on the
+    /// rigid planes of [`RigidContacts::with_box_walls`] are not included (they are
+    /// [`rigid_wall_forces`](Self::rigid_wall_forces)).
     pub fn walls(&self) -> WallReport {
         let particles = Walls {
             lower: self.models.lower_wall.clone(),
@@ -712,12 +715,24 @@ impl System {
             &mut sc.pair_forces,
             dt,
         );
+        let np = list.pairs().len();
         sc.constraint_pairs.extend(
             list.pairs()
                 .iter()
                 .zip(&sc.pair_forces)
                 .filter(|(_, f)| **f != DVec3::ZERO)
                 .map(|(&(i, j), &f)| (i, j, f)),
+        );
+        // the rigid planes' constraints follow the pairs, two per mobile sphere
+        sc.constraint_pairs.extend(
+            sc.pair_forces[np..]
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| **f != DVec3::ZERO)
+                .map(|(k, &f)| {
+                    let plane = if k % 2 == 0 { LOWER_PLANE } else { UPPER_PLANE };
+                    ((k / 2) as u32, plane, f)
+                }),
         );
         if !report.converged {
             return Err(StepError::ContactsNotConverged {
@@ -746,6 +761,26 @@ impl System {
     /// the wall forces, and not of the next drift ([`RigidContacts`]).
     pub fn constraint_forces(&self) -> &[DVec3] {
         &self.scratch.constraint_forces
+    }
+
+    /// The total force \[N\] that the mobile spheres exert on each rigid plane of the last
+    /// rigid-contact projection ([`RigidContacts::with_box_walls`]; zeros without rigid
+    /// planes): minus the sum of the planes' constraint forces on the spheres,
+    /// $-\sum_i \mathbf F_i^\mathrm{c,lo}$ on the lower plane $z = z_\mathrm{lo}$ and
+    /// likewise on the upper one, along $z$ only (normal, no friction). A lower plane
+    /// holding spheres pressed down has a negative $z$ component. Divide by
+    /// [`SimBox::wall_area`](crate::SimBox::wall_area) for the normal stress. Not part of
+    /// [`walls`](Self::walls), which reports the forces on wall particles.
+    pub fn rigid_wall_forces(&self) -> Walls<DVec3> {
+        let mut out = Walls::<DVec3>::default();
+        for &(_, j, f) in &self.scratch.constraint_pairs {
+            match j {
+                LOWER_PLANE => out.lower -= f,
+                UPPER_PLANE => out.upper -= f,
+                _ => {}
+            }
+        }
+        out
     }
 
     /// Overlap $\xi_{ij}/\min(R_i, R_j)$ (negative for a gap) of every candidate pair of the

@@ -7,6 +7,7 @@ use glam::{DMat3, DVec3};
 use super::{System, VolumeSource};
 use crate::field::periodic::MagneticBoundary;
 use crate::force::{for_each_pair_force, ForceContext};
+use crate::integrate::rigid::{LOWER_PLANE, UPPER_PLANE};
 use crate::stress::{PartialStress, StressReport};
 
 /// $\mathbf a\otimes\mathbf b$ with $a$ the row (force) and $b$ the column (lever) index.
@@ -28,6 +29,14 @@ impl System {
     /// [`update_forces`](Self::update_forces); with a contact damping the re-evaluated
     /// forces use the current velocities, which under velocity Verlet are half a step later
     /// than those of the step's force evaluation.
+    ///
+    /// With rigid contacts ([`crate::Overdamped::rigid`]) the contact part is the virial of
+    /// the last projection's constraint forces; with rigid planes
+    /// ([`RigidContacts::with_box_walls`](crate::integrate::RigidContacts::with_box_walls))
+    /// it includes each sphere's plane constraint, levered from its contact point on the
+    /// plane ($\sigma^\mathrm c_{zz} = -P R/V$ for a sphere pressed onto a plane by $P$),
+    /// and `max_relative_overlap` includes the sphere-plane overlaps (relative to the
+    /// sphere's radius).
     ///
     /// ```
     /// use mrfluid::prelude::*;
@@ -94,12 +103,31 @@ impl System {
         if m.integrator.rigid_contacts().is_some() {
             // rigid contacts: the constraint forces of the last projection, per pair
             for &(i, j, f) in &self.scratch.constraint_pairs {
-                let (i, j) = (i as usize, j as usize);
-                let d = sim_box.minimum_image(st.positions[i] - st.positions[j]);
-                let overlap = m.radii[i] + m.radii[j] - d.length();
+                let i = i as usize;
+                // the lever from the partner: the other centre, or the contact point on a
+                // rigid plane, (x_i, y_i, z_lo) or (x_i, y_i, z_hi)
+                let (d, overlap, r_min) = match j {
+                    LOWER_PLANE | UPPER_PLANE => {
+                        let z_plane = if j == LOWER_PLANE {
+                            sim_box.z_lo()
+                        } else {
+                            sim_box.z_hi()
+                        };
+                        let dz = st.positions[i].z - z_plane;
+                        (DVec3::new(0.0, 0.0, dz), m.radii[i] - dz.abs(), m.radii[i])
+                    }
+                    _ => {
+                        let j = j as usize;
+                        let d = sim_box.minimum_image(st.positions[i] - st.positions[j]);
+                        (
+                            d,
+                            m.radii[i] + m.radii[j] - d.length(),
+                            m.radii[i].min(m.radii[j]),
+                        )
+                    }
+                };
                 if overlap > 0.0 {
-                    max_relative_overlap =
-                        max_relative_overlap.max(overlap / m.radii[i].min(m.radii[j]));
+                    max_relative_overlap = max_relative_overlap.max(overlap / r_min);
                 }
                 contact += outer(f, d);
             }

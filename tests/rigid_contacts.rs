@@ -563,10 +563,11 @@ fn chain_in_slab(boundary: mrfluid::MagneticBoundary, threads: usize) -> (System
 
 /// Chains pressed onto rigid planes at 1.4 T, between ideal poles and between non-magnetic
 /// walls: over 200 steps at the rigid scheme's recommended step every sphere-pair and
-/// sphere-plane overlap (computed here from the positions) stays below 3 TOL = 0.3 % of R,
-/// well inside the 1 %. (The projection stops when every constraint it meets in a
-/// sweep is within TOL; the corrections later in that sweep move a sphere by at most TOL R
-/// each and a chain sphere has at most two other constraints, hence 3 TOL.) The planes
+/// sphere-plane overlap (computed here from the positions) stays within the tolerance TOL
+/// = 0.1 % of R (plus 1e-12 R for the rounding of distances of order R), well inside the
+/// issue's 1 %: the projection stops only when a measuring pass confirms every constraint
+/// within TOL at the positions it returns (without that pass, a plane correction at the
+/// end of a sweep left pairs at up to 1.6 TOL in the paper's pole cells). The planes
 /// carry load at the end (the ends touch them, within 1 % of R, and the spheres push the
 /// lower plane down and the upper one up), the sum of all constraint forces on the
 /// spheres equals minus the planes' reactions (pair constraints cancel in pairs; rounding,
@@ -591,7 +592,7 @@ fn chains_pressed_onto_rigid_planes_keep_overlaps_below_tolerance() {
             worst_pair = worst_pair.max(pair);
             worst_plane = worst_plane.max(plane);
             assert!(
-                pair < 3.0 * TOL && plane < 3.0 * TOL,
+                pair <= TOL + 1e-12 && plane <= TOL + 1e-12,
                 "{boundary:?} step {}: pair {pair} R, plane {plane} R",
                 report.step
             );

@@ -29,7 +29,9 @@
 //! $$ \lambda_{ij} \ge 0,\qquad C_{ij} \le 0,\qquad \lambda_{ij}\\,C_{ij} = 0, $$
 //!
 //! to the tolerance: the iteration stops when a sweep meets no overlap, and no gap held open
-//! by an impulse, above $\varepsilon\min(R_i, R_j)$, or fails at the iteration cap
+//! by an impulse, above $\varepsilon\min(R_i, R_j)$ and a pass that only measures confirms
+//! it at the positions returned (a later correction in the sweep may have pushed an earlier
+//! constraint beyond the tolerance again), or fails at the iteration cap
 //! ([`StepError::ContactsNotConverged`](super::StepError)).
 //!
 //! # The constraint force
@@ -250,7 +252,8 @@ impl RigidContacts {
         impulses.resize(n_constraints, 0.0);
         pair_forces.clear();
         pair_forces.resize(n_constraints, DVec3::ZERO);
-        let mut correct = |k: usize, worst: &mut f64, moved: &mut bool| {
+        // `apply = false` only measures the constraint (the confirming pass)
+        let mut correct = |k: usize, worst: &mut f64, moved: &mut bool, apply: bool| {
             if k >= np {
                 // a sphere against an immobile plane: the sphere takes the whole correction
                 let (i, upper) = ((k - np) / 2, (k - np) % 2 == 1);
@@ -266,6 +269,9 @@ impl RigidContacts {
                 }
                 let w = mobility[i];
                 *worst = worst.max(c.abs() / radii[i]);
+                if !apply {
+                    return;
+                }
                 let total = (held + c / w).max(0.0);
                 let s = total - held;
                 if s == 0.0 {
@@ -297,6 +303,9 @@ impl RigidContacts {
             }
             // an overlap, or a gap that a pushing impulse of this step still holds open
             *worst = worst.max(c.abs() / radii[i].min(radii[j]));
+            if !apply {
+                return;
+            }
             // the accumulated impulse stays repulsive: a pair pushed too far in an earlier
             // sweep is drawn back, never pulled together beyond what it was pushed
             let total = (held + c / w).max(0.0);
@@ -317,33 +326,52 @@ impl RigidContacts {
         };
         let mut first = None;
         let mut residual = 0.0;
+        // A sweep whose constraints were all within the tolerance when met may still have
+        // pushed an earlier one beyond it with a later correction (a plane correction at the
+        // end of a forward sweep into the last pair, say): a pass that only measures confirms
+        // that every constraint is within the tolerance at the positions returned.
+        fn confirm(n: usize, correct: &mut impl FnMut(usize, &mut f64, &mut bool, bool)) -> f64 {
+            let (mut after, mut unused) = (0.0f64, false);
+            for k in 0..n {
+                correct(k, &mut after, &mut unused, false);
+            }
+            after
+        }
         for it in 1..=self.max_iterations {
             let (mut worst, mut moved) = (0.0f64, false);
             for k in 0..n_constraints {
-                correct(k, &mut worst, &mut moved);
+                correct(k, &mut worst, &mut moved, true);
             }
             if first.is_none() {
                 first = Some(worst);
             }
             if worst <= self.tolerance {
-                return ProjectionReport {
-                    iterations: it,
-                    initial_overlap: first.unwrap_or(0.0),
-                    residual: worst,
-                    converged: true,
-                    moved,
-                };
+                let after = confirm(n_constraints, &mut correct);
+                if after <= self.tolerance {
+                    return ProjectionReport {
+                        iterations: it,
+                        initial_overlap: first.unwrap_or(0.0),
+                        residual: worst.max(after),
+                        converged: true,
+                        moved,
+                    };
+                }
             }
             let mut back = 0.0f64;
             for k in (0..n_constraints).rev() {
-                correct(k, &mut back, &mut moved);
+                correct(k, &mut back, &mut moved, true);
             }
-            residual = back;
-            if back <= self.tolerance {
+            let after = if back <= self.tolerance {
+                confirm(n_constraints, &mut correct)
+            } else {
+                back
+            };
+            residual = back.max(after);
+            if after <= self.tolerance {
                 return ProjectionReport {
                     iterations: it,
                     initial_overlap: first.unwrap_or(0.0),
-                    residual: back,
+                    residual: back.max(after),
                     converged: true,
                     moved,
                 };
@@ -377,9 +405,9 @@ pub struct ProjectionReport {
     /// Largest overlap met in the first sweep, relative to the smaller radius of its pair
     /// (to the sphere's radius for a rigid plane): what the drift pressed into the contacts.
     pub initial_overlap: f64,
-    /// Largest overlap, or gap held open by a pushing impulse, met in the last sweep,
-    /// relative to the smaller radius (the sphere's for a rigid plane; at most the
-    /// tolerance when converged).
+    /// Largest overlap, or gap held open by a pushing impulse, met in the last sweep and
+    /// in its confirming pass, relative to the smaller radius (the sphere's for a rigid
+    /// plane; at most the tolerance when converged).
     pub residual: f64,
     /// Whether the residual reached the tolerance.
     pub converged: bool,

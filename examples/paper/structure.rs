@@ -468,8 +468,8 @@ pub enum Contacts {
     Soft,
     /// Rigid contacts (`mrfluid::Overdamped::rigid`, overlaps projected below
     /// [`RIGID_TOLERANCE`] R), over the same physical time as the soft run at the rigid
-    /// scheme's recommended step. Flat walls of the periodic cell stay soft Hertz
-    /// ([`FlatWalls`]).
+    /// scheme's recommended step. In the periodic cell the flat walls are rigid planes too
+    /// (`RigidContacts::with_box_walls`, the same tolerance) instead of [`FlatWalls`].
     Rigid,
 }
 
@@ -514,8 +514,11 @@ pub const RELAX_ACCURACY: f64 = 1e-3;
 ///   [`RELAX_ACCURACY`]), so contacts and dipole forces act across the lateral faces, and
 ///   flat Hertz walls ([`FlatWalls`], the same contact law against a plane) at the cell's
 ///   faces $z = \pm L/2$ (the poles, or the non-magnetic walls), $L = V^{1/3}$ of the cube
-///   sample. `random` must be a sample of that cell ([`random_cube_walls`]); the relaxed
-///   centres are wrapped back into $[-L/2, L/2)$ in x and y.
+///   sample; with [`Contacts::Rigid`] these faces are rigid planes of the projection
+///   instead (`mrfluid::integrate::RigidContacts::with_box_walls`), so the spheres touch
+///   them within the rigid tolerance. `random` must be a sample of that cell
+///   ([`random_cube_walls`]); the relaxed centres are wrapped back into $[-L/2, L/2)$ in x
+///   and y.
 ///
 /// # Errors
 /// [`StructureError::Dem`] if the system cannot be built or a step fails;
@@ -545,9 +548,12 @@ pub fn relaxed_sample(
         .drag(Stokes::new(eta).map_err(|e| dem(&e))?)
         .integrator(match scheme {
             Contacts::Soft => Overdamped::new(),
-            Contacts::Rigid => {
-                Overdamped::rigid(super::suspension::rigid_tolerance()).map_err(|e| dem(&e))?
-            }
+            // in the periodic cell the faces z = +-L/2 are rigid planes too
+            Contacts::Rigid => Overdamped::with_rigid_contacts(
+                mrfluid::integrate::RigidContacts::new(super::suspension::rigid_tolerance())
+                    .map_err(|e| dem(&e))?
+                    .with_box_walls(boundary != MagneticBoundary::Open),
+            ),
         })
         .solver(mrfluid::Anderson::new(1e-6, 20, 200).map_err(|e| dem(&e))?)
         // Between ideal poles, gap-spanning chains carry about 1.3 times the contact load of
@@ -574,12 +580,14 @@ pub fn relaxed_sample(
                 .magnetic_boundary(periodic)
                 .field_method(FieldMethod::Fast {
                     accuracy: RELAX_ACCURACY,
-                })
-                .force(FlatWalls {
+                });
+            if scheme == Contacts::Soft {
+                builder = builder.force(FlatWalls {
                     z_lo: -0.5 * l,
                     z_hi: 0.5 * l,
                     modulus: 2.0 * hertz.modulus(),
                 });
+            }
             Some(l)
         }
     };

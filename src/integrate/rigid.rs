@@ -29,7 +29,9 @@
 //! $$ \lambda_{ij} \ge 0,\qquad C_{ij} \le 0,\qquad \lambda_{ij}\\,C_{ij} = 0, $$
 //!
 //! to the tolerance: the iteration stops when a sweep meets no overlap, and no gap held open
-//! by an impulse, above $\varepsilon\min(R_i, R_j)$, or fails at the iteration cap
+//! by an impulse, above $\varepsilon\min(R_i, R_j)$ and a pass that only measures confirms
+//! it at the positions returned (a later correction in the sweep may have pushed an earlier
+//! constraint beyond the tolerance again), or fails at the iteration cap
 //! ([`StepError::ContactsNotConverged`](super::StepError)).
 //!
 //! # The constraint force
@@ -48,6 +50,36 @@
 //! does not use it: the next step's drift again presses the contacts by
 //! $\mathbf F\Delta t/\gamma$ and the projection again removes it. In a steady contact the
 //! constraint force therefore balances the other forces, as a rigid contact does.
+//!
+//! # Rigid flat walls
+//! With [`RigidContacts::with_box_walls`] the faces $z = z_\mathrm{lo}$ and $z =
+//! z_\mathrm{hi}$ of a box with walls are rigid planes for every mobile sphere $i$ (wall
+//! particles, if any, are not constrained by them):
+//!
+//! $$ C_i^\mathrm{lo} = R_i - (z_i - z_\mathrm{lo}) \le 0,\qquad
+//!    C_i^\mathrm{hi} = R_i - (z_\mathrm{hi} - z_i) \le 0. $$
+//!
+//! The plane does not move (its mobility is zero), so the metric projection of one such
+//! constraint moves the sphere alone, along the plane's inward normal $\hat{\mathbf n} =
+//! \pm\hat{\mathbf z}$ (up from the lower plane, down from the upper one), by the whole
+//! overlap: $\delta z_i = \pm C_i$, an impulse $\lambda_i = \sum C_i/w_i \ge 0$. The plane
+//! constraints are corrected in the same sweeps as the pairs (after the pairs in a forward
+//! sweep, in sphere order, lower plane first; in the reverse order in a backward sweep), with
+//! the same accumulated, repulsive impulse, the same complementarity and the same stopping
+//! rule (an overlap or a held gap above $\varepsilon R_i$). Their constraint force on the
+//! sphere, $\pm\delta\lambda_i\hat{\mathbf z}/\Delta t$ summed over the corrections, is
+//! part of `System::constraint_forces` and of `System::forces` like a pair's.
+//!
+//! The reaction $-\mathbf F^\mathrm c_i$ acts on the plane, which is not a particle: it is
+//! not in `System::walls` (the forces on wall particles) but in
+//! `System::rigid_wall_forces` (the total per plane). `System::stress` counts each plane
+//! constraint in the contact part as a pair of the sphere with its contact point on the
+//! plane, $(x_i, y_i, z_\mathrm{lo})$ or $(x_i, y_i, z_\mathrm{hi})$: the term
+//! $\mathbf F^\mathrm c_i\otimes(z_i - z_\mathrm{lo})\hat{\mathbf z}$ (lower) or
+//! $\mathbf F^\mathrm c_i\otimes(z_i - z_\mathrm{hi})\hat{\mathbf z}$ (upper), as a
+//! wall-particle pair counts the force on the sphere times its lever to the wall particle.
+//! For a sphere pressed onto the lower plane with the force $P$ this is
+//! $\sigma^\mathrm c_{zz} = -P R_i/V$.
 //!
 //! # What the constraint step does with energy
 //! The positions before the step, $\mathbf r^n$, satisfy the constraints (to the
@@ -94,7 +126,14 @@ use crate::geometry::SimBox;
 pub struct RigidContacts {
     tolerance: f64,
     max_iterations: u32,
+    box_walls: bool,
 }
+
+/// The partner index of a sphere's constraint against the lower rigid plane $z =
+/// z_\mathrm{lo}$ in the per-pair constraint forces (`Scratch::constraint_pairs`).
+pub(crate) const LOWER_PLANE: u32 = u32::MAX;
+/// The same for the upper rigid plane $z = z_\mathrm{hi}$.
+pub(crate) const UPPER_PLANE: u32 = u32::MAX - 1;
 
 /// Default iteration cap of the projection (forward plus backward sweep each).
 pub const DEFAULT_MAX_ITERATIONS: u32 = 200;
@@ -123,6 +162,7 @@ impl RigidContacts {
         Ok(Self {
             tolerance,
             max_iterations: DEFAULT_MAX_ITERATIONS,
+            box_walls: false,
         })
     }
 
@@ -141,6 +181,31 @@ impl RigidContacts {
         Ok(self)
     }
 
+    /// The same with the z faces of the box rigid planes for the mobile spheres (`true`)
+    /// or not (`false`, the default): the constraints $C_i^\mathrm{lo} \le 0$ and
+    /// $C_i^\mathrm{hi} \le 0$ of the [module docs](self#rigid-flat-walls), projected in
+    /// the same sweeps as the pairs. The system must have a box with walls
+    /// ([`SimBox::has_walls`], e.g. [`SimBox::slab`]) whose gap holds the largest mobile
+    /// sphere; `SystemBuilder::build` refuses it otherwise
+    /// ([`BuildError::Inconsistent`](crate::BuildError)).
+    ///
+    /// ```
+    /// use mrfluid::integrate::RigidContacts;
+    /// let rigid = RigidContacts::new(1e-3)?.with_box_walls(true);
+    /// assert!(rigid.box_walls() && !RigidContacts::new(1e-3)?.box_walls());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    #[must_use]
+    pub fn with_box_walls(mut self, on: bool) -> Self {
+        self.box_walls = on;
+        self
+    }
+
+    /// Whether the z faces of the box are rigid planes ([`with_box_walls`](Self::with_box_walls)).
+    pub fn box_walls(&self) -> bool {
+        self.box_walls
+    }
+
     /// Overlap tolerance, a fraction of the smaller radius of a pair.
     pub fn tolerance(&self) -> f64 {
         self.tolerance
@@ -153,12 +218,15 @@ impl RigidContacts {
 
     /// Projects `positions` \[m\] (all particles; the first `mobility.len()` are mobile with
     /// mobilities $1/\gamma_i$ [s/kg], the rest immobile) onto the non-overlap set of the
-    /// candidate `pairs` (radii `radii` \[m\], minimum image of `sim_box`), adding the
-    /// constraint forces $\gamma_i\delta\mathbf r_i/\Delta t$ \[N\] of a step `dt` \[s\] to
-    /// `forces` (all particles). Returns what the iteration did; the positions are left at
-    /// the last sweep also when it did not converge. `impulses` is scratch (one per pair);
-    /// `pair_forces` receives each pair's constraint force \[N\] on its first particle (the
-    /// second feels the opposite), for the contact virial of [`crate::System::stress`].
+    /// candidate `pairs` (radii `radii` \[m\], minimum image of `sim_box`), and with
+    /// [`box_walls`](Self::box_walls) of the rigid planes at the z faces of `sim_box`, adding
+    /// the constraint forces $\gamma_i\delta\mathbf r_i/\Delta t$ \[N\] of a step `dt` \[s\]
+    /// to `forces` (all particles). Returns what the iteration did; the positions are left
+    /// at the last sweep also when it did not converge. `impulses` is scratch (one per
+    /// constraint); `pair_forces` receives each constraint's force \[N\] on its first
+    /// particle (the second feels the opposite), for the contact virial of
+    /// [`crate::System::stress`]: first the pairs in list order, then, with the planes, two
+    /// per mobile sphere $i$ (index `pairs.len() + 2 i` the lower plane, `+ 1` the upper).
     pub(crate) fn project(
         &self,
         input: ProjectionInput<'_>,
@@ -176,11 +244,47 @@ impl RigidContacts {
         } = input;
         let nm = mobility.len();
         let inv_dt = 1.0 / dt;
+        let np = pairs.len();
+        let planes = self.box_walls && sim_box.has_walls();
+        let (z_lo, z_hi) = (sim_box.z_lo(), sim_box.z_hi());
+        let n_constraints = if planes { np + 2 * nm } else { np };
         impulses.clear();
-        impulses.resize(pairs.len(), 0.0);
+        impulses.resize(n_constraints, 0.0);
         pair_forces.clear();
-        pair_forces.resize(pairs.len(), DVec3::ZERO);
-        let mut correct = |k: usize, worst: &mut f64, moved: &mut bool| {
+        pair_forces.resize(n_constraints, DVec3::ZERO);
+        // `apply = false` only measures the constraint (the confirming pass)
+        let mut correct = |k: usize, worst: &mut f64, moved: &mut bool, apply: bool| {
+            if k >= np {
+                // a sphere against an immobile plane: the sphere takes the whole correction
+                let (i, upper) = ((k - np) / 2, (k - np) % 2 == 1);
+                let (gap, sign) = if upper {
+                    (z_hi - positions[i].z, -1.0)
+                } else {
+                    (positions[i].z - z_lo, 1.0)
+                };
+                let c = radii[i] - gap;
+                let held = impulses[k];
+                if !(c > 0.0) && held == 0.0 {
+                    return;
+                }
+                let w = mobility[i];
+                *worst = worst.max(c.abs() / radii[i]);
+                if !apply {
+                    return;
+                }
+                let total = (held + c / w).max(0.0);
+                let s = total - held;
+                if s == 0.0 {
+                    return;
+                }
+                impulses[k] = total;
+                positions[i].z += sign * (w * s);
+                let f = sign * (s * inv_dt);
+                forces[i].z += f;
+                pair_forces[k].z += f;
+                *moved = true;
+                return;
+            }
             let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
             let d = sim_box.minimum_image(positions[i] - positions[j]);
             let dist = d.length();
@@ -199,6 +303,9 @@ impl RigidContacts {
             }
             // an overlap, or a gap that a pushing impulse of this step still holds open
             *worst = worst.max(c.abs() / radii[i].min(radii[j]));
+            if !apply {
+                return;
+            }
             // the accumulated impulse stays repulsive: a pair pushed too far in an earlier
             // sweep is drawn back, never pulled together beyond what it was pushed
             let total = (held + c / w).max(0.0);
@@ -219,33 +326,52 @@ impl RigidContacts {
         };
         let mut first = None;
         let mut residual = 0.0;
+        // A sweep whose constraints were all within the tolerance when met may still have
+        // pushed an earlier one beyond it with a later correction (a plane correction at the
+        // end of a forward sweep into the last pair, say): a pass that only measures confirms
+        // that every constraint is within the tolerance at the positions returned.
+        fn confirm(n: usize, correct: &mut impl FnMut(usize, &mut f64, &mut bool, bool)) -> f64 {
+            let (mut after, mut unused) = (0.0f64, false);
+            for k in 0..n {
+                correct(k, &mut after, &mut unused, false);
+            }
+            after
+        }
         for it in 1..=self.max_iterations {
             let (mut worst, mut moved) = (0.0f64, false);
-            for k in 0..pairs.len() {
-                correct(k, &mut worst, &mut moved);
+            for k in 0..n_constraints {
+                correct(k, &mut worst, &mut moved, true);
             }
             if first.is_none() {
                 first = Some(worst);
             }
             if worst <= self.tolerance {
-                return ProjectionReport {
-                    iterations: it,
-                    initial_overlap: first.unwrap_or(0.0),
-                    residual: worst,
-                    converged: true,
-                    moved,
-                };
+                let after = confirm(n_constraints, &mut correct);
+                if after <= self.tolerance {
+                    return ProjectionReport {
+                        iterations: it,
+                        initial_overlap: first.unwrap_or(0.0),
+                        residual: worst.max(after),
+                        converged: true,
+                        moved,
+                    };
+                }
             }
             let mut back = 0.0f64;
-            for k in (0..pairs.len()).rev() {
-                correct(k, &mut back, &mut moved);
+            for k in (0..n_constraints).rev() {
+                correct(k, &mut back, &mut moved, true);
             }
-            residual = back;
-            if back <= self.tolerance {
+            let after = if back <= self.tolerance {
+                confirm(n_constraints, &mut correct)
+            } else {
+                back
+            };
+            residual = back.max(after);
+            if after <= self.tolerance {
                 return ProjectionReport {
                     iterations: it,
                     initial_overlap: first.unwrap_or(0.0),
-                    residual: back,
+                    residual: back.max(after),
                     converged: true,
                     moved,
                 };
@@ -276,11 +402,12 @@ pub struct ProjectionReport {
     /// Iterations taken (a forward and a backward sweep each; the last may be a forward
     /// sweep only).
     pub iterations: u32,
-    /// Largest overlap met in the first sweep, relative to the smaller radius of its pair:
-    /// what the drift pressed into the contacts.
+    /// Largest overlap met in the first sweep, relative to the smaller radius of its pair
+    /// (to the sphere's radius for a rigid plane): what the drift pressed into the contacts.
     pub initial_overlap: f64,
-    /// Largest overlap, or gap held open by a pushing impulse, met in the last sweep,
-    /// relative to the smaller radius (at most the tolerance when converged).
+    /// Largest overlap, or gap held open by a pushing impulse, met in the last sweep and
+    /// in its confirming pass, relative to the smaller radius (the sphere's for a rigid
+    /// plane; at most the tolerance when converged).
     pub residual: f64,
     /// Whether the residual reached the tolerance.
     pub converged: bool,

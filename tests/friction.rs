@@ -673,3 +673,308 @@ fn a_drag_can_have_no_rotational_resistance_and_bad_ones_are_refused() {
     turning.run(1, 1e-6, |_| {}).unwrap();
     assert_eq!(turning.angular_velocities()[0], DVec3::new(0.0, 50.0, 0.0));
 }
+
+/// Counts the heap allocations made on the current thread while `COUNTING` is set (the test
+/// harness runs tests on several threads; only the measuring thread's are counted).
+struct CountingAlloc;
+
+std::thread_local! {
+    static COUNTING: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+    static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+// SAFETY: forwards every call to the system allocator unchanged; the bookkeeping touches
+// only const-initialised thread-locals (no allocation, no destructor).
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        let _ = COUNTING.try_with(|c| {
+            if c.get() {
+                let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+            }
+        });
+        // SAFETY: the caller's contract is passed on unchanged
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        // SAFETY: the caller's contract is passed on unchanged
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        let _ = COUNTING.try_with(|c| {
+            if c.get() {
+                let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+            }
+        });
+        // SAFETY: the caller's contract is passed on unchanged
+        unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+/// Allocations made on this thread by `f`.
+fn allocations_of(f: impl FnOnce()) -> usize {
+    ALLOCATIONS.with(|a| a.set(0));
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.with(|a| a.get())
+}
+
+/// The tangential history does not allocate per step (issue 11): a 4 x 4 square of spheres
+/// pressed slightly together (24 contacts) with every sphere moving, evaluated by
+/// `HertzMindlin` with damping through a kept `ContactState`; after the first evaluation
+/// (which creates the histories) 200 further evaluations, the springs stretching, sliding
+/// and the energy sums updating, make zero heap allocations (counted by a global allocator
+/// on this thread). The counter itself is checked: the first evaluation does allocate.
+#[test]
+fn tangential_history_does_not_allocate_per_step() {
+    let law = HertzMindlin::new(Y_SOFT, NU, 0.3)
+        .unwrap()
+        .with_restitution(0.5)
+        .unwrap();
+    let d = 2.0 * R - 2e-9;
+    let pos: Vec<DVec3> = (0..16)
+        .map(|k| DVec3::new((k % 4) as f64 * d, (k / 4) as f64 * d, 0.0))
+        .collect();
+    let vel: Vec<DVec3> = (0..16)
+        .map(|k| DVec3::new(1e-3 * (k % 3) as f64, -1e-3 * (k % 5) as f64, 0.0))
+        .collect();
+    let radii = vec![R; 16];
+    let inv_m = vec![1.0 / (DENSITY * 4.0 / 3.0 * PI * R.powi(3)); 16];
+    let mut state = ContactState::new();
+    let mut forces = vec![DVec3::ZERO; 16];
+    let eval = |t: f64, state: &mut ContactState, forces: &mut [DVec3]| {
+        let ctx = ForceContext::new(&pos, &vel, &radii)
+            .with_inverse_masses(&inv_m)
+            .with_time(t);
+        forces.fill(DVec3::ZERO);
+        law.evaluate(&ctx, forces, state)
+    };
+    let first = allocations_of(|| {
+        eval(0.0, &mut state, &mut forces);
+    });
+    assert!(
+        first > 0,
+        "the counter counts (the first evaluation allocates)"
+    );
+    assert_eq!(state.len(), 24);
+    let later = allocations_of(|| {
+        for k in 1..=200 {
+            eval(k as f64 * 1e-9, &mut state, &mut forces);
+        }
+    });
+    assert_eq!(later, 0, "allocations in 200 evaluations");
+    assert_eq!(state.len(), 24);
+    assert!(state.dissipated() > 0.0 && state.tangential_energy() > 0.0);
+}
+
+/// The contacts' energy bookkeeping against closed forms. (a) A sphere pressed on a wall
+/// sphere (as in the stick-slip test above) and pushed at a constant tangential speed $v$:
+/// while it sticks nothing is dissipated and the spring holds $\tfrac12 k_t (vt)^2$; once
+/// it slides the spring holds $(\mu F_n)^2/(2k_t)$ and each evaluation over $\Delta t$
+/// dissipates the Coulomb work $\mu F_n v\Delta t$ plus the explicit stretch's
+/// $\tfrac12 k_t(v\Delta t)^2$ (the spring is stretched by $v\Delta t$ beyond the bound and
+/// reset), both to 1e-10 relative (roundings). (b) A damped head-on collision of two free
+/// spheres ($e = 0.5$, velocity Verlet, 200 steps per contact): the dissipated energy
+/// equals the kinetic energy lost, $\tfrac12 m_\mathrm{eff}(v_\mathrm{in}^2 -
+/// v_\mathrm{out}^2)$, to 1 % (the law sums the damping power by the rectangle rule at the
+/// evaluation's velocities, the integrator by its own rule: the difference is the
+/// time-step error, measured about 1e-3); without damping ($e = 1$) nothing is dissipated,
+/// exactly.
+#[test]
+fn contact_dissipation_matches_the_coulomb_work_and_the_collision_loss() {
+    // (a) sliding
+    let (mu, rw) = (0.4, 2.0 * R);
+    let law = HertzMindlin::new(Y_SOFT, NU, mu).unwrap();
+    let xi = 2e-9;
+    let n = DVec3::Z;
+    let pos = [n * (R + rw - xi), DVec3::ZERO];
+    let radii = [R, rw];
+    let v = 1e-3;
+    let vel = [DVec3::new(v, 0.0, 0.0), DVec3::ZERO];
+    let r_eff = R * rw / (R + rw);
+    let g_star = Y_SOFT / (4.0 * (1.0 + NU) * (2.0 - NU));
+    let k_t = 8.0 * g_star * (r_eff * xi).sqrt();
+    let f_n = 2.0 / 3.0 * Y_SOFT / (1.0 - NU * NU) * r_eff.sqrt() * xi.powf(1.5);
+    let slide_at = mu * f_n / (k_t * v);
+    let dt = slide_at / 40.3;
+    let mut state = ContactState::new();
+    let mut sliding_steps = 0;
+    for k in 0..100 {
+        let t = k as f64 * dt;
+        let before = state.dissipated();
+        let ctx = ForceContext::new(&pos, &vel, &radii)
+            .with_mobile(1)
+            .with_time(t);
+        law.evaluate(&ctx, &mut [DVec3::ZERO; 2], &mut state);
+        let step = state.dissipated() - before;
+        if k_t * v * t < mu * f_n {
+            assert_eq!(step, 0.0, "step {k}: sticking dissipates nothing");
+            let want = 0.5 * k_t * (v * t).powi(2);
+            assert!((state.tangential_energy() - want).abs() <= 1e-10 * want.max(1e-300));
+        } else if k_t * v * (t - dt) >= mu * f_n {
+            // slid in the previous step too: a full sliding step
+            let want = mu * f_n * v * dt + 0.5 * k_t * (v * dt).powi(2);
+            assert!(
+                (step - want).abs() <= 1e-10 * want,
+                "step {k}: {step} vs {want}"
+            );
+            let stored = (mu * f_n).powi(2) / (2.0 * k_t);
+            assert!((state.tangential_energy() - stored).abs() <= 1e-10 * stored);
+            sliding_steps += 1;
+        }
+    }
+    assert!(sliding_steps > 30);
+    // (b) damped collision
+    for e in [0.5, 1.0] {
+        let law = HertzMindlin::new(Y_SOFT, NU, 0.5)
+            .unwrap()
+            .with_restitution(e)
+            .unwrap();
+        let speed = 0.05;
+        let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * R + 1e-3 * R)];
+        let mut sys = System::builder()
+            .non_magnetic_particles(&pos, R)
+            .density(DENSITY)
+            .contacts(law)
+            .integrator(VelocityVerlet::new())
+            .initial_velocities(&[DVec3::Z * 0.5 * speed, -DVec3::Z * 0.5 * speed])
+            .build()
+            .unwrap();
+        let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+        let t_c = Hertz::new(Y_SOFT, NU)
+            .unwrap()
+            .collision_time(R, R, m, m, speed);
+        let dt = t_c / 200.0;
+        let mut touched = false;
+        for _ in 0..100_000 {
+            sys.step(dt).unwrap();
+            let c = sys.contacts().count;
+            touched |= c > 0;
+            if touched && c == 0 {
+                break;
+            }
+        }
+        assert!(touched);
+        let v_out = sys.velocities()[1].z - sys.velocities()[0].z;
+        let loss = 0.5 * (0.5 * m) * (speed * speed - v_out * v_out);
+        let w = sys.contact_dissipation();
+        println!("e = {e}: dissipated {w:.6e} J, kinetic energy lost {loss:.6e} J");
+        if e == 1.0 {
+            assert_eq!(w, 0.0);
+        } else {
+            assert!(loss > 0.5 * 0.5 * m * speed * speed * 0.5, "a strong loss");
+            assert!((w - loss).abs() < 1e-2 * loss, "{w} vs {loss}");
+        }
+        assert_eq!(sys.tangential_spring_energy(), 0.0, "head-on: no spring");
+    }
+}
+
+/// A sheared frictional, damped suspension (`HertzMindlin`, $\mu = 0.3$, $e = 0.5$): 27
+/// magnetic spheres in nine laterally jittered columns of three (nearly touching along
+/// the field) between walls of spheres, the upper wall
+/// moving, Stokes drag in the Couette flow, velocity Verlet, the slab boundary (the
+/// particle-mesh sums run on the threads). Runs on 1 and on 2 threads are bitwise
+/// identical after 400 steps: positions, velocities, spins, the tangential springs of every
+/// contact (from the checkpoint), the stress report, the walls' forces and the contacts'
+/// dissipated and stored energies. The run must actually exercise friction: springs held
+/// and energy dissipated (asserted).
+#[cfg(feature = "rayon")]
+#[test]
+fn frictional_shear_is_bitwise_identical_on_one_and_two_threads() {
+    use mrfluid::MagneticBoundary;
+    let run = |threads: usize| {
+        let (l, h, speed) = (4e-6, 4.006e-6, 0.25);
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut jitter = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut pos = Vec::new();
+        for k in 0..3 {
+            for i in 0..3 {
+                for j in 0..3 {
+                    pos.push(DVec3::new(
+                        (i as f64 + 0.5) * l / 3.0 + 0.1e-6 * jitter(),
+                        (j as f64 + 0.5) * l / 3.0 + 0.1e-6 * jitter(),
+                        1e-6 + 1.002e-6 * k as f64,
+                    ));
+                }
+            }
+        }
+        let v_hi = DVec3::new(speed, 0.0, 0.0);
+        let flow = FluidVelocity::Couette {
+            z_lo: 0.0,
+            v_lo: DVec3::ZERO,
+            z_hi: h,
+            v_hi,
+        };
+        let vel: Vec<DVec3> = pos.iter().map(|p| flow.at(*p, 0.0)).collect();
+        let law = HertzMindlin::new(Y_SOFT, NU, 0.3)
+            .unwrap()
+            .with_restitution(0.5)
+            .unwrap();
+        let mut sys = System::builder()
+            .magnetic_particles(&pos, R, dem_common::iron())
+            .sim_box(SimBox::slab(l, l, 0.0, h).unwrap())
+            .walls(1e-6, R)
+            .wall_velocities(DVec3::ZERO, v_hi)
+            .magnetic_boundary(MagneticBoundary::Slab)
+            .applied_field(DVec3::new(0.0, 0.0, 0.2))
+            .dipoles(mrfluid::DipoleForce::new())
+            .contacts(law)
+            .drag(Stokes::new(0.02).unwrap().with_flow(flow).unwrap())
+            .integrator(VelocityVerlet::new())
+            .initial_velocities(&vel)
+            .solver(Anderson::new(1e-10, 10, 200).unwrap())
+            .threads(threads)
+            .build()
+            .unwrap();
+        sys.run(400, 1e-9, |_| {}).unwrap();
+        sys
+    };
+    let (one, two) = (run(1), run(2));
+    let bits = |v: &[DVec3]| -> Vec<[u64; 3]> {
+        v.iter()
+            .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+            .collect()
+    };
+    assert_eq!(bits(one.positions()), bits(two.positions()));
+    assert_eq!(bits(one.velocities()), bits(two.velocities()));
+    assert_eq!(
+        bits(one.angular_velocities()),
+        bits(two.angular_velocities())
+    );
+    let (c1, c2) = (one.checkpoint(), two.checkpoint());
+    assert!(!c1.contact_histories.is_empty(), "contacts with springs");
+    let springs = |c: &mrfluid::Checkpoint| -> Vec<(u32, u32, [u64; 3])> {
+        c.contact_histories
+            .iter()
+            .map(|h| {
+                let s = h.tangential_displacement;
+                (h.i, h.j, [s.x.to_bits(), s.y.to_bits(), s.z.to_bits()])
+            })
+            .collect()
+    };
+    assert_eq!(springs(&c1), springs(&c2));
+    assert!(c1
+        .contact_histories
+        .iter()
+        .any(|h| h.tangential_displacement != DVec3::ZERO));
+    assert_eq!(one.stress(), two.stress());
+    assert_eq!(one.walls(), two.walls());
+    assert!(one.contact_dissipation() > 0.0 && one.tangential_spring_energy() > 0.0);
+    assert_eq!(
+        one.contact_dissipation().to_bits(),
+        two.contact_dissipation().to_bits()
+    );
+    assert_eq!(
+        one.tangential_spring_energy().to_bits(),
+        two.tangential_spring_energy().to_bits()
+    );
+    assert_eq!(c1, c2);
+}

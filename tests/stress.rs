@@ -6,8 +6,9 @@
 
 use mrfluid::glam::{DMat3, DVec3};
 use mrfluid::{
-    dipole::dipole_force, Anderson, DipoleForce, FieldMethod, FluidVelocity, Hertz, HertzMindlin,
-    MagneticBoundary, Material, SimBox, Stokes, System, Tanh, VelocityVerlet, VolumeSource, MU0,
+    dipole::dipole_force, Anderson, ContactLaw, DipoleForce, FieldMethod, FluidVelocity, Hertz,
+    HertzMindlin, MagneticBoundary, Material, SimBox, Stokes, System, Tanh, VelocityVerlet,
+    VolumeSource, MU0,
 };
 
 const R: f64 = 0.5e-6;
@@ -435,6 +436,23 @@ fn virtual_work_of_a_chain_between_ideal_poles() {
 /// 5 um x 5 um x 4 um gap between walls of spheres, the upper wall moving at `speed` [m/s] along x, Stokes drag in
 /// the matching Couette flow, velocity Verlet, Hertz contacts, the given magnetic boundary.
 fn sheared(speed: f64, boundary: MagneticBoundary, threads: usize) -> System {
+    sheared_with(
+        speed,
+        boundary,
+        threads,
+        Hertz::new(1e8, 0.3).unwrap(),
+        0.02,
+    )
+}
+
+/// [`sheared`] with the contact law `law` and the solvent viscosity `eta` \[Pa s\].
+fn sheared_with(
+    speed: f64,
+    boundary: MagneticBoundary,
+    threads: usize,
+    law: impl ContactLaw + 'static,
+    eta: f64,
+) -> System {
     let (l, h) = (5e-6, 4e-6);
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
     let mut jitter = || {
@@ -473,8 +491,8 @@ fn sheared(speed: f64, boundary: MagneticBoundary, threads: usize) -> System {
         .magnetic_boundary(boundary)
         .applied_field(DVec3::new(0.0, 0.0, 0.2))
         .dipoles(DipoleForce::new())
-        .contacts(Hertz::new(1e8, 0.3).unwrap())
-        .drag(Stokes::new(0.02).unwrap().with_flow(flow).unwrap())
+        .contacts(law)
+        .drag(Stokes::new(eta).unwrap().with_flow(flow).unwrap())
         .integrator(VelocityVerlet::new())
         .initial_velocities(&vel)
         .solver(Anderson::new(1e-12, 10, 200).unwrap());
@@ -664,6 +682,102 @@ fn energy_balance_in_shear() {
     );
     assert!(w_walls.abs() > 0.1 * diss, "the walls' contacts do work");
     assert!(residual.abs() < 1e-2 * diss, "{residual} of {diss}");
+}
+
+/// The energy budget of the sheared scene with the contact law `law` and viscosity `eta`
+/// \[Pa s\] over a window of 4000 steps (dt = 2.5e-10 s) after a start-up of 24000 steps
+/// (1e-9 s, below the recommended 1.4e-9 s of the frictional law; strain 1.5): (walls' input
+/// including the flow's, drag dissipation, contact dissipation, change of the stored
+/// energy `total_energy` + `tangential_spring_energy`, largest relative overlap), all \[J\]
+/// but the last. Panics if a particle wraps across a periodic face in the window (the
+/// open boundary's energy jumps there).
+fn frictional_budget(law: HertzMindlin, eta: f64) -> [f64; 5] {
+    let (speed, h, l) = (0.25, 4e-6, 5e-6);
+    let mut sys = sheared_with(speed, MagneticBoundary::Open, 1, law, eta);
+    sys.run(24000, 1e-9, |_| {}).unwrap();
+    let dt = 2.5e-10;
+    let stored = |s: &System| s.total_energy() + s.tangential_spring_energy();
+    let (e0, c0) = (stored(&sys), sys.contact_dissipation());
+    let mut p_prev = powers(&sys, eta, speed, h);
+    let mut integral = [0.0f64; 3];
+    let mut x_prev: Vec<f64> = sys.positions()[..sys.n_mobile()]
+        .iter()
+        .map(|p| p.x)
+        .collect();
+    let mut max_overlap = 0.0f64;
+    for _ in 0..4000 {
+        sys.step(dt).unwrap();
+        let p = powers(&sys, eta, speed, h);
+        for k in 0..3 {
+            integral[k] += 0.5 * dt * (p_prev[k] + p[k]);
+        }
+        p_prev = p;
+        for (x, q) in x_prev.iter_mut().zip(sys.positions()) {
+            assert!(
+                (q.x - *x).abs() < 0.5 * l,
+                "a particle wrapped in the window"
+            );
+            *x = q.x;
+        }
+        max_overlap = max_overlap.max(sys.contacts().max_relative_overlap);
+    }
+    let de = stored(&sys) - e0;
+    let w_contacts = sys.contact_dissipation() - c0;
+    let [w_walls, w_flow, w_drag] = integral;
+    let input = w_walls + w_flow;
+    let residual = input - w_drag - w_contacts - de;
+    println!(
+        "energy balance (mu = {}, e = {}, eta = {eta} Pa s) over {:.1e} s: walls {w_walls:.4e} J \
+         + flow {w_flow:.4e} J = drag {w_drag:.4e} J + contacts {w_contacts:.4e} J + change \
+         {de:.4e} J, residual {residual:.3e} J ({:.2e} of the dissipation); spring energy \
+         {:.3e} J; max overlap {max_overlap:.3e} R, open magnetic boundary",
+        law.friction(),
+        law.restitution(),
+        4000.0 * dt,
+        residual / (w_drag + w_contacts),
+        sys.tangential_spring_energy()
+    );
+    [input, w_drag, w_contacts, de, max_overlap]
+}
+
+/// Energy balance in shear with friction, and with friction and damping: the scene of
+/// [`energy_balance_in_shear`] with `HertzMindlin` contacts ($Y = 10^8$ Pa, $\nu = 0.3$,
+/// $\mu = 0.3$), first without damping (the contacts dissipate only by sliding), then with
+/// restitution $e = 0.5$ (normal and tangential viscous damping as well). The window starts
+/// later than the frictionless test's (strain 1.5 instead of 0.75): earlier, the drag
+/// mostly dissipates the magnetic energy the coarsening structure releases, and the
+/// contacts' share stays below 10 %. In both runs the energy put in by the walls (their
+/// contacts, now with tangential forces, and the solvent's flow) equals the drag's
+/// dissipation plus the contacts' (`System::contact_dissipation`, computed inside the
+/// law) plus the change of the stored energy (`total_energy` plus the tangential springs'
+/// `System::tangential_spring_energy`), to 1 % of the total dissipation (issue 11's
+/// tolerance). The contacts' share of the dissipation is asserted above 10 % in both runs,
+/// so leaving it out (the frictionless accounting) would miss the balance by ten times the
+/// tolerance; in the run without damping that share is the sliding friction's alone. The
+/// damping's own bookkeeping is checked where it is large, in a head-on collision
+/// (`tests/friction.rs`). What is left is the time discretisation and the Mindlin spring's
+/// non-conservative part ($k_t$ changes with the overlap at fixed elongation).
+#[test]
+fn energy_balance_in_shear_with_friction_and_damping() {
+    let eta = 0.02;
+    for restitution in [1.0, 0.5] {
+        let law = HertzMindlin::new(1e8, 0.3, 0.3)
+            .unwrap()
+            .with_restitution(restitution)
+            .unwrap();
+        let [input, w_drag, w_contacts, de, _] = frictional_budget(law, eta);
+        let diss = w_drag + w_contacts;
+        let residual = input - diss - de;
+        assert!(w_drag > 0.0 && w_contacts > 0.0);
+        assert!(
+            w_contacts > 0.1 * diss,
+            "e = {restitution}: the contacts dissipate a sizeable share: {w_contacts} of {diss}"
+        );
+        assert!(
+            residual.abs() < 1e-2 * diss,
+            "e = {restitution}: {residual} of {diss}"
+        );
+    }
 }
 
 /// Serial and parallel (threads 1 and 2) runs give bitwise identical stress reports: the

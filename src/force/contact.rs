@@ -61,7 +61,9 @@ impl ContactPair {
 }
 
 /// What one pair exerts: the force \[N\] on `i` (minus it on `j`) and the torques \[N m\] on
-/// each particle about its own centre.
+/// each particle about its own centre; for a law with dissipation or a tangential spring,
+/// also the energy it dissipated over the pair's [`ContactPair::time_step`] and the energy
+/// its spring holds (both 0 for an elastic normal law).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[non_exhaustive]
 pub struct PairForce {
@@ -71,6 +73,15 @@ pub struct PairForce {
     pub torque_i: DVec3,
     /// Torque \[N m\] on particle `j` about its centre.
     pub torque_j: DVec3,
+    /// Energy \[J\] the pair dissipated since the previous evaluation (over
+    /// [`ContactPair::time_step`]: sliding and viscous damping), $\ge 0$ for the shipped
+    /// laws up to rounding. [`ContactLaw::evaluate`] sums it into
+    /// [`ContactState::dissipated`].
+    pub dissipated: f64,
+    /// Elastic energy \[J\] held by the pair's tangential spring after this evaluation
+    /// (what [`ContactLaw::pair_energy`] cannot see: it lives in the history).
+    /// [`ContactLaw::evaluate`] sums it into [`ContactState::tangential_energy`].
+    pub spring_energy: f64,
 }
 
 impl PairForce {
@@ -81,6 +92,8 @@ impl PairForce {
             force,
             torque_i: DVec3::ZERO,
             torque_j: DVec3::ZERO,
+            dissipated: 0.0,
+            spring_energy: 0.0,
         }
     }
 
@@ -89,6 +102,16 @@ impl PairForce {
     pub fn with_torques(mut self, torque_i: DVec3, torque_j: DVec3) -> Self {
         self.torque_i = torque_i;
         self.torque_j = torque_j;
+        self
+    }
+
+    /// Sets the energy \[J\] dissipated over the pair's time step and the energy \[J\] held
+    /// by its tangential spring ([`dissipated`](Self::dissipated),
+    /// [`spring_energy`](Self::spring_energy)).
+    #[inline]
+    pub fn with_energies(mut self, dissipated: f64, spring_energy: f64) -> Self {
+        self.dissipated = dissipated;
+        self.spring_energy = spring_energy;
         self
     }
 }
@@ -128,6 +151,14 @@ pub struct Collision {
 
 /// Per-pair histories of a tangential contact law, owned by the system (or by a caller of
 /// [`ContactLaw::evaluate`]). Cheap when unused: a normal law never touches it.
+///
+/// It also keeps the contact energy budget of a tangential law: the energy dissipated by
+/// the contacts (summed over every evaluation, [`dissipated`](Self::dissipated)) and the
+/// energy held by the tangential springs at the last evaluation
+/// ([`tangential_energy`](Self::tangential_energy)). Both are plain sums updated in the
+/// evaluation loop: no allocation. The pair map keeps its capacity, so once the number of
+/// contacts has been reached an evaluation does not allocate either (`tests/friction.rs`
+/// counts the allocations).
 #[derive(Debug, Clone, Default)]
 pub struct ContactState {
     histories: HashMap<(u32, u32), (ContactHistory, u64)>,
@@ -135,6 +166,10 @@ pub struct ContactState {
     torques: Vec<DVec3>,
     /// Simulation time \[s\] of the last evaluation with this state.
     last_time: Option<f64>,
+    /// Energy \[J\] dissipated by the contacts over all evaluations with this state.
+    dissipated: f64,
+    /// Energy \[J\] of the tangential springs after the last evaluation.
+    tangential_energy: f64,
 }
 
 impl ContactState {
@@ -170,6 +205,24 @@ impl ContactState {
         self.last_time
     }
 
+    /// Energy \[J\] the contacts dissipated (sliding and damping,
+    /// [`PairForce::dissipated`]) summed over every evaluation with this state since it was
+    /// created, $W_\mathrm{diss} = \sum_\mathrm{evaluations}\sum_\mathrm{pairs}
+    /// \Delta W_{ij}$. A system's state starts at zero when it is built, when its particles
+    /// are replaced and when it is restored from a checkpoint (checkpoints do not carry the
+    /// sum); differences over a window are what is meaningful.
+    pub fn dissipated(&self) -> f64 {
+        self.dissipated
+    }
+
+    /// Elastic energy \[J\] held by the tangential springs after the last evaluation,
+    /// $\sum_{ij}\tfrac12 k_t|\mathbf s_{ij}|^2$ for [`crate::HertzMindlin`]
+    /// ([`PairForce::spring_energy`] summed; 0 before the first evaluation and after a
+    /// checkpoint restore until the next one).
+    pub fn tangential_energy(&self) -> f64 {
+        self.tangential_energy
+    }
+
     /// Sets the time \[s\] of the last evaluation (rollback snapshots).
     pub(crate) fn set_last_time(&mut self, t: Option<f64>) {
         self.last_time = t;
@@ -195,6 +248,8 @@ impl ContactState {
             generation: 0,
             torques,
             last_time,
+            dissipated: 0.0,
+            tangential_energy: 0.0,
         }
     }
 }
@@ -435,6 +490,7 @@ fn accumulate<L: ContactLaw + ?Sized>(
         }
     }
     let mut stats = ContactStats::default();
+    let (mut dissipated, mut spring_energy) = (0.0f64, 0.0f64);
     visit_pairs(ctx, |i, j| {
         let d = ctx.sim_box().minimum_image(p[i] - p[j]);
         let (r_i, r_j) = (radii[i], radii[j]);
@@ -464,6 +520,8 @@ fn accumulate<L: ContactLaw + ?Sized>(
                 let f = law.force(&pair, &mut entry.0);
                 s.torques[i] += f.torque_i;
                 s.torques[j] += f.torque_j;
+                dissipated += f.dissipated;
+                spring_energy += f.spring_energy;
                 f
             }
             _ => law.force(&pair, &mut ContactHistory::default()),
@@ -475,7 +533,11 @@ fn accumulate<L: ContactLaw + ?Sized>(
         if tangential {
             let generation = s.generation;
             s.histories.retain(|_, (_, g)| *g == generation);
+            // the per-evaluation sum is added once: the running total does not depend on
+            // how many pairs there are (fewer roundings of a large total)
+            s.dissipated += dissipated;
         }
+        s.tangential_energy = spring_energy;
     }
     stats
 }

@@ -332,7 +332,10 @@ impl ContactLaw for HertzMindlin {
             _ => (0.0, 0.0),
         };
         let closing = -pair.relative_velocity.dot(n);
-        let f_n = (self.normal.force_magnitude(pair.r_i, pair.r_j, xi) + c_n * closing).max(0.0);
+        let f_el = self.normal.force_magnitude(pair.r_i, pair.r_j, xi);
+        let f_n = (f_el + c_n * closing).max(0.0);
+        // the normal damping force f_n - f_el against the closing speed (clipped included)
+        let mut dissipated = (f_n - f_el) * closing * pair.time_step;
         let (arm_i, arm_j) = (pair.r_i - 0.5 * xi, pair.r_j - 0.5 * xi);
         let v_c = pair.contact_velocity(arm_i, arm_j);
         let v_t = v_c - v_c.dot(n) * n;
@@ -347,10 +350,16 @@ impl ContactLaw for HertzMindlin {
         let mut f_t = -k_t * s - c_t * v_t;
         let bound = self.friction * f_n;
         let f_t_len = f_t.length();
+        let spring_energy_trial = 0.5 * k_t * s.length_squared();
+        let mut spring_energy = spring_energy_trial;
         if f_t_len > bound {
             f_t *= bound / f_t_len;
             s = -(f_t + c_t * v_t) / k_t;
+            spring_energy = 0.5 * k_t * s.length_squared();
+            // what the slip reset took out of the spring
+            dissipated += spring_energy_trial - spring_energy;
         }
+        dissipated += c_t * v_t.length_squared() * pair.time_step;
         history.tangential_displacement = s;
         let lever = n.cross(f_t);
         let (mut torque_i, mut torque_j) = (-arm_i * lever, -arm_j * lever);
@@ -364,11 +373,9 @@ impl ContactLaw for HertzMindlin {
                 torque_j -= t_r;
             }
         }
-        PairForce {
-            force: f_n * n + f_t,
-            torque_i,
-            torque_j,
-        }
+        PairForce::central(f_n * n + f_t)
+            .with_torques(torque_i, torque_j)
+            .with_energies(dissipated, spring_energy)
     }
 
     /// The elastic energy of the normal part ([`Hertz::energy_of`]); the tangential spring's

@@ -127,8 +127,9 @@ impl System {
     /// slot; without one the moments exert no force and do not enter) $+$ the elastic
     /// energy of the contact law $+$ the energies of the user's force fields that have one.
     /// The energy stored in the tangential springs of a frictional law is not included
-    /// (`HertzMindlin::tangential_energy` gives it per contact), nor is what friction
-    /// dissipates. Conserved only without drag, friction or damping, moving walls or
+    /// ([`tangential_spring_energy`](Self::tangential_spring_energy) gives it), nor is
+    /// what friction and damping dissipate
+    /// ([`contact_dissipation`](Self::contact_dissipation)). Conserved only without drag, friction or damping, moving walls or
     /// time-dependent user forces, and with
     /// self-consistent moments; with moments held fixed between solves use
     /// `kinetic_energy() + potential_energy()` instead ([`magnetic_free_energy`](Self::magnetic_free_energy) explains why).
@@ -160,6 +161,39 @@ impl System {
             + self.rotational_kinetic_energy()
             + magnetic
             + self.non_magnetic_energy()
+    }
+
+    /// Energy \[J\] the contacts have dissipated since the system was built (or its
+    /// particles were replaced, or it was restored from a checkpoint): the sliding and
+    /// damping losses of a tangential law such as [`crate::HertzMindlin`], summed over every
+    /// force evaluation ([`crate::force::ContactState::dissipated`]; 0 for a law without
+    /// them, e.g. [`crate::Hertz`]). Per pair and evaluation of
+    /// [`crate::HertzMindlin`], over the time $\Delta t$ since the previous evaluation,
+    ///
+    /// $$ \Delta W = (F_n - F_n^\mathrm{el})\\,\dot\xi\\,\Delta t +
+    ///    c_t|\mathbf v_t|^2\Delta t + \tfrac12 k_t\left(|\mathbf s_\mathrm{trial}|^2 -
+    ///    |\mathbf s|^2\right), $$
+    ///
+    /// the normal damping force against the closing speed (with the clip at $F_n = 0$), the
+    /// tangential viscous work and what a slip takes out of the tangential spring (the last
+    /// term is zero while the contact sticks). With the stored energy
+    /// [`tangential_spring_energy`](Self::tangential_spring_energy) it closes the energy
+    /// balance of a frictional, damped run: the power the walls put in equals the drag's
+    /// dissipation plus this plus the change of
+    /// [`total_energy`](Self::total_energy) $+$ the spring energy (`tests/stress.rs`, to
+    /// 1 %). What the balance leaves over is the Mindlin spring's own non-conservative part:
+    /// $k_t$ changes with the overlap at fixed elongation.
+    #[must_use]
+    pub fn contact_dissipation(&self) -> f64 {
+        self.state.contacts.dissipated()
+    }
+
+    /// Energy \[J\] held by the tangential springs of a frictional contact law after the
+    /// last force evaluation, $\sum_{ij}\tfrac12 k_t|\mathbf s_{ij}|^2$ (0 for a normal
+    /// law; not part of [`total_energy`](Self::total_energy)).
+    #[must_use]
+    pub fn tangential_spring_energy(&self) -> f64 {
+        self.state.contacts.tangential_energy()
     }
 
     /// The elastic energy of the contact law plus the energies of the user's force fields

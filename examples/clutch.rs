@@ -39,12 +39,16 @@ use std::time::Instant;
 
 use mrfluid::glam::DVec3;
 use mrfluid::io::CsvWriter;
-use mrfluid::shear::{sphere_contrast, FlowCurve, ShearProtocol, StrainRamp};
+use mrfluid::shear::{
+    bingham_fit, sphere_contrast, FlowCurve, FlowPoint, ShearProtocol, StrainRamp,
+};
 use mrfluid::{
     DipoleForce, Hertz, HertzMindlin, MagneticBoundary, Material, Overdamped, SimBox, Stokes,
     System, Tanh, MU0,
 };
 
+#[path = "support/cputime.rs"]
+mod cputime;
 #[path = "support/plot.rs"]
 mod plot;
 #[path = "support/progress.rs"]
@@ -72,25 +76,46 @@ struct Variant {
     name: &'static str,
     friction: f64,
     restitution: Option<f64>,
+    /// Rigid contacts (`Overdamped::rigid`, frictionless): the step is set by the drift,
+    /// not by the contact stiffness, so each point can run to a larger strain.
+    rigid: bool,
 }
 
-const VARIANTS: [Variant; 3] = [
+const VARIANTS: [Variant; 4] = [
     Variant {
         name: "Hertz, no friction",
         friction: 0.0,
         restitution: None,
+        rigid: false,
     },
     Variant {
         name: "friction mu = 0.3",
         friction: 0.3,
         restitution: None,
+        rigid: false,
     },
     Variant {
         name: "friction + damping e = 0.5",
         friction: 0.3,
         restitution: Some(0.5),
+        rigid: false,
+    },
+    Variant {
+        name: "rigid, no friction",
+        friction: 0.0,
+        restitution: None,
+        rigid: true,
     },
 ];
+
+/// Overlap tolerance of the rigid variant's projection (relative to R).
+const RIGID_TOLERANCE: f64 = 1e-3;
+/// The wall's largest motion per step of the rigid variant's flow-curve points, as a
+/// fraction of R (the protocol refuses more than 0.05; `--wall-step` changes it).
+const WALL_STEP: f64 = 0.04;
+/// The rigid variant's strain per step at rest and in the ramp (the ramp must resolve its
+/// peak: the soft models take 1e-5 to 1e-4 per step there).
+const RIGID_RAMP_STRAIN_STEP: f64 = 1e-4;
 
 struct Setup {
     /// Chains per side of the square lattice of chains, spheres per chain.
@@ -100,8 +125,10 @@ struct Setup {
     fields: Vec<f64>,
     /// Mason numbers of the flow-curve points (the rates follow from them per field).
     masons: Vec<f64>,
-    /// Strain of each flow-curve point.
+    /// Strain of each flow-curve point (soft contacts).
     strain: f64,
+    /// Strain of each flow-curve point of the rigid variant.
+    rigid_strain: f64,
     /// Steps at rest in each field before shearing.
     rest_steps: u64,
     /// Mason number and strain of the ramp.
@@ -112,23 +139,148 @@ struct Setup {
 struct Options {
     quick: bool,
     out: PathBuf,
+    /// Indices into [`VARIANTS`] to run (all by default).
+    variants: Vec<usize>,
+    /// Young's modulus of the soft contacts \[Pa\].
+    young: f64,
+    /// Override of the strain per point (soft and rigid).
+    strain: Option<f64>,
+    /// Override of the number of chains per side.
+    lattice: Option<usize>,
+    /// The rigid variant's wall motion per step of a flow-curve point, in R.
+    wall_step: f64,
+    /// Volume fraction of the chains.
+    phi: f64,
+    /// Measure the cost split instead (lattices to measure).
+    cost: Option<Vec<usize>>,
+    /// Override of the fields mu0 H_gap \[T\].
+    fields: Option<Vec<f64>>,
+    /// Override of the Mason numbers of the flow curve (empty: ramps only).
+    masons: Option<Vec<f64>>,
+    /// Override of the ramp's strain.
+    ramp_strain: Option<f64>,
 }
 
 fn parse_args() -> Result<Option<Options>, String> {
     let mut opts = Options {
         quick: false,
         out: PathBuf::from("target/clutch"),
+        variants: (0..VARIANTS.len()).collect(),
+        young: YOUNG,
+        strain: None,
+        lattice: None,
+        wall_step: WALL_STEP,
+        phi: PHI,
+        cost: None,
+        fields: None,
+        masons: None,
+        ramp_strain: None,
+    };
+    let list = |v: Option<String>, what: &str| -> Result<Vec<f64>, String> {
+        let v = v.ok_or(format!("{what} needs a comma-separated list (or none)"))?;
+        if v == "none" {
+            return Ok(Vec::new());
+        }
+        v.split(',')
+            .map(|t| match t.trim().parse::<f64>() {
+                Ok(x) if x > 0.0 && x.is_finite() => Ok(x),
+                _ => Err(format!("{what}: {t:?} is not a positive number")),
+            })
+            .collect()
+    };
+    let number = |v: Option<String>, what: &str| -> Result<f64, String> {
+        let v = v.ok_or(format!("{what} needs a value"))?;
+        v.parse::<f64>()
+            .map_err(|e| format!("{what} {v:?}: {e}"))
+            .and_then(|x| {
+                if x > 0.0 && x.is_finite() {
+                    Ok(x)
+                } else {
+                    Err(format!("{what} must be positive and finite, not {x}"))
+                }
+            })
     };
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--quick" => opts.quick = true,
             "--out" => opts.out = PathBuf::from(args.next().ok_or("--out needs a directory")?),
+            "--variants" => {
+                let list = args.next().ok_or("--variants needs a list such as 0,3")?;
+                opts.variants = list
+                    .split(',')
+                    .map(|t| match t.trim().parse::<usize>() {
+                        Ok(k) if k < VARIANTS.len() => Ok(k),
+                        _ => Err(format!(
+                            "--variants: {t:?} is not an index 0..{}",
+                            VARIANTS.len() - 1
+                        )),
+                    })
+                    .collect::<Result<_, _>>()?;
+            }
+            "--young" => opts.young = number(args.next(), "--young")?,
+            "--fields" => {
+                let f = list(args.next(), "--fields")?;
+                if f.is_empty() {
+                    return Err("--fields needs at least one field".into());
+                }
+                opts.fields = Some(f);
+            }
+            "--masons" => opts.masons = Some(list(args.next(), "--masons")?),
+            "--ramp-strain" => opts.ramp_strain = Some(number(args.next(), "--ramp-strain")?),
+            "--phi" => {
+                opts.phi = number(args.next(), "--phi")?;
+                if opts.phi >= 0.5 {
+                    return Err("--phi must be below 0.5 (chains on a square lattice)".into());
+                }
+            }
+            "--cost" => {
+                let list = args
+                    .next()
+                    .ok_or("--cost needs lattice sizes such as 2,3,4,6")?;
+                opts.cost = Some(
+                    list.split(',')
+                        .map(|t| match t.trim().parse::<usize>() {
+                            Ok(k) if k > 0 => Ok(k),
+                            _ => Err(format!("--cost: {t:?} is not a positive lattice size")),
+                        })
+                        .collect::<Result<_, _>>()?,
+                );
+            }
+            "--wall-step" => {
+                opts.wall_step = number(args.next(), "--wall-step")?;
+                if opts.wall_step > 0.05 {
+                    return Err("--wall-step must be at most 0.05 (R per step)".into());
+                }
+            }
+            "--strain" => opts.strain = Some(number(args.next(), "--strain")?),
+            "--lattice" => {
+                let k = number(args.next(), "--lattice")?;
+                if k.fract() != 0.0 {
+                    return Err(format!("--lattice must be a whole number, not {k}"));
+                }
+                opts.lattice = Some(k as usize);
+            }
             "-h" | "--help" => {
                 println!(
-                    "usage: clutch [--quick] [--out DIR]\n\
-                     \x20 --quick    smaller box, two fields, shorter runs (under a minute)\n\
-                     \x20 --out DIR  output directory (default target/clutch)"
+                    "usage: clutch [--quick] [--out DIR] [--variants LIST] [--young Y] \
+                     [--strain S] [--lattice K] [--wall-step F] [--phi PHI] [--cost LIST]\n\
+                     \x20            [--fields LIST] [--masons LIST] [--ramp-strain S]\n\
+                     \x20 --quick          smaller box, two fields, shorter runs (under a minute)\n\
+                     \x20 --out DIR        output directory (default target/clutch)\n\
+                     \x20 --variants LIST  contact models to run, e.g. 0,3 (0 Hertz, 1 friction,\n\
+                     \x20                  2 friction + damping, 3 rigid; default all)\n\
+                     \x20 --young Y        Young's modulus of the soft contacts [Pa] (default 3e7)\n\
+                     \x20 --strain S       strain per flow-curve point, every model\n\
+                     \x20 --lattice K      K x K chains (default 3, quick 2)\n\
+                     \x20 --wall-step F    rigid model: wall motion per step of a point, in R\n\
+                     \x20                  (default 0.04, at most 0.05)\n\
+                     \x20 --phi PHI        volume fraction of the chains (default 0.32)\n\
+                     \x20 --cost LIST      measure the cost of a step split into moments,\n\
+                     \x20                  contacts and the rest for K x K chains, K in LIST\n\
+                     \x20 --fields LIST    applied fields mu0 H_gap [T], e.g. 0.1005\n\
+                     \x20 --masons LIST    Mason numbers of the flow curve, or none (ramps only)\n\
+                     \x20 --ramp-strain S  strain of the yield-stress ramp (default 0.2)"
                 );
                 return Ok(None);
             }
@@ -147,7 +299,11 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(&opts) {
+    let result = match &opts.cost {
+        Some(lattices) => measure_cost(&opts, lattices),
+        None => run(&opts),
+    };
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("\nerror: {e}");
@@ -161,6 +317,189 @@ fn carlson(phi: f64, h: f64) -> f64 {
     271_700.0 * phi.powf(1.5239) * (6.33e-6 * h).tanh()
 }
 
+/// The cost of a step of the clutch scene split into its parts, by subtraction of runs
+/// side by side: the full step (moments solved, dipole forces, contacts, drag); the same
+/// without the dipole slot (no moments are solved: contacts, their neighbour list, drag and
+/// the integrator); the same without contacts either (drag and the integrator: "the
+/// rest"). Moments = full - no dipoles, contacts = no dipoles - neither. At 0.1005 T under
+/// steady shear at Mn = 0.2, one thread, every configuration at the full one's step; the
+/// median over 5 rounds of process CPU time per step. Soft friction (mu = 0.3) and rigid
+/// contacts (its projection is "contacts").
+fn measure_cost(opts: &Options, lattices: &[usize]) -> Result<(), Box<dyn Error>> {
+    let iron = Material::new(Tanh::new(MU0_MS / MU0, CHI)?, -1.0 / 3.0)?;
+    let b = 0.1005;
+    let beta = sphere_contrast(&iron, b / MU0);
+    let rate = 0.2 * 2.0 * MU0 * (beta * b / MU0).powi(2) / ETA;
+    println!(
+        "cost split: mu0 H = {b} T, steady shear at Mn = 0.2 ({rate:.3e} 1/s), magnetic \
+         boundary {}, one thread, Young {:.1e} Pa; CPU per step, median of 5 rounds",
+        MagneticBoundary::Poles,
+        opts.young
+    );
+    println!(
+        "| N | contacts | dt [s] | steps per round | full [ms] | no dipoles [ms] | neither [ms] \
+         | moments [ms] | contacts [ms] | rest [ms] | largest overlap / R |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    for &k in lattices {
+        let (pos, sim_box, spacing, gap) = scene(k, 5, opts.phi)?;
+        for v in [VARIANTS[1], VARIANTS[3]] {
+            let make = |dipoles: bool, contacts: bool| -> Result<System, Box<dyn Error>> {
+                let mut builder = System::builder()
+                    .magnetic_particles(&pos, R, iron.clone())
+                    .applied_field(DVec3::new(0.0, 0.0, b))
+                    .sim_box(sim_box)
+                    .magnetic_boundary(MagneticBoundary::Poles)
+                    .walls(spacing, 0.5 * spacing)
+                    .drag(Stokes::new(ETA)?)
+                    .threads(1)
+                    .integrator(if v.rigid {
+                        Overdamped::rigid(RIGID_TOLERANCE)?
+                    } else {
+                        Overdamped::new()
+                    });
+                if dipoles {
+                    builder = builder.dipoles(DipoleForce::new());
+                }
+                if v.rigid {
+                    builder = builder.contacts(Hertz::new(opts.young, POISSON)?);
+                } else if contacts {
+                    builder = builder.contacts(HertzMindlin::new(opts.young, POISSON, v.friction)?);
+                }
+                Ok(builder.build()?)
+            };
+            let full = make(true, true)?;
+            let dt_rec = full
+                .time_step()
+                .ok_or("the scene gives no time-step estimate")?
+                .recommended();
+            let dt = if v.rigid {
+                dt_rec.min(opts.wall_step * R / (rate * gap))
+            } else {
+                dt_rec
+            };
+            let mut medians = Vec::new();
+            let mut counts = Vec::new();
+            let mut overlap = 0.0f64;
+            let configs: &[(bool, bool)] = if v.rigid {
+                &[(true, true), (false, true)]
+            } else {
+                &[(true, true), (false, true), (false, false)]
+            };
+            for &(dipoles, contacts) in configs {
+                let mut sys = make(dipoles, contacts)?;
+                let shear = ShearProtocol::new(ETA, dt)?;
+                shear.apply(&mut sys, rate)?;
+                let t0 = Instant::now();
+                sys.run(20, dt, |_| {})?;
+                // rounds of about 0.5 s (the CPU clock ticks at 10 ms)
+                let per = t0.elapsed().as_secs_f64() / 20.0;
+                let steps = ((0.5 / per) as u64).clamp(200, 1_000_000);
+                counts.push(steps);
+                let mut rounds = Vec::new();
+                for _ in 0..5 {
+                    let c0 = cputime::cpu_seconds();
+                    sys.run(steps, dt, |_| {})?;
+                    rounds.push((cputime::cpu_seconds() - c0) / steps as f64);
+                    overlap = overlap.max(sys.contacts().max_relative_overlap);
+                }
+                rounds.sort_by(f64::total_cmp);
+                medians.push(rounds[2]);
+            }
+            let ms = |x: f64| format!("{:.4}", x * 1e3);
+            let (full_c, no_dip) = (medians[0], medians[1]);
+            let (neither, contacts, rest) = if v.rigid {
+                ("-".to_string(), "(with the rest)".to_string(), ms(no_dip))
+            } else {
+                (ms(medians[2]), ms(no_dip - medians[2]), ms(medians[2]))
+            };
+            println!(
+                "| {} | {} | {dt:.3e} | {} | {} | {} | {neither} | {} | {contacts} | {rest} \
+                 | {overlap:.2e} |",
+                pos.len(),
+                if v.rigid { "rigid" } else { "soft, friction" },
+                counts
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(" / "),
+                ms(full_c),
+                ms(no_dip),
+                ms(full_c - no_dip),
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Positions \[m\], box, lattice spacing \[m\] and gap \[m\] of a prepared scene.
+type Scene = (Vec<DVec3>, SimBox, f64, f64);
+
+/// The prepared scene: `lattice` x `lattice` straight chains of `k` touching spheres
+/// spanning the gap at volume fraction `phi`; returns the positions, the box, the lattice
+/// spacing (also the wall spheres' spacing) \[m\] and the gap \[m\].
+fn scene(lattice: usize, k: usize, phi: f64) -> Result<Scene, Box<dyn Error>> {
+    // Scene: straight chains of touching spheres spanning the gap (the structure a field
+    // builds; forming it from a random suspension takes ~1e5 steps at these time steps),
+    // on a square lattice whose spacing a gives phi in the box between the wall planes.
+    // The wall layers are square lattices of touching spheres of the same spacing a (radius
+    // a / 2), and each chain stands in a hollow of four wall spheres at both ends, touching
+    // them: a = sqrt(k V / (phi h)) and
+    // h = 2 h_touch + (k - 1) 2R, solved by a few fixed-point passes.
+    let bond = 2.0 * R * (1.0 + 1e-3);
+    let v_part = mrfluid::consts::sphere_volume(R);
+    let (mut spacing, mut h_touch, mut gap) = (1.2e-6, 0.5e-6, 6e-6);
+    for _ in 0..50 {
+        let l = spacing / 2f64.sqrt();
+        // touching wall spheres: radius a / 2
+        h_touch = ((R + 0.5 * spacing).powi(2) - l * l).max(0.0).sqrt();
+        gap = 2.0 * (h_touch + 1e-9) + (k - 1) as f64 * bond;
+        spacing = (k as f64 * v_part / (phi * gap)).sqrt();
+    }
+    let side = spacing * lattice as f64;
+    let sim_box = SimBox::slab(side, side, 0.0, gap)?;
+    let probe_walls = System::builder()
+        .non_magnetic_particles(&[DVec3::new(0.5 * side, 0.5 * side, 0.5 * gap)], R)
+        .sim_box(sim_box)
+        .walls(spacing, 0.5 * spacing)
+        .build()?;
+    let origin = probe_walls.positions()[probe_walls.walls().particles.lower.start];
+    let mut pos = Vec::new();
+    for i in 0..lattice {
+        for j in 0..lattice {
+            for c in 0..k {
+                pos.push(DVec3::new(
+                    origin.x + (i as f64 + 0.5) * spacing,
+                    origin.y + (j as f64 + 0.5) * spacing,
+                    h_touch + 1e-9 + c as f64 * bond,
+                ));
+            }
+        }
+    }
+    Ok((pos, sim_box, spacing, gap))
+}
+
+/// The flow curve of points run one by one (each at its own time step): the Bingham fit
+/// with the rule of `ShearProtocol::flow_curve` (weighted by the errors only when every
+/// point has an error above 1e-6 of its stress).
+fn fit_curve(sys: &System, beta: f64, points: Vec<FlowPoint>) -> FlowCurve {
+    let x: Vec<f64> = points.iter().map(|p| p.shear_rate).collect();
+    let y: Vec<f64> = points.iter().map(|p| p.shear_stress).collect();
+    let e: Vec<f64> = points.iter().map(|p| p.shear_stress_error).collect();
+    let weights = e
+        .iter()
+        .zip(&y)
+        .all(|(s, t)| *s > 1e-6 * t.abs())
+        .then_some(e.as_slice());
+    FlowCurve {
+        field: sys.applied_field().length(),
+        beta,
+        bingham: bingham_fit(&x, &y, weights).ok(),
+        points,
+        boundary: sys.magnetic_boundary(),
+    }
+}
+
 /// What one variant gave at one field.
 struct FieldResult {
     field: f64,
@@ -168,6 +507,7 @@ struct FieldResult {
     curve: FlowCurve,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn build(
     pos: &[DVec3],
     sim_box: SimBox,
@@ -175,6 +515,7 @@ fn build(
     iron: &Material,
     v: Variant,
     b: f64,
+    young: f64,
 ) -> Result<System, Box<dyn Error>> {
     let builder = System::builder()
         .magnetic_particles(pos, R, iron.clone())
@@ -184,11 +525,15 @@ fn build(
         .walls(wall_spacing, 0.5 * wall_spacing)
         .dipoles(DipoleForce::new())
         .drag(Stokes::new(ETA)?)
-        .integrator(Overdamped::new());
+        .integrator(if v.rigid {
+            Overdamped::rigid(RIGID_TOLERANCE)?
+        } else {
+            Overdamped::new()
+        });
     let builder = if v.friction == 0.0 {
-        builder.contacts(Hertz::new(YOUNG, POISSON)?)
+        builder.contacts(Hertz::new(young, POISSON)?)
     } else {
-        let law = HertzMindlin::new(YOUNG, POISSON, v.friction)?;
+        let law = HertzMindlin::new(young, POISSON, v.friction)?;
         match v.restitution {
             Some(e) => builder.contacts(law.with_restitution(e)?),
             None => builder.contacts(law),
@@ -205,6 +550,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             fields: vec![0.1005, 0.2],
             masons: vec![0.1, 0.2, 0.4],
             strain: 0.15,
+            rigid_strain: 1.0,
             rest_steps: 100,
             ramp_mason: 0.05,
             ramp_strain: 0.1,
@@ -216,64 +562,58 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             fields: vec![0.0578, 0.1005, 0.2],
             masons: vec![0.05, 0.1, 0.2, 0.4],
             strain: 0.5,
+            rigid_strain: 10.0,
             rest_steps: 200,
             ramp_mason: 0.02,
             ramp_strain: 0.2,
         }
     };
+    let mut setup = setup;
+    if let Some(k) = opts.lattice {
+        setup.lattice = k;
+    }
+    if let Some(f) = &opts.fields {
+        setup.fields = f.clone();
+    }
+    if let Some(m) = &opts.masons {
+        setup.masons = m.clone();
+    }
+    if let Some(e) = opts.ramp_strain {
+        setup.ramp_strain = e;
+    }
+    if let Some(e) = opts.strain {
+        setup.strain = e;
+        setup.rigid_strain = e;
+    }
+    let young = opts.young;
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| format!("cannot create {}: {e}", opts.out.display()))?;
     let t_start = Instant::now();
-    // Scene: straight chains of touching spheres spanning the gap (the structure a field
-    // builds; forming it from a random suspension takes ~1e5 steps at these time steps),
-    // on a square lattice whose spacing a gives phi in the box between the wall planes.
-    // The wall layers are square lattices of touching spheres of the same spacing a (radius
-    // a / 2), and each chain stands in a hollow of four wall spheres at both ends, touching
-    // them: a = sqrt(k V / (phi h)) and
-    // h = 2 h_touch + (k - 1) 2R, solved by a few fixed-point passes.
-    let bond = 2.0 * R * (1.0 + 1e-3);
-    let k = setup.per_chain;
-    let v_part = mrfluid::consts::sphere_volume(R);
-    let (mut spacing, mut h_touch, mut gap) = (1.2e-6, 0.5e-6, 6e-6);
-    for _ in 0..50 {
-        let l = spacing / 2f64.sqrt();
-        // touching wall spheres: radius a / 2
-        h_touch = ((R + 0.5 * spacing).powi(2) - l * l).max(0.0).sqrt();
-        gap = 2.0 * (h_touch + 1e-9) + (k - 1) as f64 * bond;
-        spacing = (k as f64 * v_part / (PHI * gap)).sqrt();
-    }
-    let side = spacing * setup.lattice as f64;
-    let sim_box = SimBox::slab(side, side, 0.0, gap)?;
-    let probe_walls = System::builder()
-        .non_magnetic_particles(&[DVec3::new(0.5 * side, 0.5 * side, 0.5 * gap)], R)
-        .sim_box(sim_box)
-        .walls(spacing, 0.5 * spacing)
-        .build()?;
-    let origin = probe_walls.positions()[probe_walls.walls().particles.lower.start];
-    let mut pos = Vec::new();
-    for i in 0..setup.lattice {
-        for j in 0..setup.lattice {
-            for c in 0..k {
-                pos.push(DVec3::new(
-                    origin.x + (i as f64 + 0.5) * spacing,
-                    origin.y + (j as f64 + 0.5) * spacing,
-                    h_touch + 1e-9 + c as f64 * bond,
-                ));
-            }
-        }
-    }
+    let (pos, sim_box, spacing, gap) = scene(setup.lattice, setup.per_chain, opts.phi)?;
+    let side = sim_box.lengths().x;
     let wall_spacing = spacing;
     let n = pos.len();
     let phi = n as f64 * mrfluid::consts::sphere_volume(R) / (side * side * gap);
     let iron = Material::new(Tanh::new(MU0_MS / MU0, CHI)?, -1.0 / 3.0)?;
     let b_max = setup.fields.iter().copied().fold(0.0, f64::max);
-    let probe = build(&pos, sim_box, wall_spacing, &iron, VARIANTS[1], b_max)?;
+    let probe = build(
+        &pos,
+        sim_box,
+        wall_spacing,
+        &iron,
+        VARIANTS[1],
+        b_max,
+        young,
+    )?;
     let walls = probe.walls().particles;
     println!(
         "clutch: {n} iron spheres (R = {} um, tanh law mu0 Ms = {MU0_MS} T, chi = {CHI}) at phi \
          = {phi:.3}, box {:.1} x {:.1} um, gap {:.1} um, {} wall spheres; magnetic boundary {} \
-         ({}); eta = {ETA} Pa s; Young {YOUNG:.1e} Pa, nu = {POISSON}; dt = the recommended \
-         step of each variant and field (System::time_step)",
+         ({}); eta = {ETA} Pa s; Young {young:.1e} Pa, nu = {POISSON}; rigid tolerance \
+         {RIGID_TOLERANCE:e} R; dt = the recommended step of each variant and field \
+         (System::time_step), for the rigid variant at most what moves the wall {} R per step \
+         at each point's rate (at rest and in the ramp: strain {RIGID_RAMP_STRAIN_STEP:e} per \
+         ramp step)",
         R * 1e6,
         side * 1e6,
         side * 1e6,
@@ -281,12 +621,18 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         walls.lower.len() + walls.upper.len(),
         probe.magnetic_boundary(),
         probe.field_method_name(),
+        opts.wall_step,
     );
     drop(probe);
     println!(
         "protocol per field: {} steps at rest, ramp at Mn = {} to strain {}, flow curve at Mn = \
-         {:?}, strain {} per point",
-        setup.rest_steps, setup.ramp_mason, setup.ramp_strain, setup.masons, setup.strain
+         {:?}, strain {} per point ({} rigid)",
+        setup.rest_steps,
+        setup.ramp_mason,
+        setup.ramp_strain,
+        setup.masons,
+        setup.strain,
+        setup.rigid_strain
     );
     let csv = |name: &str, cols: &[(&str, &str)]| -> Result<_, Box<dyn Error>> {
         let path = opts.out.join(name);
@@ -342,19 +688,40 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         ],
     )?;
 
-    let mut all: Vec<Vec<FieldResult>> = Vec::new();
+    let mut all: Vec<(usize, Vec<FieldResult>)> = Vec::new();
     let mut steps_total = 0u64;
     let mut cpu_steps = Vec::new();
-    for (vi, &v) in VARIANTS.iter().enumerate() {
+    for &vi in &opts.variants {
+        let v = VARIANTS[vi];
         let mut results = Vec::new();
         for &b in &setup.fields {
             // every field starts from the prepared chains (a field applied to the fluid at
             // rest), not from the state the previous field's flow curve left
-            let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, b)?;
-            let dt = sys
+            let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, b, young)?;
+            let dt_rec = sys
                 .time_step()
                 .ok_or("the scene gives no time-step estimate")?
                 .recommended();
+            let beta = sphere_contrast(&iron, b / MU0);
+            // Mn = eta gamma_dot / (2 mu0 beta^2 H^2): the rate of a Mason number
+            let rate_of = |mn: f64| mn * 2.0 * MU0 * (beta * b / MU0).powi(2) / ETA;
+            // the step that moves the wall wall_step R at `rate`
+            let wall_dt = |rate: f64| opts.wall_step * R / (rate * gap);
+            let ramp_rate = rate_of(setup.ramp_mason);
+            // soft contacts: one step for the whole run, the recommended one (it is far
+            // below the wall limit); rigid: at rest and in the ramp the recommended one capped
+            // at a strain of RIGID_RAMP_STRAIN_STEP per step of the ramp, each flow-curve
+            // point its own (below)
+            let dt = if v.rigid {
+                dt_rec.min(RIGID_RAMP_STRAIN_STEP / ramp_rate)
+            } else {
+                dt_rec
+            };
+            let strain_per_point = if v.rigid {
+                setup.rigid_strain
+            } else {
+                setup.strain
+            };
             let shear = ShearProtocol::new(ETA, dt)?;
             let label = format!("{} {b} T", v.name);
             let mut bar = Bar::new(label);
@@ -363,28 +730,38 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 .steady_until(&mut sys, 0.0, setup.rest_steps, |p| bar.observe(p))?
                 .into_result()?;
             let per_step = t_rest.elapsed().as_secs_f64() / setup.rest_steps as f64;
-            let beta = sphere_contrast(&iron, b / MU0);
-            // Mn = eta gamma_dot / (2 mu0 beta^2 H^2): the rate of a Mason number
-            let rate_of = |mn: f64| mn * 2.0 * MU0 * (beta * b / MU0).powi(2) / ETA;
             let ramp = shear
-                .strain_ramp_until(
-                    &mut sys,
-                    rate_of(setup.ramp_mason),
-                    setup.ramp_strain,
-                    |p| bar.observe(p),
-                )?
+                .strain_ramp_until(&mut sys, ramp_rate, setup.ramp_strain, |p| bar.observe(p))?
                 .into_result()?;
             let rates: Vec<f64> = setup.masons.iter().map(|m| rate_of(*m)).collect();
-            let curve = shear
-                .flow_curve_until(&mut sys, beta, &rates, setup.strain, |p| bar.observe(p))?
-                .into_result()?;
-            bar.finish();
-            let steps = setup.rest_steps
-                + ramp.series.len() as u64 * shear.sample_every()
-                + rates
+            let (curve, curve_steps) = if v.rigid {
+                // one protocol per point, each at the largest step its rate allows
+                let mut points = Vec::new();
+                let mut steps = 0;
+                for &rate in &rates {
+                    let point = ShearProtocol::new(ETA, dt_rec.min(wall_dt(rate)))?;
+                    steps += point.point_steps(rate, strain_per_point);
+                    let c = point
+                        .flow_curve_until(&mut sys, beta, &[rate], strain_per_point, |p| {
+                            bar.observe(p)
+                        })?
+                        .into_result()?;
+                    points.extend(c.points);
+                }
+                (fit_curve(&sys, beta, points), steps)
+            } else {
+                let c = shear
+                    .flow_curve_until(&mut sys, beta, &rates, strain_per_point, |p| bar.observe(p))?
+                    .into_result()?;
+                let steps = rates
                     .iter()
-                    .map(|g| shear.point_steps(*g, setup.strain))
+                    .map(|g| shear.point_steps(*g, strain_per_point))
                     .sum::<u64>();
+                (c, steps)
+            };
+            bar.finish();
+            let steps =
+                setup.rest_steps + ramp.series.len() as u64 * shear.sample_every() + curve_steps;
             steps_total += steps;
             cpu_steps.push((v.name, b, dt, steps, per_step));
             let h = b / MU0;
@@ -454,7 +831,8 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 "[{}] mu0 H = {b} T (H = {:.0} kA/m): rest tau {:.3e} Pa; static {:.4e} Pa at \
                  strain {:.3}{}; Bingham tau_y = {ty:.4e} +- {tye:.2e} Pa, eta_pl = {epl:.3e} \
                  Pa s (chi2/dof {chi2:.2}); Carlson {:.4e} Pa; largest overlap {overlap:.3e} R; \
-                 {:.0} s; dt {dt:.3e} s, {steps} steps ({:.2} ms per step at rest)",
+                 {:.0} s; dt {dt:.3e} s (recommended {dt_rec:.3e} s{}), {steps} steps ({:.2} ms \
+                 per step at rest)",
                 v.name,
                 h / 1e3,
                 rest.shear_stress.mean,
@@ -467,6 +845,17 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 },
                 carlson(phi, h),
                 t_start.elapsed().as_secs_f64(),
+                if v.rigid {
+                    format!(
+                        "; points at {:?} s",
+                        rates
+                            .iter()
+                            .map(|r| format!("{:.3e}", dt_rec.min(wall_dt(*r))))
+                            .collect::<Vec<_>>()
+                    )
+                } else {
+                    String::new()
+                },
                 per_step * 1e3
             );
             for p in &curve.points {
@@ -491,18 +880,24 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 curve,
             });
         }
-        all.push(results);
+        all.push((vi, results));
     }
     flow_csv.flush()?;
     yield_csv.flush()?;
     ramp_csv.flush()?;
 
-    // flow curves of the friction variant, one series per field
-    let main = &all[1];
+    // flow curves of the rigid variant if it ran (its points run longest), else the
+    // friction variant, else the first that ran; one series per field
+    let (main_vi, main) = all
+        .iter()
+        .find(|(vi, _)| VARIANTS[*vi].rigid)
+        .or_else(|| all.iter().find(|(vi, _)| *vi == 1))
+        .or(all.first())
+        .ok_or("no contact model ran")?;
     let mut flow_plot = Plot::new(
         format!(
             "Flow curves, φ = {phi:.2}, N = {n}, ideal poles ({})",
-            VARIANTS[1].name
+            VARIANTS[*main_vi].name
         ),
         Axis::linear("shear rate γ̇ [1/s]"),
         Axis::linear("wall shear stress τ [Pa]"),
@@ -583,7 +978,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         .color(6)
         .marker(Marker::Square),
     );
-    for (vi, res) in all.iter().enumerate() {
+    for (vi, res) in all.iter().map(|(vi, r)| (*vi, r)) {
         let pts: Vec<(f64, f64)> = res
             .iter()
             .filter_map(|r| {

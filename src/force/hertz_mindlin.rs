@@ -145,6 +145,26 @@ fn calibrated_prefactor(e: f64) -> f64 {
 /// [`with_inverse_masses`](crate::ForceContext::with_inverse_masses)) gets no damping; the
 /// system always gives the masses.
 ///
+/// # Energy
+/// Each evaluation reports ([`PairForce::dissipated`], [`PairForce::spring_energy`]) the
+/// energy the pair dissipated over $\Delta t$,
+///
+/// $$ \Delta W = (F_n - F_n^\mathrm{el})\\,\dot\xi\\,\Delta t +
+///    c_t|\mathbf v_t|^2\Delta t + \tfrac12 k_t\left(|\mathbf s_\mathrm{trial}|^2 -
+///    |\mathbf s|^2\right), $$
+///
+/// with $F_n^\mathrm{el}$ the elastic Hertz force, $\dot\xi = -\mathbf v_{ij}\cdot
+/// \hat{\mathbf n}$ the closing speed (so the first term is the normal damping's work,
+/// also where the clip at $F_n = 0$ acts) and $\mathbf s_\mathrm{trial}$ the stretched
+/// spring before a slip reset (the last term is zero while the contact sticks and
+/// $\tfrac12 k_t|\mathbf s_\mathrm{trial}|^2 - \tfrac12(\mu F_n)^2/k_t$ when it slides
+/// without damping), and the spring's energy $\tfrac12 k_t|\mathbf s|^2$ after it. The
+/// system sums both (`System::contact_dissipation`, `System::tangential_spring_energy`),
+/// which closes the energy balance of a frictional run up to the time-step error and the
+/// spring's non-conservative part: $k_t \propto \sqrt\xi$ changes with the overlap at a
+/// fixed elongation, which no term here accounts for (`tests/stress.rs` measures the whole
+/// residual at 1.7e-3 of the dissipation in a sheared suspension).
+///
 /// # Time step
 /// $k_t/k_n = 2(1-\nu)/(2-\nu)$ ([`ContactLaw::tangential_stiffness_ratio`], 0.82 for
 /// $\nu = 0.3$); the tangential mode of two free solid spheres is stiffened by translation

@@ -3,7 +3,9 @@
 //! Coulomb bound and slides at exactly $\mu F_n$; frictional collisions conserve the total
 //! angular momentum; damping gives the requested restitution; a free sphere in Couette flow
 //! spins at half the shear rate; a sphere rolling on a wall sphere rolls without slip,
-//! $v = \omega a$.
+//! $v = \omega a$; the contacts' dissipation matches the Coulomb work and a damped
+//! collision's loss; the tangential history does not allocate per evaluation (a counting
+//! allocator); a sheared frictional suspension is bitwise the same on 1 and 2 threads.
 
 mod dem_common;
 

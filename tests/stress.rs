@@ -2,7 +2,8 @@
 //! solvent (`System::walls`): hand-computed virials, the affine strain derivative of the
 //! contact energy, the open-boundary magnetic pair sum, the pure solvent between moving
 //! walls, the virial against the wall stress in steady shear, the energy balance of steady
-//! shear, virtual work of a chain between ideal poles, and thread parity.
+//! shear (frictionless, and with friction and damping through the contacts' dissipation),
+//! virtual work of a chain between ideal poles, and thread parity.
 
 use mrfluid::glam::{DMat3, DVec3};
 use mrfluid::{
@@ -634,9 +635,9 @@ fn powers(sys: &System, eta: f64, speed: f64, h: f64) -> [f64; 3] {
 /// with re-solved moments, Hertz), to 1 % of the dissipation. Powers are
 /// integrated by the trapezoidal rule over the steps; dt = 2.5e-10 s is 1/90 of the Stokes
 /// relaxation time, so velocity Verlet's energy error is far below the tolerance. Hertz
-/// contacts without damping or friction: the drag is the only dissipation here (a
-/// frictional law's dissipation and spring energy are not observable from outside; not
-/// covered). The open magnetic boundary's energy jumps when a particle wraps across a
+/// contacts without damping or friction: the drag is the only dissipation here (the
+/// frictional, damped case is [`energy_balance_in_shear_with_friction_and_damping`]). The
+/// open magnetic boundary's energy jumps when a particle wraps across a
 /// periodic face: the test checks that none does in the window.
 #[test]
 fn energy_balance_in_shear() {

@@ -145,6 +145,26 @@ fn calibrated_prefactor(e: f64) -> f64 {
 /// [`with_inverse_masses`](crate::ForceContext::with_inverse_masses)) gets no damping; the
 /// system always gives the masses.
 ///
+/// # Energy
+/// Each evaluation reports ([`PairForce::dissipated`], [`PairForce::spring_energy`]) the
+/// energy the pair dissipated over $\Delta t$,
+///
+/// $$ \Delta W = (F_n - F_n^\mathrm{el})\\,\dot\xi\\,\Delta t +
+///    c_t|\mathbf v_t|^2\Delta t + \tfrac12 k_t\left(|\mathbf s_\mathrm{trial}|^2 -
+///    |\mathbf s|^2\right), $$
+///
+/// with $F_n^\mathrm{el}$ the elastic Hertz force, $\dot\xi = -\mathbf v_{ij}\cdot
+/// \hat{\mathbf n}$ the closing speed (so the first term is the normal damping's work,
+/// also where the clip at $F_n = 0$ acts) and $\mathbf s_\mathrm{trial}$ the stretched
+/// spring before a slip reset (the last term is zero while the contact sticks and
+/// $\tfrac12 k_t|\mathbf s_\mathrm{trial}|^2 - \tfrac12(\mu F_n)^2/k_t$ when it slides
+/// without damping), and the spring's energy $\tfrac12 k_t|\mathbf s|^2$ after it. The
+/// system sums both (`System::contact_dissipation`, `System::tangential_spring_energy`),
+/// which closes the energy balance of a frictional run up to the time-step error and the
+/// spring's non-conservative part: $k_t \propto \sqrt\xi$ changes with the overlap at a
+/// fixed elongation, which no term here accounts for (`tests/stress.rs` measures the whole
+/// residual at 1.7e-3 of the dissipation in a sheared suspension).
+///
 /// # Time step
 /// $k_t/k_n = 2(1-\nu)/(2-\nu)$ ([`ContactLaw::tangential_stiffness_ratio`], 0.82 for
 /// $\nu = 0.3$); the tangential mode of two free solid spheres is stiffened by translation
@@ -332,7 +352,10 @@ impl ContactLaw for HertzMindlin {
             _ => (0.0, 0.0),
         };
         let closing = -pair.relative_velocity.dot(n);
-        let f_n = (self.normal.force_magnitude(pair.r_i, pair.r_j, xi) + c_n * closing).max(0.0);
+        let f_el = self.normal.force_magnitude(pair.r_i, pair.r_j, xi);
+        let f_n = (f_el + c_n * closing).max(0.0);
+        // the normal damping force f_n - f_el against the closing speed (clipped included)
+        let mut dissipated = (f_n - f_el) * closing * pair.time_step;
         let (arm_i, arm_j) = (pair.r_i - 0.5 * xi, pair.r_j - 0.5 * xi);
         let v_c = pair.contact_velocity(arm_i, arm_j);
         let v_t = v_c - v_c.dot(n) * n;
@@ -347,10 +370,16 @@ impl ContactLaw for HertzMindlin {
         let mut f_t = -k_t * s - c_t * v_t;
         let bound = self.friction * f_n;
         let f_t_len = f_t.length();
+        let spring_energy_trial = 0.5 * k_t * s.length_squared();
+        let mut spring_energy = spring_energy_trial;
         if f_t_len > bound {
             f_t *= bound / f_t_len;
             s = -(f_t + c_t * v_t) / k_t;
+            spring_energy = 0.5 * k_t * s.length_squared();
+            // what the slip reset took out of the spring
+            dissipated += spring_energy_trial - spring_energy;
         }
+        dissipated += c_t * v_t.length_squared() * pair.time_step;
         history.tangential_displacement = s;
         let lever = n.cross(f_t);
         let (mut torque_i, mut torque_j) = (-arm_i * lever, -arm_j * lever);
@@ -364,11 +393,9 @@ impl ContactLaw for HertzMindlin {
                 torque_j -= t_r;
             }
         }
-        PairForce {
-            force: f_n * n + f_t,
-            torque_i,
-            torque_j,
-        }
+        PairForce::central(f_n * n + f_t)
+            .with_torques(torque_i, torque_j)
+            .with_energies(dissipated, spring_energy)
     }
 
     /// The elastic energy of the normal part ([`Hertz::energy_of`]); the tangential spring's

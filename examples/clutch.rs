@@ -39,6 +39,7 @@ use std::time::Instant;
 
 use mrfluid::glam::DVec3;
 use mrfluid::io::CsvWriter;
+use mrfluid::near_contact::NearContact;
 use mrfluid::shear::{
     bingham_fit, sphere_contrast, FlowCurve, FlowPoint, ShearProtocol, StrainRamp,
 };
@@ -159,6 +160,8 @@ struct Options {
     masons: Option<Vec<f64>>,
     /// Override of the ramp's strain.
     ramp_strain: Option<f64>,
+    /// Gap cut-off in radii of the near-contact correction (`None`: point dipoles).
+    near: Option<f64>,
 }
 
 fn parse_args() -> Result<Option<Options>, String> {
@@ -175,6 +178,7 @@ fn parse_args() -> Result<Option<Options>, String> {
         fields: None,
         masons: None,
         ramp_strain: None,
+        near: None,
     };
     let list = |v: Option<String>, what: &str| -> Result<Vec<f64>, String> {
         let v = v.ok_or(format!("{what} needs a comma-separated list (or none)"))?;
@@ -254,6 +258,11 @@ fn parse_args() -> Result<Option<Options>, String> {
                 }
             }
             "--strain" => opts.strain = Some(number(args.next(), "--strain")?),
+            "--near-contact" => {
+                let gc = number(args.next(), "--near-contact")?;
+                NearContact::new(gc).map_err(|e| format!("--near-contact {gc}: {e}"))?;
+                opts.near = Some(gc);
+            }
             "--lattice" => {
                 let k = number(args.next(), "--lattice")?;
                 if k.fract() != 0.0 {
@@ -280,7 +289,10 @@ fn parse_args() -> Result<Option<Options>, String> {
                      \x20                  contacts and the rest for K x K chains, K in LIST\n\
                      \x20 --fields LIST    applied fields mu0 H_gap [T], e.g. 0.1005\n\
                      \x20 --masons LIST    Mason numbers of the flow curve, or none (ramps only)\n\
-                     \x20 --ramp-strain S  strain of the yield-stress ramp (default 0.2)"
+                     \x20 --ramp-strain S  strain of the yield-stress ramp (default 0.2)\n\
+                     \x20 --near-contact GC  solve the moments with the near-contact correction\n\
+                     \x20                  (mrfluid::near_contact, gap cut-off GC radii, e.g. 1;\n\
+                     \x20                  pole images corrected too); default point dipoles"
                 );
                 return Ok(None);
             }
@@ -516,6 +528,7 @@ fn build(
     v: Variant,
     b: f64,
     young: f64,
+    near: Option<f64>,
 ) -> Result<System, Box<dyn Error>> {
     let builder = System::builder()
         .magnetic_particles(pos, R, iron.clone())
@@ -538,6 +551,10 @@ fn build(
             Some(e) => builder.contacts(law.with_restitution(e)?),
             None => builder.contacts(law),
         }
+    };
+    let builder = match near {
+        Some(gc) => builder.near_contact(NearContact::new(gc)?),
+        None => builder,
     };
     Ok(builder.build()?)
 }
@@ -604,6 +621,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         VARIANTS[1],
         b_max,
         young,
+        opts.near,
     )?;
     let walls = probe.walls().particles;
     println!(
@@ -697,7 +715,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
         for &b in &setup.fields {
             // every field starts from the prepared chains (a field applied to the fluid at
             // rest), not from the state the previous field's flow curve left
-            let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, b, young)?;
+            let mut sys = build(&pos, sim_box, wall_spacing, &iron, v, b, young, opts.near)?;
             let dt_rec = sys
                 .time_step()
                 .ok_or("the scene gives no time-step estimate")?

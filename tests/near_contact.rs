@@ -386,6 +386,42 @@ fn mixed_cluster() -> Vec<DVec3> {
     ]
 }
 
+/// Asserts that `forces` (from `op` at `pos`, `moments`) are minus the central-difference
+/// gradient of the fixed-moment energy -1/2 sum m_i . B_i; returns the largest force.
+fn assert_forces_are_the_energy_gradient(
+    op: &mut dyn FieldOperator,
+    pos: &[DVec3],
+    moments: &[DVec3],
+    forces: &[DVec3],
+) -> f64 {
+    let n = pos.len();
+    let mut energy = |p: &[DVec3]| {
+        let mut bb = vec![DVec3::ZERO; n];
+        op.fields(p, moments, &mut bb);
+        -0.5 * moments.iter().zip(&bb).map(|(m, x)| m.dot(*x)).sum::<f64>()
+    };
+    let h = 1e-6 * A;
+    let scale = forces.iter().map(|v| v.length()).fold(0.0, f64::max);
+    for i in 0..n {
+        for axis in 0..3 {
+            let mut dp = DVec3::ZERO;
+            dp[axis] = h;
+            let (mut p1, mut p2) = (pos.to_vec(), pos.to_vec());
+            p1[i] += dp;
+            p2[i] -= dp;
+            let fd = -(energy(&p1) - energy(&p2)) / (2.0 * h);
+            // central difference: truncation (h/A)^2 ~ 1e-12, rounding eps E / h ~ 1e-10
+            // of the force scale: 1e-7
+            assert!(
+                (fd - forces[i][axis]).abs() < 1e-7 * scale,
+                "particle {i} axis {axis}: {fd} vs {}",
+                forces[i][axis]
+            );
+        }
+    }
+    scale
+}
+
 #[test]
 fn forces_are_minus_the_gradient_of_the_energy_at_fixed_moments() {
     let pos = mixed_cluster();
@@ -407,30 +443,7 @@ fn forces_are_minus_the_gradient_of_the_energy_at_fixed_moments() {
     let mut b2 = vec![DVec3::ZERO; n];
     op.fields(&pos, &moments, &mut b2);
     assert_eq!(b, b2);
-    let mut energy = |p: &[DVec3]| {
-        let mut bb = vec![DVec3::ZERO; n];
-        op.fields(p, &moments, &mut bb);
-        -0.5 * moments.iter().zip(&bb).map(|(m, x)| m.dot(*x)).sum::<f64>()
-    };
-    let h = 1e-6 * A;
-    let scale = f.iter().map(|v| v.length()).fold(0.0, f64::max);
-    for i in 0..n {
-        for axis in 0..3 {
-            let mut dp = DVec3::ZERO;
-            dp[axis] = h;
-            let (mut p1, mut p2) = (pos.clone(), pos.clone());
-            p1[i] += dp;
-            p2[i] -= dp;
-            let fd = -(energy(&p1) - energy(&p2)) / (2.0 * h);
-            // central difference: truncation (h/A)^2 ~ 1e-12, rounding eps E / h ~ 1e-10
-            // of the force scale: 1e-7
-            assert!(
-                (fd - f[i][axis]).abs() < 1e-7 * scale,
-                "particle {i} axis {axis}: {fd} vs {}",
-                f[i][axis]
-            );
-        }
-    }
+    let scale = assert_forces_are_the_energy_gradient(&mut op, &pos, &moments, &f);
     // Newton's third law: the forces sum to zero (rounding of the largest pair force)
     let total: DVec3 = f.iter().copied().sum();
     assert!(total.length() < 1e-13 * scale * n as f64, "{total}");
@@ -1127,29 +1140,7 @@ fn pole_image_corrections_are_the_energy_gradient_and_carry_no_lateral_force() {
         "{}",
         op.corrected_image_pairs()
     );
-    let mut energy = |p: &[DVec3]| {
-        let mut bb = vec![DVec3::ZERO; n];
-        op.fields(p, &moments, &mut bb);
-        -0.5 * moments.iter().zip(&bb).map(|(m, x)| m.dot(*x)).sum::<f64>()
-    };
-    let dh = 1e-6 * A;
-    let scale = f.iter().map(|v| v.length()).fold(0.0, f64::max);
-    for i in 0..n {
-        for axis in 0..3 {
-            let mut dp = DVec3::ZERO;
-            dp[axis] = dh;
-            let (mut p1, mut p2) = (pos.clone(), pos.clone());
-            p1[i] += dp;
-            p2[i] -= dp;
-            let fd = -(energy(&p1) - energy(&p2)) / (2.0 * dh);
-            // central difference as in the free-space test: 1e-7 of the force scale
-            assert!(
-                (fd - f[i][axis]).abs() < 1e-7 * scale,
-                "particle {i} axis {axis}: {fd} vs {}",
-                f[i][axis]
-            );
-        }
-    }
+    let scale = assert_forces_are_the_energy_gradient(&mut op, &pos, &moments, &f);
     let total: DVec3 = f.iter().copied().sum();
     assert!(
         total.x.abs() < 1e-13 * scale * n as f64 && total.y.abs() < 1e-13 * scale * n as f64,

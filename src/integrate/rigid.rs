@@ -272,12 +272,9 @@ impl RigidContacts {
                 if !apply {
                     return;
                 }
-                let total = (held + c / w).max(0.0);
-                let s = total - held;
-                if s == 0.0 {
+                let Some(s) = push_impulse(&mut impulses[k], c, w) else {
                     return;
-                }
-                impulses[k] = total;
+                };
                 positions[i].z += sign * (w * s);
                 let f = sign * (s * inv_dt);
                 forces[i].z += f;
@@ -306,14 +303,9 @@ impl RigidContacts {
             if !apply {
                 return;
             }
-            // the accumulated impulse stays repulsive: a pair pushed too far in an earlier
-            // sweep is drawn back, never pulled together beyond what it was pushed
-            let total = (held + c / w).max(0.0);
-            let s = total - held;
-            if s == 0.0 {
+            let Some(s) = push_impulse(&mut impulses[k], c, w) else {
                 return;
-            }
-            impulses[k] = total;
+            };
             // coincident centres: a fixed direction keeps the result deterministic
             let n = if dist > 0.0 { d / dist } else { DVec3::Z };
             positions[i] += (wi * s) * n;
@@ -385,6 +377,20 @@ impl RigidContacts {
             moved: true,
         }
     }
+}
+
+/// Adds the correction of constraint value `c` \[m\] (mobility sum `w` \[s/kg\]) to the
+/// accumulated `impulse` of a constraint, keeping it repulsive: a constraint pushed too far
+/// in an earlier sweep is drawn back, never pulled beyond what it was pushed. Returns the
+/// increment, or `None` when it is zero (nothing moves).
+fn push_impulse(impulse: &mut f64, c: f64, w: f64) -> Option<f64> {
+    let total = (*impulse + c / w).max(0.0);
+    let s = total - *impulse;
+    if s == 0.0 {
+        return None;
+    }
+    *impulse = total;
+    Some(s)
 }
 
 /// The fixed inputs of a projection (radii, mobilities, candidate pairs, box).

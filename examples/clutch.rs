@@ -40,9 +40,7 @@ use std::time::Instant;
 use mrfluid::glam::DVec3;
 use mrfluid::io::CsvWriter;
 use mrfluid::near_contact::NearContact;
-use mrfluid::shear::{
-    bingham_fit, sphere_contrast, FlowCurve, FlowPoint, ShearProtocol, StrainRamp,
-};
+use mrfluid::shear::{sphere_contrast, FlowCurve, ShearProtocol, StrainRamp};
 use mrfluid::{
     DipoleForce, Hertz, HertzMindlin, MagneticBoundary, Material, Overdamped, SimBox, Stokes,
     System, Tanh, MU0,
@@ -491,27 +489,6 @@ fn scene(lattice: usize, k: usize, phi: f64) -> Result<Scene, Box<dyn Error>> {
     Ok((pos, sim_box, spacing, gap))
 }
 
-/// The flow curve of points run one by one (each at its own time step): the Bingham fit
-/// with the rule of `ShearProtocol::flow_curve` (weighted by the errors only when every
-/// point has an error above 1e-6 of its stress).
-fn fit_curve(sys: &System, beta: f64, points: Vec<FlowPoint>) -> FlowCurve {
-    let x: Vec<f64> = points.iter().map(|p| p.shear_rate).collect();
-    let y: Vec<f64> = points.iter().map(|p| p.shear_stress).collect();
-    let e: Vec<f64> = points.iter().map(|p| p.shear_stress_error).collect();
-    let weights = e
-        .iter()
-        .zip(&y)
-        .all(|(s, t)| *s > 1e-6 * t.abs())
-        .then_some(e.as_slice());
-    FlowCurve {
-        field: sys.applied_field().length(),
-        beta,
-        bingham: bingham_fit(&x, &y, weights).ok(),
-        points,
-        boundary: sys.magnetic_boundary(),
-    }
-}
-
 /// What one variant gave at one field.
 struct FieldResult {
     field: f64,
@@ -766,7 +743,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                         .into_result()?;
                     points.extend(c.points);
                 }
-                (fit_curve(&sys, beta, points), steps)
+                (FlowCurve::fit(&sys, beta, points), steps)
             } else {
                 let c = shear
                     .flow_curve_until(&mut sys, beta, &rates, strain_per_point, |p| bar.observe(p))?

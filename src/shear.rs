@@ -669,6 +669,34 @@ pub struct FlowCurve {
     pub boundary: MagneticBoundary,
 }
 
+impl FlowCurve {
+    /// The flow curve of `points` measured on `sys` (its applied field and magnetic
+    /// boundary) with contrast factor `beta`, with the Bingham fit of [`bingham`](Self::bingham):
+    /// what [`ShearProtocol::flow_curve`] returns, for points run one by one (e.g. each
+    /// at its own time step).
+    pub fn fit(sys: &System, beta: f64, points: Vec<FlowPoint>) -> Self {
+        let x: Vec<f64> = points.iter().map(|p| p.shear_rate).collect();
+        let y: Vec<f64> = points.iter().map(|p| p.shear_stress).collect();
+        let e: Vec<f64> = points.iter().map(|p| p.shear_stress_error).collect();
+        // weighted only when every point has a real statistical error: a point whose
+        // stress is exact up to rounding (e.g. pure solvent, every chain detached) would
+        // otherwise take all the weight
+        let weights = e
+            .iter()
+            .zip(&y)
+            .all(|(s, t)| *s > 1e-6 * t.abs())
+            .then_some(e.as_slice());
+        let bingham = bingham_fit(&x, &y, weights).ok();
+        Self {
+            field: sys.applied_field().length(),
+            beta,
+            points,
+            bingham,
+            boundary: sys.magnetic_boundary(),
+        }
+    }
+}
+
 /// The shear driver: solvent viscosity, time step, sampling, and the resolution limit on
 /// the wall's motion per step (module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -1186,25 +1214,7 @@ impl ShearProtocol {
                 max_overlap: run.max_overlap,
             });
         }
-        let x: Vec<f64> = points.iter().map(|p| p.shear_rate).collect();
-        let y: Vec<f64> = points.iter().map(|p| p.shear_stress).collect();
-        let e: Vec<f64> = points.iter().map(|p| p.shear_stress_error).collect();
-        // weighted only when every point has a real statistical error: a point whose
-        // stress is exact up to rounding (e.g. pure solvent, every chain detached) would
-        // otherwise take all the weight
-        let weights = e
-            .iter()
-            .zip(&y)
-            .all(|(s, t)| *s > 1e-6 * t.abs())
-            .then_some(e.as_slice());
-        let bingham = bingham_fit(&x, &y, weights).ok();
-        Ok(ControlFlow::Continue(FlowCurve {
-            field,
-            beta,
-            points,
-            bingham,
-            boundary: sys.magnetic_boundary(),
-        }))
+        Ok(ControlFlow::Continue(FlowCurve::fit(sys, beta, points)))
     }
 
     /// Flow curves at several applied fields `fields` ($\mu_0H$ \[T\], along the current

@@ -151,7 +151,7 @@
 
 use std::sync::{Arc, Mutex, OnceLock};
 
-use glam::DVec3;
+use glam::{DMat2, DVec3};
 
 use crate::consts::MU0;
 use crate::error::{sci, ParameterError};
@@ -867,6 +867,29 @@ impl FieldOperator for NearContactSum {
         self.update(positions);
         self.add_fields(moments, fields);
         self.add_forces(moments, forces);
+    }
+
+    /// The inner operator's strain derivative (`None` if it has none) plus that of the
+    /// corrections: $-\Delta\mathbf F_{ij}\otimes\mathbf r_{ij}$ per corrected pair ($\Delta\mathbf F$
+    /// the corrected-minus-dipole force on $j$, $\mathbf r_{ij}$ the minimum-image vector from
+    /// $i$ to $j$), and half of it per (particle, pole image) pair with the in-plane part of
+    /// the vector to the image (each such pair is half of the energy it corrects; a
+    /// sphere's own image lies straight above or below it and adds nothing).
+    fn lattice_virial(&mut self, positions: &[DVec3], moments: &[DVec3]) -> Option<DMat2> {
+        let inner = self.inner.lattice_virial(positions, moments)?;
+        self.update(positions);
+        let mut d = inner;
+        for p in &self.pairs {
+            let f = pair_force(p, moments[p.i], moments[p.j]).truncate();
+            let r = (p.d * p.e).truncate();
+            d -= DMat2::from_cols(f * r.x, f * r.y);
+        }
+        for p in &self.image_pairs {
+            let f = pair_force(p, moments[p.i], pole_image(moments[p.j])).truncate();
+            let r = (p.d * p.e).truncate();
+            d -= 0.5 * DMat2::from_cols(f * r.x, f * r.y);
+        }
+        Some(d)
     }
 
     /// The inner operator's point-dipole field, uncorrected (see the [module docs](self)).

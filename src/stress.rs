@@ -90,25 +90,67 @@
 //! **The in-plane columns** ($\beta = x, y$) of the contact part are exact everywhere
 //! (short-range pair forces with minimum-image pair vectors). Those of the magnetic part are
 //! exact for the open boundary (all forces are pair forces between the particles, whose sum
-//! vanishes, so the origin drops out); under the slab and pole boundaries they need the
-//! lattice-sum virial (the strain derivative of the Ewald energy at fixed moments, real- and
-//! reciprocal-space), which the periodic sums do not compute: $\sum_i x_i\\,\mathbf F_i$ of
-//! wrapped positions is not it. They are therefore **not available** there
-//! ([`PartialStress::tensor`] is `None`). The drag's in-plane columns are one-body levers in
-//! a periodic direction and equally undefined in a periodic box (`None`); in an open box
-//! they are given with the lever from $\mathbf r_0$.
+//! vanishes, so the origin drops out). Under the slab and pole boundaries
+//! $\sum_i x_i\\,\mathbf F_i$ of wrapped positions is not the virial; there the in-plane
+//! block comes from the **lattice-sum virial**, the strain derivative of the dipole energy
+//! per cell at fixed moments,
+//!
+//! $$ \sigma^\mathrm{mag}\_{\alpha\beta} = \frac1V\frac{\partial U}{\partial\varepsilon_{\alpha\beta}},
+//!    \qquad \alpha, \beta \in \\{x, y\\}, $$
+//!
+//! with the lattice and every position strained in the plane
+//! ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial); its real- and
+//! reciprocal-space parts in [`PeriodicSum::strain_derivative`](crate::field::periodic::PeriodicSum::strain_derivative)).
+//! At fixed moments this is the derivative the forces are (the moments of a converged
+//! solve make the energy stationary in them, so their change under the strain does not
+//! enter to first order). The same formula gives the lever-$z$ column for an open sample,
+//! and the two agree for a compact cluster in a wide slab (`tests/lattice_virial.rs`).
+//! The remaining entries $\sigma_{zx}$, $\sigma_{zy}$ follow for the slab from rotation
+//! invariance (a layer in vacuum does not change when it is turned as a whole, moments
+//! and lattice with it):
+//!
+//! $$ \sigma^\mathrm{mag}\_{z\beta} = \sigma^\mathrm{mag}\_{\beta z} + \frac1V\sum_i
+//!    \big(m_{i,\beta}B_{i,z} - m_{i,z}B_{i,\beta}\big), \qquad \beta \in \\{x, y\\}, $$
+//!
+//! $\mathbf B_i$ the dipolar field at particle $i$ (without the applied field). The sum is
+//! the dipolar fields' torque on the moments; for induced moments, parallel to their local
+//! field (Eq. 9), it is minus the applied field's torque $\sum_i\mathbf m_i\times\mathbf B_\mathrm a$
+//! and vanishes when the sample's moment lies along the applied field. So under the slab
+//! the magnetic part has its whole tensor, not symmetric in general. Between ideal poles a tilt of the lattice is not a strain the poles allow
+//! (a laterally periodic sample cannot be tilted between two fixed planes), and the poles
+//! are not turned with it: there $\sigma_{zx}$, $\sigma_{zy}$ are **not available**
+//! ([`PartialStress::tensor`] is `None`, [`PartialStress::in_plane`] gives the in-plane
+//! block).
+//!
+//! **The drag's in-plane columns** are zero in a laterally periodic box. The drag of the
+//! model is a one-body force between each particle and the prescribed solvent flow (free
+//! draining: the particles do not exchange momentum through the solvent). The stress
+//! $\sigma_{\alpha x}$ is the momentum flux through a plane $x = c$ (Irving and Kirkwood;
+//! Todd, Evans and Daivis 1995 for the method of planes), whose average over $c$ is the pair
+//! virial, and a one-body force carries nothing across such a plane. The sample is
+//! homogeneous along $x$ and $y$, so its one-body force density depends on $z$ only and
+//! enters the momentum balance $\partial_\beta\sigma_{\alpha\beta} + f_\alpha = 0$ through
+//! $\partial_z\sigma_{\alpha z}$ alone: hence its lever-$z$ column above, and a one-body lever
+//! $\sum_iF_{i,\alpha}x_i$ of wrapped positions would only measure where the origin lies. In
+//! an open box the drag's in-plane columns are given with the lever from $\mathbf r_0$.
+//! So the slab has the whole tensor of every part ([`StressReport::total`]); between ideal
+//! poles [`StressReport::total_in_plane`] gives the in-plane block of all parts, and with
+//! [`StressReport::z_column`] the normal stress differences
+//! $N_1 = \sigma_{xx} - \sigma_{zz}$ and $N_2 = \sigma_{zz} - \sigma_{yy}$.
 
-use glam::{DMat3, DVec3};
+use glam::{DMat2, DMat3, DVec3};
 
 use crate::field::periodic::MagneticBoundary;
 use crate::system::VolumeSource;
 
-/// A part of the stress whose lever-$z$ column is always exact but whose in-plane columns
-/// may be unavailable (the magnetic and drag parts; see the [module docs](self)).
+/// A part of the stress whose lever-$z$ column is always exact but whose other columns may
+/// be unavailable (the magnetic part between ideal poles has no $\sigma_{zx}$,
+/// $\sigma_{zy}$; see the [module docs](self)).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PartialStress {
     z_column: DVec3,
     tensor: Option<DMat3>,
+    in_plane: Option<DMat2>,
 }
 
 impl PartialStress {
@@ -118,6 +160,17 @@ impl PartialStress {
         Self {
             z_column,
             tensor: None,
+            in_plane: None,
+        }
+    }
+
+    /// A part with its lever-$z$ column and its in-plane block $\sigma_{\alpha\beta}$,
+    /// $\alpha, \beta\in\\{x, y\\}$ \[Pa\], known, but not $\sigma_{zx}$, $\sigma_{zy}$.
+    pub(crate) fn column_and_in_plane(z_column: DVec3, in_plane: DMat2) -> Self {
+        Self {
+            z_column,
+            tensor: None,
+            in_plane: Some(in_plane),
         }
     }
 
@@ -126,6 +179,10 @@ impl PartialStress {
         Self {
             z_column: tensor.z_axis,
             tensor: Some(tensor),
+            in_plane: Some(DMat2::from_cols(
+                tensor.x_axis.truncate(),
+                tensor.y_axis.truncate(),
+            )),
         }
     }
 
@@ -140,10 +197,21 @@ impl PartialStress {
         self.z_column.x
     }
 
-    /// The whole tensor \[Pa\] where its in-plane columns are defined (open magnetic boundary;
-    /// for the drag an open box), `None` otherwise.
+    /// The whole tensor \[Pa\] where all its columns are defined (magnetic part: open and
+    /// slab boundaries; drag: always), `None` otherwise (the magnetic part between ideal
+    /// poles, or under a periodic boundary with an operator that has no lattice virial).
     pub fn tensor(&self) -> Option<DMat3> {
         self.tensor
+    }
+
+    /// The in-plane block $\begin{pmatrix}\sigma_{xx} & \sigma_{xy}\\\\ \sigma_{yx} &
+    /// \sigma_{yy}\end{pmatrix}$ \[Pa\] (column $\beta$ the lever $\beta$, as in
+    /// [`glam::DMat2`]) where it is defined: with the whole tensor, and for the magnetic part
+    /// between ideal poles, where $\sigma_{zx}$, $\sigma_{zy}$ are not (see the
+    /// [module docs](self)). Its diagonal gives the normal stress differences
+    /// $N_1 = \sigma_{xx} - \sigma_{zz}$, $N_2 = \sigma_{zz} - \sigma_{yy}$ of this part.
+    pub fn in_plane(&self) -> Option<DMat2> {
+        self.in_plane
     }
 }
 
@@ -161,10 +229,12 @@ pub struct StressReport {
     /// tangential forces, wall-sphere pairs included (rigid contacts: the constraint forces
     /// of the last projection).
     pub contact: DMat3,
-    /// Magnetic part (dipole slot) \[Pa\]: lever-$z$ column always, the whole tensor for the
-    /// open boundary.
+    /// Magnetic part (dipole slot) \[Pa\]: the whole tensor for the open and slab boundaries
+    /// (the slab's in-plane columns from the lattice-sum virial), the lever-$z$ column and
+    /// the in-plane block between ideal poles.
     pub magnetic: PartialStress,
-    /// Drag part \[Pa\]: lever-$z$ column always, the whole tensor in an open box.
+    /// Drag part \[Pa\]: the whole tensor; in a laterally periodic box its in-plane columns
+    /// are zero (a one-body force, see the [module docs](self)).
     pub drag: PartialStress,
     /// The solvent's Newtonian stress $\eta\\,\dot\gamma$ between the walls \[Pa\] (zero
     /// without walls, without a drag or with a drag that has no viscosity).
@@ -210,6 +280,28 @@ impl StressReport {
     /// The shear stress $\tau = \sigma_{xz}$ \[Pa\] of all parts together.
     pub fn shear_stress(&self) -> f64 {
         self.z_column().x
+    }
+
+    /// The in-plane block $\sigma_{\alpha\beta}$, $\alpha, \beta\in\\{x, y\\}$ \[Pa\], of all parts
+    /// together: every part has one under every magnetic boundary (see the
+    /// [module docs](self) and [`PartialStress::in_plane`]); `None` only for a magnetic
+    /// operator without a lattice virial under a periodic boundary (a user's method).
+    pub fn total_in_plane(&self) -> Option<DMat2> {
+        let block = |m: DMat3| DMat2::from_cols(m.x_axis.truncate(), m.y_axis.truncate());
+        Some(
+            block(self.kinetic + self.contact + self.solvent)
+                + self.magnetic.in_plane()?
+                + self.drag.in_plane()?,
+        )
+    }
+
+    /// The normal stress differences $(N_1, N_2) = (\sigma_{xx} - \sigma_{zz},
+    /// \sigma_{zz} - \sigma_{yy})$ \[Pa\] of all parts together (shear along $x$, gradient
+    /// along $z$), where [`total_in_plane`](Self::total_in_plane) is defined.
+    pub fn normal_stress_differences(&self) -> Option<(f64, f64)> {
+        let b = self.total_in_plane()?;
+        let zz = self.z_column().z;
+        Some((b.x_axis.x - zz, zz - b.y_axis.y))
     }
 
     /// The whole tensor \[Pa\], all parts, where every part has one (see

@@ -203,11 +203,12 @@ fn open_boundary_magnetic_part_is_the_pair_virial() {
     assert!(got.z_axis.z > 0.0);
 }
 
-/// Under the slab and pole boundaries the in-plane columns of the magnetic part are not
-/// available (no lattice-sum virial), nor those of the drag in a periodic box: `None`, and
-/// so is the total; the lever-z column is given.
+/// Under the slab the magnetic part has its whole tensor (the lattice-sum virial and the
+/// rotation identity, `tests/lattice_virial.rs`); between ideal poles only its in-plane
+/// block and lever-z column (no sigma_zx, sigma_zy). The drag's in-plane columns are zero
+/// in a periodic box, so the slab has the total tensor and the poles its in-plane block.
 #[test]
-fn periodic_in_plane_magnetic_and_drag_columns_are_unavailable() {
+fn periodic_magnetic_in_plane_block_and_drag_columns() {
     for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
         let pos = [
             DVec3::new(1.5e-6, 1.5e-6, 1.0e-6),
@@ -225,9 +226,28 @@ fn periodic_in_plane_magnetic_and_drag_columns_are_unavailable() {
         sys.update_forces().unwrap();
         let s = sys.stress();
         assert_eq!(s.magnetic_boundary, boundary);
-        assert_eq!(s.magnetic.tensor(), None);
-        assert_eq!(s.drag.tensor(), None);
-        assert_eq!(s.total(), None);
+        let block = s.magnetic.in_plane().expect("in-plane block under both");
+        assert!(block.x_axis.is_finite() && block.y_axis.y != 0.0);
+        match boundary {
+            MagneticBoundary::Slab => {
+                let t = s.magnetic.tensor().expect("slab: whole tensor");
+                assert_eq!(t.z_axis, s.magnetic.z_column());
+                assert_eq!((t.x_axis.x, t.y_axis.y), (block.x_axis.x, block.y_axis.y));
+            }
+            _ => assert_eq!(s.magnetic.tensor(), None),
+        }
+        // the drag, a one-body force, has zero in-plane columns in a periodic box
+        let drag = s
+            .drag
+            .tensor()
+            .expect("periodic box: in-plane columns zero");
+        assert_eq!((drag.x_axis, drag.y_axis), (DVec3::ZERO, DVec3::ZERO));
+        assert_eq!(drag.z_axis, s.drag.z_column());
+        assert_eq!(s.total().is_some(), boundary == MagneticBoundary::Slab);
+        let all = s.total_in_plane().expect("in-plane block of all parts");
+        let (n1, n2) = s.normal_stress_differences().unwrap();
+        assert_eq!(n1, all.x_axis.x - s.z_column().z);
+        assert_eq!(n2, s.z_column().z - all.y_axis.y);
         assert!(s.magnetic.z_column().is_finite() && s.magnetic.z_column() != DVec3::ZERO);
     }
 }

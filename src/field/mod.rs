@@ -11,7 +11,7 @@
 
 use std::fmt::Debug;
 
-use glam::DVec3;
+use glam::{DMat2, DVec3};
 
 use crate::dipole::{dipole_field, dipole_force};
 
@@ -65,6 +65,23 @@ pub trait FieldOperator: Debug + Send + Sync {
                 .zip(moments)
                 .fold(DVec3::ZERO, |acc, (&r, &m)| acc + dipole_field(*p - r, m));
         }
+    }
+
+    /// The in-plane strain derivative of the dipole energy at fixed moments \[J\], for
+    /// methods whose sums are periodic in $x$ and $y$: with the lattice and every position
+    /// strained in the plane, $\rho_\alpha\to\rho_\alpha + \varepsilon_{\alpha\beta}\rho_\beta$
+    /// ($\alpha, \beta\in\\{x, y\\}$), $D_{\alpha\beta} = \partial U/\partial\varepsilon_{\alpha\beta}$ of
+    /// $U = -\tfrac12\sum_i\mathbf m_i\cdot\mathbf B_i$ per periodic cell, column $\beta$ of the
+    /// result. It is the lattice-sum virial: $D/V$ is the in-plane block of the magnetic
+    /// stress ([`crate::stress`]), which per-particle forces cannot give in a periodic box.
+    ///
+    /// `None` (the default) for methods without lateral periodicity: there all forces are
+    /// pair forces between the particles and the stress follows from the forces alone.
+    /// [`PeriodicSum`](periodic::PeriodicSum) computes it (see its docs for the equations);
+    /// [`NearContactSum`](crate::near_contact::NearContactSum) adds its pair corrections.
+    fn lattice_virial(&mut self, positions: &[DVec3], moments: &[DVec3]) -> Option<DMat2> {
+        let _ = (positions, moments);
+        None
     }
 
     /// Short name for reports.

@@ -24,7 +24,10 @@ impl System {
     /// A query: it re-evaluates the contact forces of the current positions and velocities
     /// (a tangential law with its stored springs, not stretched again) and, with a dipole
     /// slot, the magnetic forces of the current moments through the field operator (one
-    /// field evaluation, the same sums as a step), $O(N + \text{contacts})$ besides that. It
+    /// field evaluation, the same sums as a step) and, under a laterally periodic magnetic
+    /// boundary, the lattice-sum virial of the in-plane columns
+    /// ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial): about two
+    /// more evaluations, uncached), $O(N + \text{contacts})$ besides that. It
     /// changes nothing. Call it after [`step`](Self::step) or
     /// [`update_forces`](Self::update_forces); with a contact damping the re-evaluated
     /// forces use the current velocities, which under velocity Verlet are half a step later
@@ -150,22 +153,45 @@ impl System {
             });
         }
 
-        // magnetic: per-particle forces of the current moments, one-body levers
+        // magnetic: per-particle forces of the current moments, one-body levers (the
+        // lever-z column); the in-plane block of a periodic boundary from the lattice virial
         let nmag = m.n_magnetic;
         let mut mag_sum = DMat3::ZERO;
+        let mut lattice = None;
+        let mut torque = DVec3::ZERO;
         if m.dipoles.is_some() && nmag > 0 {
             let mut fields = vec![DVec3::ZERO; nmag];
             let mut forces = vec![DVec3::ZERO; nmag];
             let mut op = m.field_op.lock().unwrap_or_else(PoisonError::into_inner);
-            op.fields_and_forces(&st.positions[..nmag], &st.moments, &mut fields, &mut forces);
-            for (p, f) in st.positions[..nmag].iter().zip(&forces) {
+            let (pos, mom) = (&st.positions[..nmag], &st.moments[..]);
+            op.fields_and_forces(pos, mom, &mut fields, &mut forces);
+            for (p, f) in pos.iter().zip(&forces) {
                 mag_sum += outer(*f, *p - lever_origin);
             }
+            if m.magnetic_boundary != MagneticBoundary::Open {
+                lattice = op.lattice_virial(pos, mom);
+                // sum_i m_i x B_i: the rotation identity's correction
+                torque = mom.iter().zip(&fields).map(|(mi, b)| mi.cross(*b)).sum();
+            }
         }
-        let magnetic = if m.magnetic_boundary == MagneticBoundary::Open || m.dipoles.is_none() {
-            PartialStress::full(-inv_v * mag_sum)
-        } else {
-            PartialStress::column_only(-inv_v * mag_sum.z_axis)
+        let z_col = -inv_v * mag_sum.z_axis;
+        let magnetic = match (m.magnetic_boundary, lattice) {
+            (MagneticBoundary::Open, _) => PartialStress::full(-inv_v * mag_sum),
+            _ if m.dipoles.is_none() => PartialStress::full(DMat3::ZERO),
+            (MagneticBoundary::Slab, Some(d)) => {
+                // sigma_zb = sigma_bz + (1/V) sum_i (m_b B_z - m_z B_b): with
+                // (m x B)_y = m_z B_x - m_x B_z and (m x B)_x = m_y B_z - m_z B_y
+                let zx = z_col.x - inv_v * torque.y;
+                let zy = z_col.y + inv_v * torque.x;
+                let d = inv_v * d;
+                PartialStress::full(DMat3::from_cols(
+                    DVec3::new(d.x_axis.x, d.x_axis.y, zx),
+                    DVec3::new(d.y_axis.x, d.y_axis.y, zy),
+                    z_col,
+                ))
+            }
+            (_, Some(d)) => PartialStress::column_and_in_plane(z_col, inv_v * d),
+            (_, None) => PartialStress::column_only(z_col),
         };
 
         // drag: one-body forces
@@ -182,7 +208,10 @@ impl System {
             }
         }
         let drag = if periodic && m.drag.is_some() {
-            PartialStress::column_only(-inv_v * drag_sum.z_axis)
+            // one-body forces transmit nothing across a plane x = c or y = c of a laterally
+            // periodic sample: zero in-plane columns (crate::stress)
+            let z = -inv_v * drag_sum.z_axis;
+            PartialStress::full(DMat3::from_cols(DVec3::ZERO, DVec3::ZERO, z))
         } else {
             PartialStress::full(-inv_v * drag_sum)
         };

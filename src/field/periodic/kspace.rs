@@ -8,7 +8,7 @@
 //! with $\mathbf k = 2\pi(n_1/L_x, n_2/L_y, n_3/L_z)$ and no $\mathbf k = 0$ term (metallic,
 //! "tinfoil", boundary at infinity).
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 use std::f64::consts::PI;
 
@@ -92,5 +92,23 @@ impl KSpace {
             }
         }
         (h, g)
+    }
+    /// The strain terms of the reciprocal energy of the last [`load`](Self::load):
+    /// $\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{Vk^2}|\mathbf k\cdot\mathbf S|^2$ (which is
+    /// $2U_\mathrm{rec}/\mu_0$) and the tensor
+    /// $\sum_{\mathbf k\ne0}\frac{e^{-k^2/4\alpha^2}}{Vk^2}|\mathbf k\cdot\mathbf S|^2\\,
+    /// 2\mathbf k\otimes\mathbf k\\,(1/k^2 + 1/4\alpha^2)$ \[A² m\], both over all $\mathbf k$
+    /// (each half-space vector stands for its partner); see `PeriodicSum::strain_derivative`.
+    pub(crate) fn strain_terms(&self, alpha: f64) -> (f64, DMat3) {
+        let mut e = 0.0;
+        let mut t = DMat3::ZERO;
+        let c = 1.0 / (4.0 * alpha * alpha);
+        for (&(k, w), &(re, im)) in self.ks.iter().zip(&self.ks_dot_s) {
+            let q = w * (re * re + im * im);
+            e += q;
+            let s = 2.0 * q * (1.0 / k.length_squared() + c);
+            t += DMat3::from_cols(s * k.x * k, s * k.y * k, s * k.z * k);
+        }
+        (e, t)
     }
 }

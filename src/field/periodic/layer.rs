@@ -112,6 +112,8 @@ pub(crate) struct LayerCorrection {
     n2max: i64,
     lx: f64,
     ly: f64,
+    /// Period $L_z$ of the 3D-periodic box \[m\].
+    lz: f64,
     /// $S_\pm(\mathbf G)$ per wave vector.
     s_plus: Vec<C>,
     s_minus: Vec<C>,
@@ -169,6 +171,7 @@ impl LayerCorrection {
             n2max,
             lx,
             ly,
+            lz,
             z_centre,
             ..Self::default()
         }
@@ -264,6 +267,76 @@ impl LayerCorrection {
             }
         }
         acc
+    }
+
+    /// $\sum_i\mathbf m_i\cdot\mathbf H(\mathbf r_i)$ \[A² m\] of the image layers at the sources
+    /// themselves, for the lattice strained in its plane by each of `strains`: the strain
+    /// $\varepsilon$ (`e[a][b]`, $a$ the displaced component, $b$ the lever, $x = 0$,
+    /// $y = 1$) moves every in-plane position by $\varepsilon\boldsymbol\rho$, so each wave
+    /// vector becomes $(1 - \varepsilon^\mathsf T)\mathbf G$ with its phases at the
+    /// sources unchanged (to first order, exactly as used here), the cell area
+    /// $A\det(1 + \varepsilon)$, and $z$ stays. The energy of the correction is
+    /// $\mu_0/2$ times this (it is subtracted from the field). $O(N N_G)$ per strain: for
+    /// the finite-difference strain derivative of a stress query.
+    pub(crate) fn strained_self_sums(
+        &self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        strains: &[[[f64; 2]; 2]],
+    ) -> Vec<f64> {
+        let nk = self.gs.len();
+        let a0 = self.lx * self.ly;
+        // per strain: the strained (Gx, Gy, |G|) and weight of every wave vector
+        let strained: Vec<Vec<(DVec3, f64)>> = strains
+            .iter()
+            .map(|e| {
+                let det = (1.0 + e[0][0]) * (1.0 + e[1][1]) - e[0][1] * e[1][0];
+                self.gs
+                    .iter()
+                    .map(|&(g, _)| {
+                        let gx = g.x - e[0][0] * g.x - e[1][0] * g.y;
+                        let gy = g.y - e[0][1] * g.x - e[1][1] * g.y;
+                        let gm = (gx * gx + gy * gy).sqrt();
+                        let w = 1.0 / ((gm * self.lz).exp_m1() * a0 * det * gm);
+                        (DVec3::new(gx, gy, gm), w)
+                    })
+                    .collect()
+            })
+            .collect();
+        // per strain and wave vector: S+, S-, A-, A+ (see the field's sums)
+        let mut sums = vec![[C::default(); 4]; strains.len() * nk];
+        let (mut ex, mut ey) = (Vec::new(), Vec::new());
+        let off = self.n2max.max(0);
+        for (&r, &m) in positions.iter().zip(moments) {
+            self.phases(r, &mut ex, &mut ey);
+            let dz = r.z - self.z_centre;
+            for (si, gs) in strained.iter().enumerate() {
+                for (k, (&(g, _), &(n1, n2))) in gs.iter().zip(&self.index).enumerate() {
+                    let phase = ex[n1].mul(ey[(n2 + off) as usize]);
+                    let conj = C(phase.0, -phase.1);
+                    let ez = (g.z * dz).exp();
+                    let (qm, qp) = (q_dot(g, -1.0, m), q_dot(g, 1.0, m));
+                    let acc = &mut sums[si * nk + k];
+                    acc[0] = acc[0].add(qm.mul(conj).scale(ez));
+                    acc[1] = acc[1].add(qp.mul(conj).scale(1.0 / ez));
+                    acc[2] = acc[2].add(qm.mul(phase).scale(1.0 / ez));
+                    acc[3] = acc[3].add(qp.mul(phase).scale(ez));
+                }
+            }
+        }
+        strained
+            .iter()
+            .enumerate()
+            .map(|(si, gs)| {
+                gs.iter()
+                    .enumerate()
+                    .map(|(k, &(_, w))| {
+                        let [sp, sm, am, ap] = sums[si * nk + k];
+                        w * (am.mul(sp).0 + ap.mul(sm).0)
+                    })
+                    .sum()
+            })
+            .collect()
     }
 
     /// Field $\mathbf H$ [A/m] of the image layers at `p` and, with `grad`,

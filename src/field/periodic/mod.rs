@@ -62,7 +62,7 @@
 //! The wave-vector sum is either the plain sum ([`Reciprocal::Exact`], the reference) or a
 //! smooth particle-mesh Ewald sum with FFTs ([`Reciprocal::Mesh`], the fast method).
 
-use glam::DVec3;
+use glam::{DMat2, DMat3, DVec3};
 
 use std::f64::consts::PI;
 
@@ -924,6 +924,131 @@ impl PeriodicSum {
 }
 
 /// Runs `one(i)` for every target, in parallel parts when `threads > 1`.
+impl PeriodicSum {
+    /// The in-plane strain derivative of the dipole energy at fixed moments \[J\]: with the
+    /// lattice and every position strained in the plane, $\rho_\alpha \to \rho_\alpha +
+    /// \varepsilon_{\alpha\beta}\rho_\beta$ ($\alpha, \beta \in \\{x, y\\}$, $z$ unchanged),
+    /// $D_{\alpha\beta} = \partial U/\partial\varepsilon_{\alpha\beta}$, column $\beta$ of the
+    /// result (`x_axis` $= (D_{xx}, D_{yx})$). $U = -\tfrac12\sum_i\mathbf m_i\cdot\mathbf B_i$ is
+    /// the energy of one periodic cell; between ideal poles the images follow the particles
+    /// (the poles are planes, unchanged by an in-plane strain), and $U$ is half the energy of
+    /// the doubled box. $D/V$ is the lattice-sum virial stress (see [`crate::stress`]).
+    ///
+    /// The parts, for the Ewald box of volume $V_E$ (Wang and Holm 2001 for the field;
+    /// the strain derivative in the manner of Essmann et al. 1995 for the mesh):
+    /// real space, $-\tfrac12\sum_i\sum_{j,\mathbf n}\mathbf F^\mathrm{real}\_{ij}\otimes\mathbf r$
+    /// over the screened pairs within the cut-off; reciprocal space, with
+    /// $E(\mathbf k) = \frac{\mu_0}{2V_E}\frac{e^{-k^2/4\alpha^2}}{k^2}|\mathbf k\cdot\mathbf S(\mathbf k)|^2$
+    /// and $U_\mathrm{rec} = \sum_{\mathbf k}E$,
+    ///
+    /// $$ D^\mathrm{rec}\_{\alpha\beta} = -\delta_{\alpha\beta}U_\mathrm{rec} +
+    ///    \sum_{\mathbf k\ne0}E(\mathbf k)\\,2k_\alpha k_\beta\Big(\frac{1}{k^2} + \frac{1}{4\alpha^2}\Big) +
+    ///    \mu_0\sum_i H^\mathrm{rec}\_{i,\alpha}m_{i,\beta}, $$
+    ///
+    /// the last term from $\mathbf k\cdot\mathbf m$ changing with the wave vector
+    /// ($\mathbf k\to(1 - \varepsilon^\mathsf T)\mathbf k$, $\mathbf k\cdot\mathbf r$ unchanged); for a
+    /// slab also $-\delta_{\alpha\beta}\mu_0 M_z^2/(2V_E)$ of the subtracted uniform field, and
+    /// the layer correction's part by a central difference in the strain ($\pm10^{-5}$, on
+    /// its wave vectors; relative error about $10^{-10}$ of that part). The self term does
+    /// not depend on the strain. With the mesh the structure factor is the mesh's and the
+    /// convolution along $z$ runs over the whole period. Cost: about two field evaluations
+    /// and, for a slab, eight layer sums; the mesh part in a fixed order (the same bits for
+    /// every thread setting); the real-space part is not cached.
+    ///
+    /// Tested against central differences of the energy in $L_x$, $L_y$, the rotation
+    /// identity $D_{yx} - D_{xy} = \sum_i(m_{i,x}B_{i,y} - m_{i,y}B_{i,x})$, the splitting
+    /// parameter and a 45° rotated cell (`tests/lattice_virial.rs`).
+    ///
+    /// ```
+    /// use mrfluid::{glam::DVec3, field::periodic::{Periodicity, PeriodicSum}, FieldOperator};
+    /// // a square lattice of parallel dipoles along z in a wide slab: side-by-side dipoles
+    /// // repel, so stretching the lattice lowers the energy (D_xx = D_yy < 0)
+    /// let geometry = Periodicity::Slab { lx: 4e-6, ly: 4e-6, z_lo: 0.0, z_hi: 2e-6 };
+    /// let mut op = PeriodicSum::reference(geometry)?;
+    /// let pos = [DVec3::new(1e-6, 1e-6, 1e-6), DVec3::new(3e-6, 3e-6, 1e-6)];
+    /// let mom = [DVec3::new(0.0, 0.0, 1e-13); 2];
+    /// let d = op.lattice_virial(&pos, &mom).expect("periodic in x and y");
+    /// assert!(d.x_axis.x < 0.0 && (d.x_axis.x - d.y_axis.y).abs() < 1e-9 * d.x_axis.x.abs());
+    /// # Ok::<(), mrfluid::ParameterError>(())
+    /// ```
+    pub fn strain_derivative(&mut self, positions: &[DVec3], moments: &[DVec3]) -> DMat2 {
+        let n = positions.len();
+        if n == 0 {
+            return DMat2::ZERO;
+        }
+        // one field evaluation loads the sources into every part
+        let mut h = std::mem::take(&mut self.slot_h);
+        h.resize(n, DVec3::ZERO);
+        self.evaluate(positions, moments, None, &mut h[..n], None);
+        self.slot_h = h;
+        let poles = matches!(self.geometry, Periodicity::Poles { .. });
+        let half = if poles { 0.5 } else { 1.0 };
+        let p = self.prepared.as_mut().expect("prepared by the evaluation");
+        let alpha = p.params.alpha;
+        let (src_pos, src_mom) = (&self.src_pos, &self.src_mom);
+        // real space: -1/2 sum_i sum_b F_ib (x) r, from the particles' rows
+        let mut w = DMat3::ZERO;
+        for i in 0..n {
+            w += p.real.pair_virial(src_pos[i], src_mom[i], Some(i));
+        }
+        let mut d = -0.5 * MU0 * w;
+        // reciprocal space
+        let (e, t, moment) = match &mut p.recip {
+            Recip::Exact(k) => {
+                let (e, t) = k.strain_terms(alpha);
+                let mut hm = DMat3::ZERO;
+                for i in 0..n {
+                    let (hr, _) = k.at(src_pos[i], src_mom[i], false);
+                    hm += outer(hr, src_mom[i]);
+                }
+                (e, t, hm)
+            }
+            Recip::Mesh(m) => {
+                let mesh_sources = if poles { n } else { src_pos.len() };
+                self.rec_h.resize(n, DVec3::ZERO);
+                let (e, t) = m.strain_terms(
+                    &src_pos[..mesh_sources],
+                    &src_mom[..mesh_sources],
+                    &mut self.rec_h[..n],
+                );
+                let hm = (0..n).fold(DMat3::ZERO, |a, i| a + outer(self.rec_h[i], src_mom[i]));
+                (e, t, hm)
+            }
+        };
+        d += half * 0.5 * MU0 * (t - e * DMat3::IDENTITY) + MU0 * moment;
+        if let Some(layer) = &p.layer {
+            // the subtracted uniform field: U_s = mu0 Mz^2 / (2 V_E)
+            let mz: f64 = src_mom.iter().map(|m| m.z).sum();
+            let v = p.lengths.x * p.lengths.y * p.lengths.z;
+            let u_s = 0.5 * MU0 * mz * mz / v;
+            d -= u_s * DMat3::IDENTITY;
+            // the layer correction (subtracted, so +mu0/2 of its self sums)
+            const STEP: f64 = 1e-5;
+            let mut strains = Vec::with_capacity(8);
+            for (a, b) in [(0, 0), (1, 1), (0, 1), (1, 0)] {
+                for sign in [1.0, -1.0] {
+                    let mut e = [[0.0; 2]; 2];
+                    e[a][b] = sign * STEP;
+                    strains.push(e);
+                }
+            }
+            let sums = layer.strained_self_sums(src_pos, src_mom, &strains);
+            let der = |k: usize| 0.5 * MU0 * (sums[2 * k] - sums[2 * k + 1]) / (2.0 * STEP);
+            d.x_axis.x += der(0);
+            d.y_axis.y += der(1);
+            d.y_axis.x += der(2);
+            d.x_axis.y += der(3);
+        }
+        DMat2::from_cols(d.x_axis.truncate(), d.y_axis.truncate())
+    }
+}
+
+/// $\mathbf a\otimes\mathbf b$, $a$ the row index.
+#[inline]
+fn outer(a: DVec3, b: DVec3) -> DMat3 {
+    DMat3::from_cols(a * b.x, a * b.y, a * b.z)
+}
+
 fn run_targets<F>(threads: usize, n: usize, h: &mut [DVec3], g: Option<&mut [DVec3]>, one: &F)
 where
     F: Fn(usize) -> (DVec3, DVec3) + Sync,
@@ -971,6 +1096,11 @@ where
 }
 
 impl FieldOperator for PeriodicSum {
+    /// Always `Some`: [`PeriodicSum::strain_derivative`].
+    fn lattice_virial(&mut self, positions: &[DVec3], moments: &[DVec3]) -> Option<DMat2> {
+        Some(self.strain_derivative(positions, moments))
+    }
+
     fn fields(&mut self, positions: &[DVec3], moments: &[DVec3], fields: &mut [DVec3]) {
         let n = positions.len();
         self.evaluate(positions, moments, None, &mut fields[..n], None);

@@ -95,6 +95,9 @@ struct Scratch {
     fft: Vec<Complex64>,
     /// One transposed complex plane, $K_y (K_x/2+1)$ values.
     plane: Vec<Complex64>,
+    /// Strain terms per $k_x$ line of the last solve that asked for them (`Pme::strain_terms`):
+    /// the line index, its energy sum and its tensor's $xx, yy, zz, xy, xz, yz$.
+    strain: Vec<(usize, f64, [f64; 6])>,
 }
 
 /// The mesh convolution along $z$ for sources and targets on a run of at most `width`
@@ -157,6 +160,9 @@ pub(crate) struct Pme {
     short_z: Option<ShortZ>,
     /// Whether [`ShortZ`] may be used (tests compare with it off).
     allow_short_z: bool,
+    /// The next solve accumulates the strain terms of the energy (full convolution along
+    /// $z$, [`strain_terms`](Self::strain_terms)).
+    want_strain: bool,
     /// Mirror sources (ideal poles): every source $(\mathbf r, \mathbf m)$ stands also for its
     /// image at $u_z \to K_z - u_z$ with moment $(-m_x, -m_y, m_z)$, which is not spread but
     /// filled in from the real planes (see [`set_mirror`](Self::set_mirror)).
@@ -451,6 +457,7 @@ impl Pme {
             influence,
             short_z: None,
             allow_short_z: true,
+            want_strain: false,
             mirror: false,
             real: vec![0.0; k1 * k2 * k3],
             half_a: vec![Complex64::default(); kh * k2 * k3],
@@ -588,6 +595,7 @@ impl Pme {
             self.scratch.push(Scratch {
                 fft: vec![Complex64::default(); self.fft_scratch_len],
                 plane: vec![Complex64::default(); plane],
+                strain: Vec::new(),
             });
         }
     }
@@ -639,6 +647,43 @@ impl Pme {
         }
         self.solve_mesh(positions, moments, false);
         self.gather_particles(h, g);
+    }
+
+    /// [`apply`](Self::apply) without the force quantity, and the strain terms of the mesh
+    /// energy: $\sum_{\mathbf k}E(\mathbf k)$, which is $\sum_j\mathbf m_j\cdot\mathbf H_{\mathrm{rec}}(\mathbf r_j)$
+    /// over all sources ($2U_\mathrm{rec}/\mu_0$ up to the sign convention: $E > 0$), and
+    /// $\sum_{\mathbf k}E(\mathbf k)\\,2\mathbf k\otimes\mathbf k\\,(1/k^2 + 1/4\alpha^2)$ \[A² m\]
+    /// (mirror images included for poles). Runs the convolution along $z$ over the whole
+    /// period; the per-line sums are added in line order, so the result does not depend
+    /// on the thread setting.
+    pub(crate) fn strain_terms(
+        &mut self,
+        positions: &[DVec3],
+        moments: &[DVec3],
+        h: &mut [DVec3],
+    ) -> (f64, glam::DMat3) {
+        self.want_strain = true;
+        self.apply(positions, moments, h, None);
+        self.want_strain = false;
+        let mut lines: Vec<(usize, f64, [f64; 6])> = self
+            .scratch
+            .iter_mut()
+            .flat_map(|s| s.strain.drain(..))
+            .collect();
+        lines.sort_by_key(|l| l.0);
+        let (mut e, mut t) = (0.0, [0.0; 6]);
+        for (_, le, lt) in lines {
+            e += le;
+            for (a, b) in t.iter_mut().zip(lt) {
+                *a += b;
+            }
+        }
+        let m = glam::DMat3::from_cols(
+            DVec3::new(t[0], t[3], t[4]),
+            DVec3::new(t[3], t[1], t[5]),
+            DVec3::new(t[4], t[5], t[2]),
+        );
+        (e, m)
     }
 
     /// $\mathbf H_{\mathrm{rec}}$ \[A/m\] of the sources (`positions`, `moments`) at arbitrary
@@ -724,7 +769,8 @@ impl Pme {
         // Pass 2: per kx, transpose to [kx][y][z], FFT along z, multiply, inverse FFT: over
         // the whole period, or over the run of planes when that is much shorter.
         // The mirrored planes fill (nearly) the whole period: no short convolution.
-        let short = !all_planes && !self.mirror && self.prepare_short_z(z1 - z0);
+        let short =
+            !all_planes && !self.mirror && !self.want_strain && self.prepare_short_z(z1 - z0);
         let xchunk = kh.div_ceil(parts.min(kh));
         let (zlen, zbase) = match (&self.short_z, short) {
             (Some(sz), true) => (sz.len, z0),
@@ -739,7 +785,13 @@ impl Pme {
             fft_z: [&*self.fft_z[0], &*self.fft_z[1]],
             short: self.short_z.as_ref().filter(|_| short),
             mirror: self.mirror.then_some(self.order),
+            strain: self
+                .want_strain
+                .then_some((&self.kx, &self.ky, &self.kz, self.alpha)),
         };
+        for s in &mut self.scratch {
+            s.strain.clear();
+        }
         // Sized on first use: the short convolution needs only its own length.
         if self.half_b.len() < kh * k2 * zlen {
             self.half_b.resize(kh * k2 * zlen, Complex64::default());
@@ -1447,9 +1499,59 @@ struct Middle<'a> {
     /// Add the mirrored, negated planes: line index $g$ takes $A(g) - A(K_z - p - g)$ (see
     /// [`Pme::set_mirror`]); $p$ = the B-spline order.
     mirror: Option<usize>,
+    /// Accumulate the strain terms per line (wave-vector components per index, $\alpha$).
+    strain: Option<StrainInput<'a>>,
 }
 
+/// What [`Middle::line_strain`] reads: the wave-vector components per mesh index along
+/// $x$, $y$, $z$ \[1/m\] and the splitting parameter $\alpha$ \[1/m\].
+type StrainInput<'a> = (&'a [f64], &'a [f64], &'a [f64], f64);
+
 impl Middle<'_> {
+    /// The strain terms of the $k_x$ line `ix` whose spectrum $\hat\rho$ is `bc`: with
+    /// $E(\mathbf k) = -I(\mathbf k)|\hat\rho(\mathbf k)|^2$ ($I$ the influence function, the
+    /// line counted twice unless it is its own partner), $\sum E$ and
+    /// $\sum E\\,2\mathbf k\otimes\mathbf k\\,(1/k^2 + 1/4\alpha^2)$.
+    fn line_strain(
+        &self,
+        ix: usize,
+        bc: &[Complex64],
+        (kx, ky, kz, alpha): StrainInput<'_>,
+    ) -> (usize, f64, [f64; 6]) {
+        let [k1, k2, k3] = self.mesh;
+        let comp = k2 * k3;
+        let wx = if ix == 0 || (k1 % 2 == 0 && ix == k1 / 2) {
+            1.0
+        } else {
+            2.0
+        };
+        let c = 1.0 / (4.0 * alpha * alpha);
+        let x = kx[ix];
+        let mut e = 0.0;
+        let mut t = [0.0; 6];
+        let infl = &self.influence[ix * comp..(ix + 1) * comp];
+        for y in 0..k2 {
+            let yk = ky[y];
+            for z in 0..k3 {
+                let g = infl[y * k3 + z];
+                if g == 0.0 {
+                    continue;
+                }
+                let zk = kz[z];
+                let q = -g * wx * bc[y * k3 + z].norm_sqr();
+                let s = 2.0 * q * (1.0 / (x * x + yk * yk + zk * zk) + c);
+                e += q;
+                t[0] += s * x * x;
+                t[1] += s * yk * yk;
+                t[2] += s * zk * zk;
+                t[3] += s * x * yk;
+                t[4] += s * x * zk;
+                t[5] += s * yk * zk;
+            }
+        }
+        (ix, e, t)
+    }
+
     /// Processes the $k_x$ indices from `x0` held in `half_b`.
     fn run(&self, x0: usize, half_b: &mut [Complex64], s: &mut Scratch) {
         if let Some(sz) = self.short {
@@ -1493,6 +1595,9 @@ impl Middle<'_> {
                 }
             }
             self.fft_z[0].process_with_scratch(bc, &mut s.fft);
+            if let Some((kx, ky, kz, alpha)) = self.strain {
+                s.strain.push(self.line_strain(ix, bc, (kx, ky, kz, alpha)));
+            }
             for (b, &g) in bc
                 .iter_mut()
                 .zip(&self.influence[ix * comp..(ix + 1) * comp])

@@ -11,7 +11,7 @@
 //! (Wang and Holm, J. Chem. Phys. 115, 6351, 2001). As $\alpha\to0$ these are the bare
 //! dipole terms of Eqs. 3 and 8.
 
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 use std::f64::consts::PI;
 
@@ -490,6 +490,29 @@ impl RealSpace {
             }
         });
         (h / (4.0 * PI), g / (4.0 * PI))
+    }
+
+    /// $\sum_j \nabla(\mathbf m_i\cdot\mathbf H_j)(\mathbf r)\otimes\mathbf r$ [A m² A/m, i.e.
+    /// J/μ0] over the source images $j$ within the cut-off of the target at `p` with moment
+    /// `m_target` (excluding the source `skip` at zero shift), $\mathbf r$ the separation from
+    /// the image to `p`: the target's row of the real-space pair virial. Column $\beta$ of the
+    /// result holds the lever component $\beta$. The same pairs and radial functions as
+    /// [`at`](Self::at); not cached (a stress query, not a solver's kernel).
+    pub(crate) fn pair_virial(&self, p: DVec3, m_target: DVec3, skip: Option<usize>) -> DMat3 {
+        let alpha = self.alpha;
+        let mut w = DMat3::ZERO;
+        self.for_each_neighbour(p, skip, |s, r, r2, _| {
+            let mj = self.sorted_mom[s];
+            let (_, b2, b3) = match &self.table {
+                Some(t) => t.at(r2),
+                None => screened(alpha, r2),
+            };
+            let (mi_r, mj_r) = (m_target.dot(r), mj.dot(r));
+            let g =
+                b2 * (m_target.dot(mj) * r + mi_r * mj + mj_r * m_target) - b3 * mi_r * mj_r * r;
+            w += DMat3::from_cols(g * r.x, g * r.y, g * r.z);
+        });
+        w * (1.0 / (4.0 * PI))
     }
 
     /// The real-space $\mathbf H$ \[A/m\] (and, with `grad`, $\nabla(\mathbf m\cdot\mathbf H)$)

@@ -115,6 +115,16 @@ const WALL_STEP: f64 = 0.04;
 /// The rigid variant's strain per step at rest and in the ramp (the ramp must resolve its
 /// peak: the soft models take 1e-5 to 1e-4 per step there).
 const RIGID_RAMP_STRAIN_STEP: f64 = 1e-4;
+/// Stress-tensor samples (normal stress differences, `ShearProtocol::with_stress_tensor`)
+/// per flow-curve point, about: one stress query (about three field evaluations under the
+/// poles, for the lattice virial) per `steps / TENSOR_SAMPLES` steps.
+const TENSOR_SAMPLES: u64 = 200;
+
+/// The stress-tensor sampling interval \[samples\] for a point of `steps` steps (every
+/// step is a sample).
+fn tensor_every(steps: u64) -> u64 {
+    (steps / TENSOR_SAMPLES).max(1)
+}
 
 struct Setup {
     /// Chains per side of the square lattice of chains, spheres per chain.
@@ -652,6 +662,10 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             ("transient strain", ""),
             ("settled", ""),
             ("largest overlap / R", ""),
+            ("N1", "Pa"),
+            ("N1 error", "Pa"),
+            ("N2", "Pa"),
+            ("N2 error", "Pa"),
         ],
     )?;
     let mut yield_csv = csv(
@@ -735,7 +749,9 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 let mut steps = 0;
                 for &rate in &rates {
                     let point = ShearProtocol::new(ETA, dt_rec.min(wall_dt(rate)))?;
-                    steps += point.point_steps(rate, strain_per_point);
+                    let point_steps = point.point_steps(rate, strain_per_point);
+                    let point = point.with_stress_tensor(tensor_every(point_steps))?;
+                    steps += point_steps;
                     let c = point
                         .flow_curve_until(&mut sys, beta, &[rate], strain_per_point, |p| {
                             bar.observe(p)
@@ -745,7 +761,13 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                 }
                 (FlowCurve::fit(&sys, beta, points), steps)
             } else {
+                let fewest = rates
+                    .iter()
+                    .map(|g| shear.point_steps(*g, strain_per_point))
+                    .min()
+                    .unwrap_or(0);
                 let c = shear
+                    .with_stress_tensor(tensor_every(fewest))?
                     .flow_curve_until(&mut sys, beta, &rates, strain_per_point, |p| bar.observe(p))?
                     .into_result()?;
                 let steps = rates
@@ -761,6 +783,8 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             cpu_steps.push((v.name, b, dt, steps, per_step));
             let h = b / MU0;
             for p in &curve.points {
+                let nan = (f64::NAN, f64::NAN);
+                let (n1, n2) = p.normal_stress_differences.unwrap_or((nan, nan));
                 flow_csv.write_row(&[
                     vi as f64,
                     b,
@@ -777,6 +801,10 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                     p.transient_strain,
                     f64::from(u8::from(p.settled)),
                     p.max_overlap,
+                    n1.0,
+                    n1.1,
+                    n2.0,
+                    n2.1,
                 ])?;
             }
             // at most about 500 rows per ramp (every sample of the ramp is in its statistics)
@@ -856,7 +884,7 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
             for p in &curve.points {
                 println!(
                     "    gamma_dot {:.2e} 1/s  Mn {:.3e}  tau {:.4e} +- {:.2e} Pa (block {}{})  \
-                     N {:.3e} Pa  strain {:.2} (transient {:.2}{})",
+                     N {:.3e} Pa  strain {:.2} (transient {:.2}{}){}",
                     p.shear_rate,
                     p.mason_number,
                     p.shear_stress,
@@ -867,6 +895,12 @@ fn run(opts: &Options) -> Result<(), Box<dyn Error>> {
                     p.strain,
                     p.transient_strain,
                     if p.settled { "" } else { ", not settled" },
+                    match p.normal_stress_differences {
+                        Some(((n1, e1), (n2, e2))) => {
+                            format!("  N1 {n1:.3e} +- {e1:.1e} Pa  N2 {n2:.3e} +- {e2:.1e} Pa")
+                        }
+                        None => String::new(),
+                    },
                 );
             }
             results.push(FieldResult {

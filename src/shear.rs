@@ -544,6 +544,15 @@ pub struct ShearSeries {
     pub normal_stress: Vec<f64>,
     /// Largest contact overlap relative to the smaller radius (dimensionless).
     pub max_overlap: Vec<f64>,
+    /// Index into this series of each stress-tensor sample
+    /// ([`ShearProtocol::with_stress_tensor`]; empty otherwise).
+    pub tensor_samples: Vec<usize>,
+    /// First normal stress difference $N_1 = \sigma_{xx} - \sigma_{zz}$ \[Pa\] of the
+    /// volume-averaged stress of all parts ([`StressReport::normal_stress_differences`](crate::stress::StressReport::normal_stress_differences)),
+    /// one per stress-tensor sample.
+    pub first_normal_difference: Vec<f64>,
+    /// Second normal stress difference $N_2 = \sigma_{zz} - \sigma_{yy}$ \[Pa\], likewise.
+    pub second_normal_difference: Vec<f64>,
 }
 
 impl ShearSeries {
@@ -554,6 +563,9 @@ impl ShearSeries {
             shear_stress: Vec::with_capacity(n),
             normal_stress: Vec::with_capacity(n),
             max_overlap: Vec::with_capacity(n),
+            tensor_samples: Vec::new(),
+            first_normal_difference: Vec::new(),
+            second_normal_difference: Vec::new(),
         }
     }
 
@@ -591,6 +603,11 @@ pub struct SteadyShear {
     pub shear_stress: BlockAverage,
     /// Mean normal stress \[Pa\] after the transient with its error.
     pub normal_stress: BlockAverage,
+    /// Mean normal stress differences $(N_1, N_2)$ \[Pa\] of the volume-averaged stress
+    /// over the stress-tensor samples after the transient, with their errors
+    /// ([`ShearProtocol::with_stress_tensor`]); `None` without them or with fewer than
+    /// block averaging needs.
+    pub normal_stress_differences: Option<(BlockAverage, BlockAverage)>,
     /// Largest relative contact overlap over all samples.
     pub max_overlap: f64,
     /// The magnetic boundary of the system.
@@ -642,6 +659,10 @@ pub struct FlowPoint {
     pub normal_stress: f64,
     /// Its statistical error \[Pa\].
     pub normal_stress_error: f64,
+    /// Mean first and second normal stress differences $N_1$, $N_2$ of the volume-averaged
+    /// stress with their errors, `((N1, error), (N2, error))` \[Pa\], when sampled
+    /// ([`ShearProtocol::with_stress_tensor`]).
+    pub normal_stress_differences: Option<((f64, f64), (f64, f64))>,
     /// Strain of the point's run.
     pub strain: f64,
     /// Strain discarded as transient.
@@ -706,6 +727,7 @@ pub struct ShearProtocol {
     sample_every: u64,
     max_wall_step: f64,
     window: usize,
+    stress_every: u64,
 }
 
 /// The stresses of the current state (module docs): the upper wall's reading of
@@ -738,7 +760,28 @@ impl ShearProtocol {
             sample_every: 1,
             max_wall_step: 0.05,
             window: 9,
+            stress_every: 0,
         })
+    }
+
+    /// Also samples the volume-averaged stress tensor ([`System::stress`]) every `samples`
+    /// samples, for the normal stress differences $N_1$, $N_2$ of steady shear
+    /// ([`SteadyShear::normal_stress_differences`], [`FlowPoint::normal_stress_differences`]).
+    /// Off by default: each such sample costs a stress query (with a periodic magnetic
+    /// boundary about three field evaluations, for its lattice-sum virial).
+    ///
+    /// # Errors
+    /// [`ShearError::Parameter`] for 0.
+    pub fn with_stress_tensor(mut self, samples: u64) -> Result<Self, ShearError> {
+        if samples == 0 {
+            return Err(ParameterError::NotPositive {
+                name: "stress-tensor sampling interval [samples]",
+                value: 0.0,
+            }
+            .into());
+        }
+        self.stress_every = samples;
+        Ok(self)
     }
 
     /// Samples the stresses every `steps` steps (at least 1).
@@ -880,6 +923,7 @@ impl ShearProtocol {
         observer: &mut impl FnMut(&Progress) -> ControlFlow<B>,
     ) -> Result<Option<B>, ShearError> {
         let t0 = sys.time();
+        let stress_every = self.stress_every;
         let sample = |sys: &System, series: &mut ShearSeries| {
             let (tau, normal) = wall_stresses(sys);
             let t = sys.time();
@@ -888,6 +932,13 @@ impl ShearProtocol {
             series.shear_stress.push(tau);
             series.normal_stress.push(normal);
             series.max_overlap.push(sys.contacts().max_relative_overlap);
+            if stress_every > 0 && (series.time.len() as u64).is_multiple_of(stress_every) {
+                if let Some((n1, n2)) = sys.stress().normal_stress_differences() {
+                    series.tensor_samples.push(series.time.len() - 1);
+                    series.first_normal_difference.push(n1);
+                    series.second_normal_difference.push(n2);
+                }
+            }
         };
         for k in 1..=steps {
             sys.step(self.dt)?;
@@ -976,6 +1027,11 @@ impl ShearProtocol {
         let normal_stress = block_average(&series.normal_stress[cut..])?;
         let max_overlap = series.max_overlap.iter().copied().fold(0.0, f64::max);
         let transient_strain = if cut > 0 { series.strain[cut - 1] } else { 0.0 };
+        // the stress-tensor samples after the same transient
+        let first = series.tensor_samples.partition_point(|&k| k < cut);
+        let normal_stress_differences = block_average(&series.first_normal_difference[first..])
+            .ok()
+            .zip(block_average(&series.second_normal_difference[first..]).ok());
         Ok(ControlFlow::Continue(SteadyShear {
             shear_rate,
             wall_velocity: shear_rate * sys.sim_box().gap(),
@@ -986,6 +1042,7 @@ impl ShearProtocol {
             transient_strain,
             shear_stress,
             normal_stress,
+            normal_stress_differences,
             max_overlap,
             boundary: sys.magnetic_boundary(),
             series,
@@ -1208,6 +1265,10 @@ impl ShearProtocol {
                 plateau: run.shear_stress.plateau,
                 normal_stress: run.normal_stress.mean,
                 normal_stress_error: run.normal_stress.error,
+                normal_stress_differences: run
+                    .normal_stress_differences
+                    .as_ref()
+                    .map(|(a, b)| ((a.mean, a.error), (b.mean, b.error))),
                 strain: run.strain,
                 transient_strain: run.transient_strain,
                 settled: run.transient.settled,

@@ -410,7 +410,11 @@ fn near_contact_correction_adds_its_pair_virial() {
         );
         let step = 1e-5;
         let strained = |ax: usize, s: f64| -> f64 {
-            let (fx, fy) = if ax == 0 { (1.0 + s, 1.0) } else { (1.0, 1.0 + s) };
+            let (fx, fy) = if ax == 0 {
+                (1.0 + s, 1.0)
+            } else {
+                (1.0, 1.0 + s)
+            };
             let p: Vec<DVec3> = pos
                 .iter()
                 .map(|r| DVec3::new(r.x * fx, r.y * fy, r.z))

@@ -480,3 +480,79 @@ fn pure_solvent_flow_curve_is_newtonian_with_zero_yield_stress() {
     ));
     assert_eq!(sys.time(), t0);
 }
+
+/// The stress-tensor samples of steady shear (`ShearProtocol::with_stress_tensor`): a
+/// straight chain of four iron spheres between ideal poles at rest, in a square cell over
+/// a hollow of the square wall layers, is symmetric under x <-> y, so sigma_xx = sigma_yy
+/// and N1 + N2 = sigma_xx - sigma_yy vanishes (to 1e-6 of N1: the chain settles
+/// symmetrically up to rounding); one tensor sample per 10 samples; the last sample is the
+/// stress query of the final state, bit for bit; the means are the plain means of the
+/// samples after the transient (block averaging's mean).
+#[test]
+fn normal_stress_differences_of_a_chain_at_rest_are_symmetric() {
+    let s = 2.0 * R;
+    let l = s / 2f64.sqrt();
+    let h_touch = ((2.0 * R).powi(2) - l * l).sqrt();
+    let n = 4;
+    let bond = 2.0 * R * (1.0 + 1e-3);
+    let gap = 2.0 * h_touch + (n - 1) as f64 * bond + 2e-9;
+    let sim_box = slab(gap);
+    let probe = System::builder()
+        .non_magnetic_particles(&[DVec3::new(1e-6, 1e-6, 0.5 * gap)], R)
+        .sim_box(sim_box)
+        .walls(s, R)
+        .build()
+        .unwrap();
+    let w = probe.positions();
+    let lower = probe.walls().particles.lower;
+    let hollow = w[lower.start] + DVec3::new(0.5 * s, 0.5 * s, 0.0);
+    let pos: Vec<DVec3> = (0..n)
+        .map(|k| DVec3::new(hollow.x, hollow.y, h_touch + 1e-9 + k as f64 * bond))
+        .collect();
+    let iron = Material::new(mrfluid::Tanh::new(1.709 / MU0, 5.7).unwrap(), -1.0 / 3.0).unwrap();
+    let mut sys = System::builder()
+        .magnetic_particles(&pos, R, iron)
+        .applied_field(DVec3::new(0.0, 0.0, 0.05))
+        .sim_box(sim_box)
+        .magnetic_boundary(MagneticBoundary::Poles)
+        .walls(s, R)
+        .dipoles(mrfluid::DipoleForce::new())
+        .contacts(Hertz::new(3e7, 0.3).unwrap())
+        .drag(Stokes::new(ETA).unwrap())
+        .integrator(Overdamped::new())
+        .build()
+        .unwrap();
+    let dt = sys.time_step().unwrap().recommended();
+    assert!(matches!(
+        ShearProtocol::new(ETA, dt).unwrap().with_stress_tensor(0),
+        Err(ShearError::Parameter(_))
+    ));
+    let shear = ShearProtocol::new(ETA, dt)
+        .unwrap()
+        .with_stress_tensor(10)
+        .unwrap();
+    let rest = shear.steady(&mut sys, 0.0, 400).unwrap();
+    let series = &rest.series;
+    assert_eq!(series.first_normal_difference.len(), 40);
+    let every_tenth: Vec<usize> = (0..40).map(|j| 10 * j + 9).collect();
+    assert_eq!(series.tensor_samples, every_tenth);
+    let (n1, n2) = sys.stress().normal_stress_differences().unwrap();
+    assert_eq!(series.first_normal_difference[39], n1);
+    assert_eq!(series.second_normal_difference[39], n2);
+    for (a, b) in series
+        .first_normal_difference
+        .iter()
+        .zip(&series.second_normal_difference)
+    {
+        assert!((a + b).abs() <= 1e-6 * a.abs(), "N1 {a} N2 {b}");
+        assert!(*a != 0.0);
+    }
+    let (m1, m2) = rest.normal_stress_differences.expect("40 samples");
+    let after: Vec<usize> = (0..40)
+        .filter(|&j| series.tensor_samples[j] >= rest.transient.discarded)
+        .collect();
+    assert!(after.len() >= 16, "block averaging needs 2 MIN_BLOCKS = 16");
+    let mean = |v: &[f64]| after.iter().map(|&k| v[k]).sum::<f64>() / after.len() as f64;
+    assert!((m1.mean - mean(&series.first_normal_difference)).abs() <= 1e-12 * m1.mean.abs());
+    assert!((m2.mean - mean(&series.second_normal_difference)).abs() <= 1e-12 * m2.mean.abs());
+}

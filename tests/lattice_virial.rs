@@ -242,7 +242,8 @@ fn shear_entries_agree_with_a_rotated_supercell() {
 
 /// The mesh (particle-mesh Ewald, requested field accuracy 1e-7) against the plain sum:
 /// the strain derivative to 1e-5 of its largest entry (the mesh's energy error is of the
-/// order of the field error; its wave vectors' share of D is a fraction of the whole).
+/// order of the field error; its wave vectors' share of D is a fraction of the whole); and
+/// bit for bit the same on one and two threads.
 #[test]
 fn mesh_agrees_with_the_plain_sum() {
     let (lx, ly, h) = (4.1e-6, 3.7e-6, 3.3e-6);
@@ -253,6 +254,7 @@ fn mesh_agrees_with_the_plain_sum() {
             .unwrap()
             .lattice_virial(&pos, &mom)
             .unwrap();
+        let mut by_threads = Vec::new();
         for threads in [1, 2] {
             let op = PeriodicSum::new(g, 1e-7)
                 .unwrap()
@@ -264,7 +266,11 @@ fn mesh_agrees_with_the_plain_sum() {
                 max_abs2(got - want) < 1e-5 * max_abs2(want),
                 "slab {slab}, {threads} threads: {got:?} vs {want:?}"
             );
+            by_threads.push(got);
         }
+        // every part is summed in a fixed order: the same bits on 1 and 2 threads
+        #[cfg(feature = "rayon")]
+        assert_eq!(by_threads[0], by_threads[1], "slab {slab}");
     }
 }
 

@@ -923,7 +923,6 @@ impl PeriodicSum {
     }
 }
 
-/// Runs `one(i)` for every target, in parallel parts when `threads > 1`.
 impl PeriodicSum {
     /// The in-plane strain derivative of the dipole energy at fixed moments \[J\]: with the
     /// lattice and every position strained in the plane, $\rho_\alpha \to \rho_\alpha +
@@ -1049,6 +1048,7 @@ fn outer(a: DVec3, b: DVec3) -> DMat3 {
     DMat3::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
+/// Runs `one(i)` for every target, in parallel parts when `threads > 1`.
 fn run_targets<F>(threads: usize, n: usize, h: &mut [DVec3], g: Option<&mut [DVec3]>, one: &F)
 where
     F: Fn(usize) -> (DVec3, DVec3) + Sync,

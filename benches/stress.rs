@@ -13,7 +13,7 @@
 #![allow(missing_docs)]
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
-use mrfluid::field::periodic::{Periodicity, PeriodicSum};
+use mrfluid::field::periodic::{PeriodicSum, Periodicity};
 use mrfluid::glam::DVec3;
 use mrfluid::rng::Rng;
 use mrfluid::FieldOperator;
@@ -29,9 +29,23 @@ fn lattice(k: usize) -> (Vec<DVec3>, Vec<DVec3>, f64) {
     for i in 0..k {
         for j in 0..k {
             for l in 0..k {
-                let jitter = DVec3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5);
-                pos.push(a * DVec3::new(i as f64 + 0.5, j as f64 + 0.5, l as f64 + 0.5) + 0.2 * R * jitter);
-                mom.push(1e-13 * DVec3::new(0.2 * (rng.uniform() - 0.5), 0.2 * (rng.uniform() - 0.5), 1.0));
+                let jitter = DVec3::new(
+                    rng.uniform() - 0.5,
+                    rng.uniform() - 0.5,
+                    rng.uniform() - 0.5,
+                );
+                pos.push(
+                    a * DVec3::new(i as f64 + 0.5, j as f64 + 0.5, l as f64 + 0.5)
+                        + 0.2 * R * jitter,
+                );
+                mom.push(
+                    1e-13
+                        * DVec3::new(
+                            0.2 * (rng.uniform() - 0.5),
+                            0.2 * (rng.uniform() - 0.5),
+                            1.0,
+                        ),
+                );
             }
         }
     }
@@ -47,18 +61,38 @@ fn stress(c: &mut Criterion) {
         let mut b = vec![DVec3::ZERO; n];
         let mut f = vec![DVec3::ZERO; n];
         for (name, geometry) in [
-            ("slab-pme", Periodicity::Slab { lx: l, ly: l, z_lo: 0.0, z_hi: l }),
-            ("poles-pme", Periodicity::Poles { lx: l, ly: l, z_lo: 0.0, z_hi: l }),
+            (
+                "slab-pme",
+                Periodicity::Slab {
+                    lx: l,
+                    ly: l,
+                    z_lo: 0.0,
+                    z_hi: l,
+                },
+            ),
+            (
+                "poles-pme",
+                Periodicity::Poles {
+                    lx: l,
+                    ly: l,
+                    z_lo: 0.0,
+                    z_hi: l,
+                },
+            ),
         ] {
             let mut op = PeriodicSum::new(geometry, 1e-5).expect("valid accuracy");
-            g.bench_function(BenchmarkId::new(format!("{name}/fields+forces"), n), |bench| {
-                bench.iter(|| {
-                    op.fields_and_forces(black_box(&pos), black_box(&mom), &mut b, &mut f)
-                })
-            });
-            g.bench_function(BenchmarkId::new(format!("{name}/lattice_virial"), n), |bench| {
-                bench.iter(|| op.lattice_virial(black_box(&pos), black_box(&mom)))
-            });
+            g.bench_function(
+                BenchmarkId::new(format!("{name}/fields+forces"), n),
+                |bench| {
+                    bench.iter(|| {
+                        op.fields_and_forces(black_box(&pos), black_box(&mom), &mut b, &mut f)
+                    })
+                },
+            );
+            g.bench_function(
+                BenchmarkId::new(format!("{name}/lattice_virial"), n),
+                |bench| bench.iter(|| op.lattice_virial(black_box(&pos), black_box(&mom))),
+            );
         }
     }
     g.finish();

@@ -114,6 +114,32 @@ fn max_abs2(m: DMat2) -> f64 {
         .max(m.y_axis.abs().max_element())
 }
 
+/// Central differences (step 1e-5 relative) of `energy_at(lx', ly', positions')` in L_x and
+/// L_y, the positions scaled with the periods: (dU/d eps_xx, dU/d eps_yy).
+fn period_derivatives(
+    lx: f64,
+    ly: f64,
+    pos: &[DVec3],
+    mut energy_at: impl FnMut(f64, f64, &[DVec3]) -> f64,
+) -> (f64, f64) {
+    let step = 1e-5;
+    let mut strained = |ax: usize, s: f64| -> f64 {
+        let (fx, fy) = if ax == 0 {
+            (1.0 + s, 1.0)
+        } else {
+            (1.0, 1.0 + s)
+        };
+        let p: Vec<DVec3> = pos
+            .iter()
+            .map(|r| DVec3::new(r.x * fx, r.y * fy, r.z))
+            .collect();
+        energy_at(lx * fx, ly * fy, &p)
+    };
+    let xx = (strained(0, step) - strained(0, -step)) / (2.0 * step);
+    let yy = (strained(1, step) - strained(1, -step)) / (2.0 * step);
+    (xx, yy)
+}
+
 /// Central differences of the energy in L_x and L_y (positions scaled with the period)
 /// equal D_xx and D_yy: slab (layer correction and uniform-field term included) and ideal
 /// poles, plain wave-vector sum. Step 1e-5 relative: truncation about 1e-10 and rounding
@@ -128,22 +154,9 @@ fn diagonal_is_the_derivative_of_the_energy_in_the_periods() {
         let mut op = reference(geometry(slab, lx, ly, h), cutoff);
         let u0 = energy(&mut op, &pos, &mom);
         let d = op.lattice_virial(&pos, &mom).expect("periodic");
-        let step = 1e-5;
-        let strained = |ax: usize, s: f64| -> f64 {
-            let (fx, fy) = if ax == 0 {
-                (1.0 + s, 1.0)
-            } else {
-                (1.0, 1.0 + s)
-            };
-            let p: Vec<DVec3> = pos
-                .iter()
-                .map(|r| DVec3::new(r.x * fx, r.y * fy, r.z))
-                .collect();
-            let mut o = reference(geometry(slab, lx * fx, ly * fy, h), cutoff);
-            energy(&mut o, &p, &mom)
-        };
-        let fd_xx = (strained(0, step) - strained(0, -step)) / (2.0 * step);
-        let fd_yy = (strained(1, step) - strained(1, -step)) / (2.0 * step);
+        let (fd_xx, fd_yy) = period_derivatives(lx, ly, &pos, |lx, ly, p| {
+            energy(&mut reference(geometry(slab, lx, ly, h), cutoff), p, &mom)
+        });
         let tol = 1e-7 * u0.abs();
         assert!(
             (d.x_axis.x - fd_xx).abs() < tol && (d.y_axis.y - fd_yy).abs() < tol,
@@ -414,21 +427,8 @@ fn near_contact_correction_adds_its_pair_virial() {
             max_abs2(d - d_plain) > 1e-3 * max_abs2(d),
             "the scene has corrected pairs"
         );
-        let step = 1e-5;
-        let strained = |ax: usize, s: f64| -> f64 {
-            let (fx, fy) = if ax == 0 {
-                (1.0 + s, 1.0)
-            } else {
-                (1.0, 1.0 + s)
-            };
-            let p: Vec<DVec3> = pos
-                .iter()
-                .map(|r| DVec3::new(r.x * fx, r.y * fy, r.z))
-                .collect();
-            energy_of(&mut op_for(lx * fx, ly * fy), &p)
-        };
-        let fd_xx = (strained(0, step) - strained(0, -step)) / (2.0 * step);
-        let fd_yy = (strained(1, step) - strained(1, -step)) / (2.0 * step);
+        let (fd_xx, fd_yy) =
+            period_derivatives(lx, ly, &pos, |lx, ly, p| energy_of(&mut op_for(lx, ly), p));
         let tol = 1e-7 * u0.abs();
         assert!(
             (d.x_axis.x - fd_xx).abs() < tol && (d.y_axis.y - fd_yy).abs() < tol,

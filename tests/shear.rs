@@ -359,10 +359,10 @@ fn bad_input_is_rejected_with_typed_errors_and_changes_nothing() {
     assert_eq!((sys3.positions().to_vec(), sys3.time()), before3);
 }
 
-#[test]
-fn a_chain_between_ideal_poles_resists_shear_more_in_a_stronger_field() {
-    // four touching iron spheres over a hollow of the lower wall layer, spanning the gap
-    // to the hollow above in the upper layer; laterally periodic, ideal poles
+/// Four touching iron spheres over a hollow of the lower wall layer, spanning the gap to the
+/// hollow above in the upper layer (square layers of touching spheres, spacing 2R, in the
+/// 4 um cell of `slab`): the positions, the box and the wall spacing.
+fn pole_chain() -> (Vec<DVec3>, SimBox, f64) {
     let s = 2.0 * R; // wall sphere spacing = diameter: a touching square layer
     let l = s / 2f64.sqrt(); // lateral distance from a hollow to its four wall spheres
     let h_touch = ((2.0 * R).powi(2) - l * l).sqrt();
@@ -379,9 +379,16 @@ fn a_chain_between_ideal_poles_resists_shear_more_in_a_stronger_field() {
     let w = probe.positions();
     let lower = probe.walls().particles.lower;
     let hollow = w[lower.start] + DVec3::new(0.5 * s, 0.5 * s, 0.0);
-    let pos: Vec<DVec3> = (0..n)
+    let pos = (0..n)
         .map(|k| DVec3::new(hollow.x, hollow.y, h_touch + 1e-9 + k as f64 * bond))
         .collect();
+    (pos, sim_box, s)
+}
+
+#[test]
+fn a_chain_between_ideal_poles_resists_shear_more_in_a_stronger_field() {
+    // laterally periodic, ideal poles
+    let (pos, sim_box, s) = pole_chain();
     // the paper's iron: tanh law, mu0 Ms = 1.709 T, chi_mat = 5.7
     let ms = 1.709 / MU0; // [A/m]
     let iron = Material::new(mrfluid::Tanh::new(ms, 5.7).unwrap(), -1.0 / 3.0).unwrap();
@@ -490,25 +497,7 @@ fn pure_solvent_flow_curve_is_newtonian_with_zero_yield_stress() {
 /// samples after the transient (block averaging's mean).
 #[test]
 fn normal_stress_differences_of_a_chain_at_rest_are_symmetric() {
-    let s = 2.0 * R;
-    let l = s / 2f64.sqrt();
-    let h_touch = ((2.0 * R).powi(2) - l * l).sqrt();
-    let n = 4;
-    let bond = 2.0 * R * (1.0 + 1e-3);
-    let gap = 2.0 * h_touch + (n - 1) as f64 * bond + 2e-9;
-    let sim_box = slab(gap);
-    let probe = System::builder()
-        .non_magnetic_particles(&[DVec3::new(1e-6, 1e-6, 0.5 * gap)], R)
-        .sim_box(sim_box)
-        .walls(s, R)
-        .build()
-        .unwrap();
-    let w = probe.positions();
-    let lower = probe.walls().particles.lower;
-    let hollow = w[lower.start] + DVec3::new(0.5 * s, 0.5 * s, 0.0);
-    let pos: Vec<DVec3> = (0..n)
-        .map(|k| DVec3::new(hollow.x, hollow.y, h_touch + 1e-9 + k as f64 * bond))
-        .collect();
+    let (pos, sim_box, s) = pole_chain();
     let iron = Material::new(mrfluid::Tanh::new(1.709 / MU0, 5.7).unwrap(), -1.0 / 3.0).unwrap();
     let mut sys = System::builder()
         .magnetic_particles(&pos, R, iron)

@@ -338,10 +338,10 @@ pub fn sample(
             relaxed.outside_cube()
         ),
         _ => format!(
-            "{scheme}: largest overlap {} R, mean {} R (minimum images), with the walls {:.3} R",
+            "{scheme}: largest overlap {} R, mean {} R (minimum images), with the walls {} R",
             overlap_text(seen.0),
             overlap_text(seen.1),
-            relaxed.largest_wall_overlap()
+            overlap_text(relaxed.largest_wall_overlap())
         ),
     };
     println!(

@@ -12,7 +12,9 @@
 //! - the mesh against the plain wave-vector sum;
 //! - through `System::stress`: a compact cluster in a wide slab against the open
 //!   boundary's pair virial (all nine entries, the rotation identity for sigma_zx,
-//!   sigma_zy included).
+//!   sigma_zy included), and the strain derivative of the magnetic free energy with the
+//!   moments re-solved in every strained cell;
+//! - the near-contact correction's pairs (central differences and the rotation identity).
 
 use mrfluid::field::periodic::{PeriodicSum, Periodicity, Reciprocal};
 use mrfluid::glam::{DMat2, DMat3, DVec3};
@@ -442,5 +444,56 @@ fn near_contact_correction_adds_its_pair_virial() {
             (anti - torque).abs() < 1e-9 * max_abs2(d),
             "slab {slab}: {anti:e} vs {torque:e}"
         );
+    }
+}
+
+/// The stress is the strain derivative of the free energy with the moments re-solved: for
+/// six iron spheres (tanh law, chi = 5.7) in an oblique field, the magnetic part's
+/// sigma_xx V and sigma_yy V of `System::stress` equal central differences of
+/// `System::magnetic_free_energy` over systems built in cells stretched by 1 +- 1e-5 in x
+/// (or y), each solved to 1e-13 (the exact Ewald sums: `FieldMethod::Direct`). The free
+/// energy is stationary in the moments, so the derivative at fixed moments (the lattice
+/// virial) is the whole derivative; solver residuals enter squared. Slab and ideal poles;
+/// tolerance 1e-6 of the free energy's dipolar scale |U| (truncation about 1e-10).
+#[test]
+fn magnetic_stress_is_the_free_energy_derivative_with_resolved_moments() {
+    use mrfluid::FieldMethod;
+    let (lx, ly, h) = (3.3e-6, 2.9e-6, 3.1e-6);
+    let (pos, _) = scene(6, lx, ly, h, 17);
+    let field = DVec3::new(0.04, -0.02, 0.1);
+    for boundary in [MagneticBoundary::Slab, MagneticBoundary::Poles] {
+        let build = |lx: f64, ly: f64, p: &[DVec3]| {
+            let mut sys = System::builder()
+                .magnetic_particles(p, R, iron())
+                .sim_box(SimBox::slab(lx, ly, 0.0, h).unwrap())
+                .magnetic_boundary(boundary)
+                .field_method(FieldMethod::Direct)
+                .applied_field(field)
+                .dipoles(DipoleForce::new())
+                .solver(Anderson::new(1e-13, 10, 400).unwrap())
+                .build()
+                .unwrap();
+            sys.update_forces().unwrap();
+            sys
+        };
+        let sys = build(lx, ly, &pos);
+        let s = sys.stress();
+        let block = s.magnetic.in_plane().unwrap() * s.volume;
+        let u_dip: f64 = {
+            // the dipolar energy scale -1/2 sum m.B_dip from the operator
+            let mut op =
+                PeriodicSum::reference(geometry(boundary == MagneticBoundary::Slab, lx, ly, h))
+                    .unwrap();
+            energy(&mut op, &pos, sys.moments())
+        };
+        let (fd_xx, fd_yy) = period_derivatives(lx, ly, &pos, |lx, ly, p| {
+            build(lx, ly, p).magnetic_free_energy()
+        });
+        let tol = 1e-6 * u_dip.abs();
+        assert!(
+            (block.x_axis.x - fd_xx).abs() < tol && (block.y_axis.y - fd_yy).abs() < tol,
+            "{boundary}: V sigma = {block:?}, free-energy differences {fd_xx:e}, {fd_yy:e}, U = {u_dip:e}"
+        );
+        assert!(fd_xx.abs() > 1e-3 * u_dip.abs());
     }
 }

@@ -497,3 +497,38 @@ fn magnetic_stress_is_the_free_energy_derivative_with_resolved_moments() {
         assert!(fd_xx.abs() > 1e-3 * u_dip.abs());
     }
 }
+
+/// The mesh's strain derivative follows the requested field accuracy (the knob of
+/// `PeriodicSum::new`), measured in the natural unit of a strain derivative, the dipolar
+/// energy |U| of the cell: at 1e-3, 1e-5 and 1e-7, on 40 spheres of the slab and the pole
+/// cells, its largest deviation from the plain sum stays below 10 times the accuracy times
+/// |U|, and falls with the accuracy. Measured (printed): 0.2-0.6 times for the slab, 5-9
+/// times between ideal poles (docs/performance.md: ask the poles for a tenth of the stress
+/// accuracy wanted).
+#[test]
+fn mesh_error_follows_the_requested_accuracy() {
+    let (lx, ly, h) = (6.1e-6, 5.7e-6, 4.3e-6);
+    let (pos, mom) = scene(40, lx, ly, h, 29);
+    for slab in [true, false] {
+        let g = geometry(slab, lx, ly, h);
+        let mut reference = PeriodicSum::reference(g).unwrap();
+        let want = reference.lattice_virial(&pos, &mom).unwrap();
+        let u = energy(&mut reference, &pos, &mom).abs();
+        let mut previous = f64::INFINITY;
+        for acc in [1e-3, 1e-5, 1e-7] {
+            let got = PeriodicSum::new(g, acc)
+                .unwrap()
+                .lattice_virial(&pos, &mom)
+                .unwrap();
+            let err = max_abs2(got - want);
+            eprintln!(
+                "slab {slab}: accuracy {acc:e}: error of D {:.2e} of |D|, {:.2e} of |U|",
+                err / max_abs2(want),
+                err / u
+            );
+            assert!(err < 10.0 * acc * u, "slab {slab}, accuracy {acc:e}: {err:e} of {u:e}");
+            assert!(err < 0.1 * previous, "slab {slab}: no convergence at {acc:e}");
+            previous = err;
+        }
+    }
+}

@@ -526,8 +526,14 @@ fn mesh_error_follows_the_requested_accuracy() {
                 err / max_abs2(want),
                 err / u
             );
-            assert!(err < 10.0 * acc * u, "slab {slab}, accuracy {acc:e}: {err:e} of {u:e}");
-            assert!(err < 0.1 * previous, "slab {slab}: no convergence at {acc:e}");
+            assert!(
+                err < 10.0 * acc * u,
+                "slab {slab}, accuracy {acc:e}: {err:e} of {u:e}"
+            );
+            assert!(
+                err < 0.1 * previous,
+                "slab {slab}: no convergence at {acc:e}"
+            );
             previous = err;
         }
     }

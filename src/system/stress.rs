@@ -26,7 +26,7 @@ impl System {
     /// slot, the magnetic forces of the current moments through the field operator (one
     /// field evaluation, the same sums as a step) and, under a laterally periodic magnetic
     /// boundary, the lattice-sum virial of the in-plane columns
-    /// ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial): about two
+    /// ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial): two to three
     /// more evaluations, uncached), $O(N + \text{contacts})$ besides that. It
     /// changes nothing. Call it after [`step`](Self::step) or
     /// [`update_forces`](Self::update_forces); with a contact damping the re-evaluated
@@ -177,7 +177,7 @@ impl System {
         let z_col = -inv_v * mag_sum.z_axis;
         let magnetic = match (m.magnetic_boundary, lattice) {
             (MagneticBoundary::Open, _) => PartialStress::full(-inv_v * mag_sum),
-            _ if m.dipoles.is_none() => PartialStress::full(DMat3::ZERO),
+            _ if m.dipoles.is_none() || nmag == 0 => PartialStress::full(DMat3::ZERO),
             (MagneticBoundary::Slab, Some(d)) => {
                 // sigma_zb = sigma_bz + (1/V) sum_i (m_b B_z - m_z B_b): with
                 // (m x B)_y = m_z B_x - m_x B_z and (m x B)_x = m_y B_z - m_z B_y

@@ -232,6 +232,36 @@ fn oblique_frictional_collision_conserves_angular_momentum() {
     assert!(m1 * spin > 1e-3 * l0.length(), "no spin was exchanged");
 }
 
+/// Two equal spheres approaching head-on along z at relative speed `speed` [m/s] with
+/// contact law `law`, velocity Verlet at a 200th of the Hertz collision time, stepped
+/// until they have touched and separated: the system after it, and whether they touched.
+fn head_on(law: HertzMindlin, speed: f64) -> (System, bool) {
+    let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * R + 1e-3 * R)];
+    let mut sys = System::builder()
+        .non_magnetic_particles(&pos, R)
+        .density(DENSITY)
+        .contacts(law)
+        .integrator(VelocityVerlet::new())
+        .initial_velocities(&[DVec3::Z * 0.5 * speed, -DVec3::Z * 0.5 * speed])
+        .build()
+        .unwrap();
+    let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
+    let t_c = Hertz::new(Y_SOFT, NU)
+        .unwrap()
+        .collision_time(R, R, m, m, speed);
+    let dt = t_c / 200.0;
+    let mut touched = false;
+    for _ in 0..100_000 {
+        sys.step(dt).unwrap();
+        let c = sys.contacts().count;
+        touched |= c > 0;
+        if touched && c == 0 {
+            break;
+        }
+    }
+    (sys, touched)
+}
+
 /// Normal restitution of a head-on collision of two equal spheres with the damping set by
 /// $e$: the rebound speed over the impact speed equals $e$. The issue allows 2 % because
 /// Hertz damping formulas are approximate (the linear-spring closed form misses by 2.6 % at
@@ -248,29 +278,7 @@ fn damping_gives_the_requested_normal_restitution() {
                 .unwrap()
                 .with_restitution(e)
                 .unwrap();
-            let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * R + 1e-3 * R)];
-            let mut sys = System::builder()
-                .non_magnetic_particles(&pos, R)
-                .density(DENSITY)
-                .contacts(law)
-                .integrator(VelocityVerlet::new())
-                .initial_velocities(&[DVec3::Z * 0.5 * speed, -DVec3::Z * 0.5 * speed])
-                .build()
-                .unwrap();
-            let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
-            let t_c = Hertz::new(Y_SOFT, NU)
-                .unwrap()
-                .collision_time(R, R, m, m, speed);
-            let dt = t_c / 200.0;
-            let mut touched = false;
-            for _ in 0..100_000 {
-                sys.step(dt).unwrap();
-                let c = sys.contacts().count;
-                touched |= c > 0;
-                if touched && c == 0 {
-                    break;
-                }
-            }
+            let (sys, _) = head_on(law, speed);
             let v_rel = sys.velocities()[1].z - sys.velocities()[0].z;
             measured.push(v_rel / speed);
         }
@@ -836,29 +844,8 @@ fn contact_dissipation_matches_the_coulomb_work_and_the_collision_loss() {
             .with_restitution(e)
             .unwrap();
         let speed = 0.05;
-        let pos = [DVec3::ZERO, DVec3::new(0.0, 0.0, 2.0 * R + 1e-3 * R)];
-        let mut sys = System::builder()
-            .non_magnetic_particles(&pos, R)
-            .density(DENSITY)
-            .contacts(law)
-            .integrator(VelocityVerlet::new())
-            .initial_velocities(&[DVec3::Z * 0.5 * speed, -DVec3::Z * 0.5 * speed])
-            .build()
-            .unwrap();
+        let (sys, touched) = head_on(law, speed);
         let m = DENSITY * 4.0 / 3.0 * PI * R.powi(3);
-        let t_c = Hertz::new(Y_SOFT, NU)
-            .unwrap()
-            .collision_time(R, R, m, m, speed);
-        let dt = t_c / 200.0;
-        let mut touched = false;
-        for _ in 0..100_000 {
-            sys.step(dt).unwrap();
-            let c = sys.contacts().count;
-            touched |= c > 0;
-            if touched && c == 0 {
-                break;
-            }
-        }
         assert!(touched);
         let v_out = sys.velocities()[1].z - sys.velocities()[0].z;
         let loss = 0.5 * (0.5 * m) * (speed * speed - v_out * v_out);

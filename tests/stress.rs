@@ -623,6 +623,41 @@ fn virial_equals_wall_stress_in_steady_shear() {
     );
 }
 
+/// `steps` steps of `dt`, the trapezoidal time integrals of the three `powers` (with
+/// `[eta, speed, h]` of the scene and its period `l` in x); asserts that no particle
+/// wraps in x during the window; `each` sees the system after every step.
+fn integrate_powers(
+    sys: &mut System,
+    dt: f64,
+    steps: usize,
+    [eta, speed, h, l]: [f64; 4],
+    mut each: impl FnMut(&System),
+) -> [f64; 3] {
+    let mut p_prev = powers(sys, eta, speed, h);
+    let mut integral = [0.0f64; 3];
+    let mut x_prev: Vec<f64> = sys.positions()[..sys.n_mobile()]
+        .iter()
+        .map(|p| p.x)
+        .collect();
+    for _ in 0..steps {
+        sys.step(dt).unwrap();
+        let p = powers(sys, eta, speed, h);
+        for k in 0..3 {
+            integral[k] += 0.5 * dt * (p_prev[k] + p[k]);
+        }
+        p_prev = p;
+        for (x, q) in x_prev.iter_mut().zip(sys.positions()) {
+            assert!(
+                (q.x - *x).abs() < 0.5 * l,
+                "a particle wrapped in the window"
+            );
+            *x = q.x;
+        }
+        each(sys);
+    }
+    integral
+}
+
 /// The powers of one state of the sheared scene \[W\]: (walls' input $-\sum_w\mathbf F_w
 /// \cdot\mathbf v_w$, the flow's input $\sum_i\gamma(\mathbf u - \mathbf v_i)\cdot\mathbf u +
 /// \gamma_r(\boldsymbol\omega_f - \boldsymbol\omega_i)\cdot\boldsymbol\omega_f$, the drag's
@@ -666,27 +701,7 @@ fn energy_balance_in_shear() {
     sys.run(12000, 1e-9, |_| {}).unwrap();
     let dt = 2.5e-10;
     let e0 = sys.total_energy();
-    let mut p_prev = powers(&sys, eta, speed, h);
-    let mut integral = [0.0f64; 3];
-    let mut x_prev: Vec<f64> = sys.positions()[..sys.n_mobile()]
-        .iter()
-        .map(|p| p.x)
-        .collect();
-    for _ in 0..4000 {
-        sys.step(dt).unwrap();
-        let p = powers(&sys, eta, speed, h);
-        for k in 0..3 {
-            integral[k] += 0.5 * dt * (p_prev[k] + p[k]);
-        }
-        p_prev = p;
-        for (x, q) in x_prev.iter_mut().zip(sys.positions()) {
-            assert!(
-                (q.x - *x).abs() < 0.5 * l,
-                "a particle wrapped in the window"
-            );
-            *x = q.x;
-        }
-    }
+    let integral = integrate_powers(&mut sys, dt, 4000, [eta, speed, h, l], |_| {});
     let de = sys.total_energy() - e0;
     let [w_walls, w_flow, diss] = integral;
     let input = w_walls + w_flow;
@@ -719,29 +734,10 @@ fn frictional_budget(law: HertzMindlin, eta: f64) -> [f64; 5] {
     let dt = 2.5e-10;
     let stored = |s: &System| s.total_energy() + s.tangential_spring_energy();
     let (e0, c0) = (stored(&sys), sys.contact_dissipation());
-    let mut p_prev = powers(&sys, eta, speed, h);
-    let mut integral = [0.0f64; 3];
-    let mut x_prev: Vec<f64> = sys.positions()[..sys.n_mobile()]
-        .iter()
-        .map(|p| p.x)
-        .collect();
     let mut max_overlap = 0.0f64;
-    for _ in 0..4000 {
-        sys.step(dt).unwrap();
-        let p = powers(&sys, eta, speed, h);
-        for k in 0..3 {
-            integral[k] += 0.5 * dt * (p_prev[k] + p[k]);
-        }
-        p_prev = p;
-        for (x, q) in x_prev.iter_mut().zip(sys.positions()) {
-            assert!(
-                (q.x - *x).abs() < 0.5 * l,
-                "a particle wrapped in the window"
-            );
-            *x = q.x;
-        }
+    let integral = integrate_powers(&mut sys, dt, 4000, [eta, speed, h, l], |sys| {
         max_overlap = max_overlap.max(sys.contacts().max_relative_overlap);
-    }
+    });
     let de = stored(&sys) - e0;
     let w_contacts = sys.contact_dissipation() - c0;
     let [w_walls, w_flow, w_drag] = integral;

@@ -768,7 +768,7 @@ impl ShearProtocol {
     /// samples, for the normal stress differences $N_1$, $N_2$ of steady shear
     /// ([`SteadyShear::normal_stress_differences`], [`FlowPoint::normal_stress_differences`]).
     /// Off by default: each such sample costs a stress query (with a periodic magnetic
-    /// boundary about three field evaluations, for its lattice-sum virial).
+    /// boundary about three field evaluations with its lattice-sum virial).
     ///
     /// # Errors
     /// [`ShearError::Parameter`] for 0.

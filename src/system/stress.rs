@@ -26,7 +26,7 @@ impl System {
     /// slot, the magnetic forces of the current moments through the field operator (one
     /// field evaluation, the same sums as a step) and, under a laterally periodic magnetic
     /// boundary, the lattice-sum virial of the in-plane columns
-    /// ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial): two to three
+    /// ([`FieldOperator::lattice_virial`](crate::FieldOperator::lattice_virial): about two
     /// more evaluations, uncached), $O(N + \text{contacts})$ besides that. It
     /// changes nothing. Call it after [`step`](Self::step) or
     /// [`update_forces`](Self::update_forces); with a contact damping the re-evaluated

@@ -789,22 +789,8 @@ impl PeriodicSum {
             // Probe points reach a quarter gap beyond the walls: while they are evaluated the
             // correction's wave vectors cover that reach (rebuilt per call; probes are few).
             if points.is_some() || self.layer_for_points {
-                let h = self.geometry.cell_volume() / (p.lengths.x * p.lengths.y);
-                let tol = if self.reciprocal == Reciprocal::Exact {
-                    1e-17
-                } else {
-                    0.05 * self.accuracy
-                };
-                let reach = if points.is_some() { 1.5 * h } else { h };
-                let z_centre = p.lo.z + 0.5 * p.lengths.z;
-                *l = LayerCorrection::new(
-                    p.lengths.x,
-                    p.lengths.y,
-                    p.lengths.z,
-                    reach,
-                    z_centre,
-                    tol,
-                );
+                let settings = (self.geometry, self.reciprocal, self.accuracy);
+                *l = Self::layer_with_reach(settings, p.lo, p.lengths, points.is_some());
                 self.layer_for_points = points.is_some();
             }
             l.load(&self.src_pos, &self.src_mom, self.threads);
@@ -924,6 +910,48 @@ impl PeriodicSum {
 }
 
 impl PeriodicSum {
+    /// The slab's layer correction for the Ewald box `lo`, `lengths`, reaching the
+    /// particles' planes or, with `probes`, a quarter gap beyond the walls.
+    fn layer_with_reach(
+        (geometry, reciprocal, accuracy): (Periodicity, Reciprocal, f64),
+        lo: DVec3,
+        lengths: DVec3,
+        probes: bool,
+    ) -> LayerCorrection {
+        let h = geometry.cell_volume() / (lengths.x * lengths.y);
+        let tol = if reciprocal == Reciprocal::Exact {
+            1e-17
+        } else {
+            0.05 * accuracy
+        };
+        let reach = if probes { 1.5 * h } else { h };
+        let z_centre = lo.z + 0.5 * lengths.z;
+        LayerCorrection::new(lengths.x, lengths.y, lengths.z, reach, z_centre, tol)
+    }
+
+    /// Loads the sources into the real-space grid, the plain wave-vector sum and the layer
+    /// correction, as an evaluation at the particles does, without evaluating (the mesh is
+    /// solved by its strain terms).
+    fn load_for_strain(&mut self, positions: &[DVec3], moments: &[DVec3]) {
+        self.load_sources(positions, moments);
+        self.prepare(positions.len());
+        let p = self.prepared.as_mut().expect("prepared above");
+        p.real.load(&self.src_pos, &self.src_mom);
+        if let Recip::Exact(k) = &mut p.recip {
+            k.load(&self.src_pos, &self.src_mom);
+        }
+        if let Some(l) = &mut p.layer {
+            if self.layer_for_points {
+                let settings = (self.geometry, self.reciprocal, self.accuracy);
+                *l = Self::layer_with_reach(settings, p.lo, p.lengths, false);
+                self.layer_for_points = false;
+            }
+            l.load(&self.src_pos, &self.src_mom, self.threads);
+        }
+    }
+}
+
+impl PeriodicSum {
     /// The in-plane strain derivative of the dipole energy at fixed moments \[J\]: with the
     /// lattice and every position strained in the plane, $\rho_\alpha \to \rho_\alpha +
     /// \varepsilon_{\alpha\beta}\rho_\beta$ ($\alpha, \beta \in \\{x, y\\}$, $z$ unchanged),
@@ -975,11 +1003,7 @@ impl PeriodicSum {
         if n == 0 {
             return DMat2::ZERO;
         }
-        // one field evaluation loads the sources into every part
-        let mut h = std::mem::take(&mut self.slot_h);
-        h.resize(n, DVec3::ZERO);
-        self.evaluate(positions, moments, None, &mut h[..n], None);
-        self.slot_h = h;
+        self.load_for_strain(positions, moments);
         let poles = matches!(self.geometry, Periodicity::Poles { .. });
         let half = if poles { 0.5 } else { 1.0 };
         let p = self.prepared.as_mut().expect("prepared by the evaluation");
